@@ -1,0 +1,169 @@
+"""Conformance of our simulators with Gymnasium's own v5 environments.
+
+Used by ``tests/test_envs.py`` and printable as a report:
+``python -m mboil_jax.envs.conformance`` (JSON, one line per task).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+
+from mboil_jax.envs import tasks
+
+
+def gymnasium_env(name: str):
+    """Gymnasium's v5 env for our task ``name`` (with its TimeLimit wrapper)."""
+    import gymnasium as gym
+
+    return gym.make(tasks.get_task(name).gym_id)
+
+
+def reference_rollouts(name: str, num_states: int, num_steps: int, seed: int = 0):
+    """Gymnasium rollouts from ``num_states`` reset seeds under shared uniform actions.
+
+    The unwrapped env keeps stepping after termination so every flag is compared.
+    Returns dict of arrays: qpos0 ``[S, nq]``, qvel0 ``[S, nv]``, actions ``[S, T, nu]``,
+    obs ``[S, T, obs_dim]``, reward ``[S, T]``, terminated ``[S, T]``.
+    """
+    env = gymnasium_env(name).unwrapped
+    rng = np.random.default_rng(seed)
+    out = {k: [] for k in ("qpos0", "qvel0", "actions", "obs", "reward", "terminated")}
+    for i in range(num_states):
+        env.reset(seed=seed * 1000 + i)
+        out["qpos0"].append(env.data.qpos.copy())
+        out["qvel0"].append(env.data.qvel.copy())
+        acts = rng.uniform(-1.0, 1.0, size=(num_steps, env.model.nu))
+        obs, rew, term = [], [], []
+        for a in acts:
+            o, r, te, _, _ = env.step(a)
+            obs.append(o)
+            rew.append(r)
+            term.append(te)
+        out["actions"].append(acts)
+        out["obs"].append(obs)
+        out["reward"].append(rew)
+        out["terminated"].append(term)
+    env.close()
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def cpu_rollouts(name: str, ref: dict):
+    """Our C-MuJoCo env from the reference's start states and actions (batched)."""
+    from mboil_jax.envs import make_cpu
+
+    n, t = ref["actions"].shape[:2]
+    env = make_cpu(name, num_envs=n)
+    env.reset_to(ref["qpos0"], ref["qvel0"])
+    obs, rew, term = [], [], []
+    for k in range(t):
+        res = env.step(ref["actions"][:, k])
+        obs.append(res.obs)
+        rew.append(res.reward)
+        term.append(res.terminated)
+    env.close()
+    return {"obs": np.stack(obs, 1), "reward": np.stack(rew, 1), "terminated": np.stack(term, 1)}
+
+
+def mjx_rollouts(name: str, ref: dict):
+    """Our MJX env from the reference's start states and actions (vmapped, one jit)."""
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.envs import make
+
+    env = make(name)
+
+    @jax.jit
+    def run(qpos0, qvel0, actions):
+        state = jax.vmap(env.reset_to)(qpos0, qvel0)
+
+        def body(s, a):
+            s = jax.vmap(env.step)(s, a)
+            return s, (s.obs, s.reward, s.done)
+
+        _, (o, r, d) = jax.lax.scan(body, state, jnp.swapaxes(actions, 0, 1))
+        return o, r, d
+
+    o, r, d = run(ref["qpos0"], ref["qvel0"], jnp.asarray(ref["actions"], jnp.float32))
+    return {
+        "obs": np.swapaxes(np.asarray(o), 0, 1),
+        "reward": np.swapaxes(np.asarray(r), 0, 1),
+        "terminated": np.swapaxes(np.asarray(d), 0, 1) > 0.5,
+    }
+
+
+def max_errors(ours: dict, ref: dict, steps: int | None = None) -> dict:
+    """Max absolute observation/reward error and count of termination mismatches."""
+    sl = slice(None, steps)
+    return {
+        "obs": float(np.abs(ours["obs"][:, sl] - ref["obs"][:, sl]).max()),
+        "reward": float(np.abs(ours["reward"][:, sl] - ref["reward"][:, sl]).max()),
+        "termination_mismatches": int((ours["terminated"][:, sl] != ref["terminated"][:, sl]).sum()),
+    }
+
+
+def gymnasium_episode_returns(name: str, num_episodes: int, seed: int = 0):
+    """Returns of Gymnasium random-action episodes; also their start states and actions."""
+    env = gymnasium_env(name)
+    rng = np.random.default_rng(seed + 12345)
+    rets, starts, actions = [], [], []
+    for i in range(num_episodes):
+        env.reset(seed=seed * 1000 + 500 + i)
+        u = env.unwrapped
+        starts.append((u.data.qpos.copy(), u.data.qvel.copy()))
+        acts = rng.uniform(-1.0, 1.0, size=(1000, u.model.nu))
+        ret = 0.0
+        for k, a in enumerate(acts):
+            _, r, te, tr, _ = env.step(a)
+            ret += r
+            if te or tr:
+                break
+        rets.append(ret)
+        actions.append(acts)
+    env.close()
+    return np.asarray(rets), starts, np.asarray(actions)
+
+
+def episode_returns(name: str, starts, actions, backend: str) -> np.ndarray:
+    """Our returns for the same start states/actions (episodes end at termination or 1000)."""
+    n = len(starts)
+    qpos0 = np.stack([s[0] for s in starts])
+    qvel0 = np.stack([s[1] for s in starts])
+    if backend == "cpu":
+        from mboil_jax.envs import make_cpu
+
+        env = make_cpu(name, num_envs=n)
+        env.reset_to(qpos0, qvel0)
+        ret, alive = np.zeros(n), np.ones(n, bool)
+        for k in range(actions.shape[1]):
+            res = env.step(actions[:, k])
+            ret += res.reward * alive
+            alive &= ~(res.terminated | res.truncated)
+            if not alive.any():
+                break
+        env.close()
+        return ret
+    ref = {"qpos0": qpos0, "qvel0": qvel0, "actions": actions}
+    out = mjx_rollouts(name, ref)
+    done = out["terminated"]
+    alive = np.concatenate([np.ones((n, 1), bool), np.cumsum(done, 1)[:, :-1] == 0], 1)
+    return (out["reward"] * alive).sum(1)
+
+
+def report(name: str, num_states: int = 10, steps: int = 200, episodes: int = 20) -> dict:
+    ref = reference_rollouts(name, num_states, steps)
+    rets, starts, acts = gymnasium_episode_returns(name, episodes)
+    out = {"env": name, "cpu": max_errors(cpu_rollouts(name, ref), ref)}
+    out["mjx_20_steps"] = max_errors(mjx_rollouts(name, ref), ref, steps=20)
+    for backend in ("cpu", "mjx"):
+        ours = episode_returns(name, starts, acts, backend)
+        out[f"{backend}_return_rel_err"] = float(np.max(np.abs(ours - rets) / np.maximum(np.abs(rets), 1e-8)))
+    return out
+
+
+if __name__ == "__main__":
+    for name in sys.argv[1:] or sorted(tasks.TASKS):
+        print(json.dumps(report(name)), flush=True)

@@ -1,0 +1,106 @@
+"""MJX (float32, jittable, vmappable) environment with Brax's ``Env`` interface.
+
+The same Gymnasium v5 MJCF file is loaded unchanged and put on the device with
+``mjx.put_model``; observation, reward and health rules come from ``tasks`` so both
+simulator paths implement one definition. ``done`` is termination only; the
+1000-step time limit is reported in ``info["truncation"]`` (Brax's ``EpisodeWrapper``
+convention, which overwrites the same keys identically when it wraps this env).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from brax.envs.base import Env, State
+from mujoco import mjx
+
+from mboil_jax.envs import tasks
+
+
+class MjxEnv(Env):
+    """A Gymnasium v5 task simulated by ``mujoco.mjx``.
+
+    ``reset(key)`` and ``step(state, action)`` act on one copy; wrap with ``jax.vmap``
+    (or Brax's training wrappers) for batches. ``reset_to(qpos, qvel)`` starts from
+    given states. All fields of the returned ``State`` are float32 with fixed (not
+    weak) types, so a jitted ``step`` compiles once for states from ``reset`` and from
+    ``step`` alike.
+    """
+
+    def __init__(self, name: str):
+        self.spec = tasks.get_task(name)
+        self.mj_model = mujoco.MjModel.from_xml_path(self.spec.xml_path)
+        self.sys = mjx.put_model(self.mj_model)
+        self.dtype = jnp.zeros(()).dtype  # float32, or float64 under jax_enable_x64
+        d = mujoco.MjData(self.mj_model)
+        self._init_qpos = jnp.asarray(d.qpos, dtype=self.dtype)
+        self._init_qvel = jnp.asarray(d.qvel, dtype=self.dtype)
+        self.dt = float(self.mj_model.opt.timestep * self.spec.frame_skip)
+        self.nq, self.nv, self.nu = self.mj_model.nq, self.mj_model.nv, self.mj_model.nu
+
+    # ------------------------------------------------------------ Brax interface
+    @property
+    def observation_size(self) -> int:
+        return self.nq - 1 + self.nv
+
+    @property
+    def action_size(self) -> int:
+        return self.nu
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def reset(self, rng: jax.Array) -> State:
+        key_q, key_v = jax.random.split(rng)
+        u = jax.random.uniform(key_q, (self.nq,), minval=-1.0, maxval=1.0)
+        if self.spec.qvel_noise == "uniform":
+            z = jax.random.uniform(key_v, (self.nv,), minval=-1.0, maxval=1.0)
+        else:
+            z = jax.random.normal(key_v, (self.nv,))
+        dq, dv = tasks.reset_noise(self.spec, u, z)
+        return self.reset_to(self._init_qpos + dq, self._init_qvel + dv)
+
+    def reset_to(self, qpos: jax.Array, qvel: jax.Array) -> State:
+        """State at ``qpos [nq]``, ``qvel [nv]`` (vmap for batches), as Gymnasium's reset."""
+        data = mjx.make_data(self.sys)
+        data = data.replace(qpos=jnp.asarray(qpos, self.dtype), qvel=jnp.asarray(qvel, self.dtype))
+        data = mjx.forward(self.sys, data)
+        zero = jnp.zeros((), self.dtype)
+        obs = tasks.observation(self.spec, data.qpos, data.qvel, jnp)
+        return State(
+            pipeline_state=data,
+            obs=obs,
+            reward=zero,
+            done=zero,
+            metrics={"x_velocity": zero},
+            info={"steps": zero, "truncation": zero},
+        )
+
+    def step(self, state: State, action: jax.Array) -> State:
+        data0 = state.pipeline_state
+        action = jnp.asarray(action, self.dtype)
+
+        def physics_step(data, _):
+            return mjx.step(self.sys, data.replace(ctrl=action)), None
+
+        data, _ = jax.lax.scan(physics_step, data0, None, length=self.spec.frame_skip)
+        healthy = tasks.is_healthy(self.spec, data.qpos, data.qvel, jnp)
+        rew = tasks.reward(self.spec, data0.qpos[0], data.qpos[0], action, healthy, self.dt, jnp)
+        if self.spec.terminate_when_unhealthy:
+            done = 1.0 - healthy.astype(self.dtype)
+        else:
+            done = jnp.zeros((), self.dtype)
+        steps = state.info["steps"] + 1.0
+        truncation = jnp.where(steps >= self.spec.max_episode_steps, 1.0 - done, 0.0).astype(self.dtype)
+        info = dict(state.info, steps=steps, truncation=truncation)
+        x_velocity = ((data.qpos[0] - data0.qpos[0]) / self.dt).astype(self.dtype)
+        return state.replace(
+            pipeline_state=data,
+            obs=tasks.observation(self.spec, data.qpos, data.qvel, jnp),
+            reward=jnp.asarray(rew, self.dtype),
+            done=done,
+            metrics=dict(state.metrics, x_velocity=x_velocity),
+            info=info,
+        )

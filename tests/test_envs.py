@@ -1,0 +1,102 @@
+"""Conformance of our simulators with Gymnasium's v5 envs, and env API properties."""
+
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mboil_jax import envs
+from mboil_jax.envs import conformance
+
+NAMES = ["hopper", "halfcheetah", "walker2d"]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_mjcf_is_gymnasiums_own_file(name):
+    g = conformance.gymnasium_env(name).unwrapped
+    spec = envs.get_task(name)
+    assert os.path.samefile(g.fullpath, spec.xml_path)
+    assert g.frame_skip == spec.frame_skip
+    assert g.dt == pytest.approx(envs.make_cpu(name).dt)
+    assert g.observation_space.shape == (envs.make_cpu(name).observation_size,)
+
+
+@pytest.fixture(scope="module", params=NAMES)
+def reference(request):
+    name = request.param
+    return name, conformance.reference_rollouts(name, num_states=10, num_steps=200)
+
+
+def test_cpu_path_matches_gymnasium_200_steps(reference):
+    name, ref = reference
+    err = conformance.max_errors(conformance.cpu_rollouts(name, ref), ref)
+    assert err["obs"] <= 1e-9 and err["reward"] <= 1e-9, err
+    assert err["termination_mismatches"] == 0
+
+
+# MJX (float32) agrees with Gymnasium to the 1e-4 bar for Hopper. For Walker2d and
+# HalfCheetah it does not, measured and documented in the README (MJX contact solutions
+# differ from C MuJoCo: even under float64 MJX HalfCheetah differs by ~2e-3 within 20
+# steps). These two are strict xfails: they fail the suite if the gap ever closes, so the
+# README's claim is kept true.
+MJX_XFAIL = {"walker2d", "halfcheetah"}
+
+
+def test_mjx_path_matches_gymnasium_20_steps(reference):
+    name, ref = reference
+    err = conformance.max_errors(conformance.mjx_rollouts(name, ref), ref, steps=20)
+    ok = err["obs"] <= 1e-4 and err["reward"] <= 1e-4 and err["termination_mismatches"] == 0
+    if name in MJX_XFAIL:
+        assert not ok, f"MJX {name} now meets the 1e-4 bar ({err}): update MJX_XFAIL and the README"
+        pytest.xfail(f"MJX {name} differs from C MuJoCo: {err}")
+    assert ok, err
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_episode_returns_match_gymnasium(name):
+    rets, starts, acts = conformance.gymnasium_episode_returns(name, num_episodes=20)
+    ours = conformance.episode_returns(name, starts, acts, backend="cpu")
+    np.testing.assert_allclose(ours, rets, rtol=1e-2)
+
+
+def test_mjx_hopper_episode_returns_within_5_percent():
+    rets, starts, acts = conformance.gymnasium_episode_returns("hopper", num_episodes=20)
+    ours = conformance.episode_returns("hopper", starts, acts, backend="mjx")
+    np.testing.assert_allclose(ours, rets, rtol=5e-2)
+
+
+def test_mjx_step_compiles_once_and_reports_truncation():
+    env = envs.make("hopper")
+    step = jax.jit(env.step)
+    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    for _ in range(3):
+        s = step(s, jnp.zeros(env.action_size))
+    s2 = jax.jit(env.reset)(jax.random.PRNGKey(1))
+    step(s2, jnp.ones(env.action_size) * 0.1)
+    assert step._cache_size() == 1
+    assert float(s.info["steps"]) == 3.0
+    # truncation at the time limit, separate from termination
+    s_late = s.replace(info=dict(s.info, steps=jnp.asarray(999.0, jnp.float32)))
+    s_next = step(s_late, jnp.zeros(env.action_size))
+    assert float(s_next.info["truncation"]) == 1.0 - float(s_next.done)
+
+
+def test_cpu_reset_distribution_and_truncation():
+    env = envs.make_cpu("hopper", num_envs=4)
+    obs = env.reset(np.random.default_rng(0))
+    assert obs.shape == (4, 11)
+    assert np.all(np.abs(env.qpos - env.init_qpos) <= 5e-3)
+    env.steps[:] = 999
+    res = env.step(np.zeros((4, 3)))
+    assert np.all(res.truncated == ~res.terminated)
+
+
+def test_termination_from_observations_matches_true_rule():
+    """On states of the true env, the observation-only termination equals the env's flag."""
+    name = "hopper"
+    ref = conformance.reference_rollouts(name, num_states=5, num_steps=100)
+    pred = envs.termination_obs(envs.get_task(name), ref["obs"])
+    np.testing.assert_array_equal(pred, ref["terminated"])
+    assert not envs.termination_obs(envs.get_task("halfcheetah"), np.zeros((3, 17))).any()
