@@ -1,0 +1,326 @@
+"""Learned dynamics T_l: a probabilistic ensemble over state changes, with uncertainty.
+
+* ``Dynamics(obs_size, act_size, config, task)`` owns the (static) network definition.
+* ``Dynamics.fit(data, key)`` fits K members by Gaussian NLL on (s, a) -> s' - s with a
+  holdout split, early stopping and elite selection; returns an ``EnsembleModel`` pytree.
+* ``Dynamics.step(model, s, a, key)`` samples s' and returns U(s, a) (``aleatoric`` or
+  ``disagreement``) and the task's termination of s'.
+* ``Dynamics.rollout(...)`` scans H steps over N start states: ``[H, N, ...]`` outputs.
+
+Members are one GaussianMLP vmapped over stacked parameters (``jax.vmap`` over the
+leading member axis of every leaf), so the K (or E elite) forwards are one batched
+computation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from mboil_jax.networks import GaussianMLP
+
+
+@dataclasses.dataclass(frozen=True)
+class DynamicsConfig:
+    """Ensemble and fitting settings (defaults: MBPO/MOPO and the paper: K=7, 5 elites)."""
+
+    num_members: int = 7
+    num_elites: int = 5
+    hidden: tuple[int, ...] = (200, 200, 200, 200)
+    lr: float = 1e-3
+    batch_size: int = 256
+    holdout_ratio: float = 0.1
+    max_holdout: int = 5000
+    max_epochs: int = 200
+    """upper bound on epochs; early stopping usually ends the fit sooner"""
+    steps_per_epoch: int | None = None
+    """minibatch steps per epoch; None = one pass over the training split"""
+    patience: int = 5
+    """stop after this many epochs in which no member improved its holdout loss by > improvement"""
+    improvement: float = 0.01
+    weight_decay: tuple[float, ...] = (2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4)
+    """L2 coefficient per layer (hidden layers then output; MBPO's values)"""
+    logvar_bound_coef: float = 0.01
+    step_mode: str = "sample"
+    """next state: 'sample' (random elite, Gaussian sample), 'elite_mean' (random elite's
+    mean), 'ensemble_mean' (mean over elites)"""
+    penalty: str = "aleatoric"
+    """U(s, a): 'aleatoric' = max_i ||sigma_i||_2, 'disagreement' = max_i ||mu_i - mean mu||_2"""
+    terminate: bool = True
+    """apply the task's termination rule to predicted states"""
+
+    def __post_init__(self):
+        if self.num_elites > self.num_members or self.num_elites < 1:
+            raise ValueError(f"num_elites must be in [1, num_members], got {self.num_elites}/{self.num_members}")
+        if self.step_mode not in ("sample", "elite_mean", "ensemble_mean"):
+            raise ValueError(f"unknown step_mode {self.step_mode!r}")
+        if self.penalty not in ("aleatoric", "disagreement"):
+            raise ValueError(f"unknown penalty {self.penalty!r}: expected 'aleatoric' or 'disagreement'")
+        if len(self.weight_decay) != len(self.hidden) + 1:
+            raise ValueError("weight_decay needs one value per hidden layer plus the output layer")
+
+
+class Normaliser(struct.PyTreeNode):
+    """Input (s, a) and output (s' - s) statistics of the training split."""
+
+    in_mean: jax.Array
+    in_std: jax.Array
+    out_mean: jax.Array
+    out_std: jax.Array
+
+
+class EnsembleModel(struct.PyTreeNode):
+    """A fitted ensemble: stacked params ``[K, ...]``, normaliser, elite indices ``[E]``."""
+
+    params: Any
+    norm: Normaliser
+    elites: jax.Array
+    holdout_mse: jax.Array
+
+
+class Transitions(NamedTuple):
+    """``obs [N, d]``, ``actions [N, a]``, ``next_obs [N, d]``."""
+
+    obs: Any
+    actions: Any
+    next_obs: Any
+
+
+class Prediction(NamedTuple):
+    """Elite predictions in state units: ``mean``, ``std`` ``[E, N, d]`` of s' - s."""
+
+    mean: jax.Array
+    std: jax.Array
+
+
+class StepOutput(NamedTuple):
+    next_obs: jax.Array  # [N, d]
+    uncertainty: jax.Array  # [N]
+    terminated: jax.Array  # [N] bool
+
+
+class Rollout(NamedTuple):
+    """A model rollout; every field ``[H, N, ...]``.
+
+    ``valid`` is False at steps after a termination (their values are meaningless).
+    ``truncated`` is True at the last step for rollouts that did not terminate: a
+    rollout that reaches H is truncated, not terminated.
+    """
+
+    obs: jax.Array
+    actions: jax.Array
+    next_obs: jax.Array
+    uncertainty: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    valid: jax.Array
+    policy_aux: Any
+
+
+class FitState(struct.PyTreeNode):
+    params: Any
+    opt_state: Any
+
+
+def gaussian_nll(mean, logvar, target):
+    """Gaussian negative log-likelihood per dimension, averaged over all leading axes:
+    ``mean(0.5 * ((y - mu)^2 exp(-logvar) + logvar + log(2 pi)))``."""
+    return 0.5 * jnp.mean((target - mean) ** 2 * jnp.exp(-logvar) + logvar + math.log(2 * math.pi))
+
+
+class Dynamics:
+    """Static definition of the ensemble for one (obs_size, act_size) and task."""
+
+    def __init__(self, obs_size: int, act_size: int, config: DynamicsConfig = DynamicsConfig(), task=None):
+        self.obs_size, self.act_size = obs_size, act_size
+        self.config = config
+        self.task = task
+        self.member = GaussianMLP(out_size=obs_size, hidden=tuple(config.hidden))
+
+    # ----------------------------------------------------------------- network
+    def init_params(self, key):
+        keys = jax.random.split(key, self.config.num_members)
+        x = jnp.zeros((1, self.obs_size + self.act_size))
+        return jax.vmap(lambda k: self.member.init(k, x))(keys)
+
+    def apply_members(self, params, x):
+        """``params`` stacked ``[M, ...]``; ``x`` ``[M, B, in]`` or shared ``[B, in]``."""
+        in_axes = (0, 0) if x.ndim == 3 else (0, None)
+        return jax.vmap(self.member.apply, in_axes=in_axes)(params, x)
+
+    # ----------------------------------------------------------------- losses
+    def loss(self, params, x, y):
+        """Training loss on per-member batches ``x [K, B, in]``, ``y [K, B, out]`` (normalised)."""
+        cfg = self.config
+        mean, logvar = self.apply_members(params, x)
+        nll = jax.vmap(gaussian_nll)(mean, logvar, y)  # [K]
+        p = params["params"]
+        bounds = cfg.logvar_bound_coef * (jnp.sum(p["max_logvar"]) - jnp.sum(p["min_logvar"]))
+        layers = [f"hidden_{i}" for i in range(len(cfg.hidden))] + ["out"]
+        l2 = sum(wd * 0.5 * jnp.sum(p[name]["kernel"] ** 2) for wd, name in zip(cfg.weight_decay, layers))
+        return jnp.sum(nll) + bounds + l2, nll
+
+    def _optimizer(self):
+        return optax.adam(self.config.lr)
+
+    def _train_epoch(self, state: FitState, x, y, key, steps: int):
+        """``steps`` minibatch updates; member k reads its own permutation of the data."""
+        cfg = self.config
+        n = x.shape[0]
+        keys = jax.random.split(key, cfg.num_members)
+        perms = jax.vmap(lambda k: jax.random.permutation(k, n))(keys)  # [K, N]
+        opt = self._optimizer()
+
+        def body(st, i):
+            idx = jax.lax.dynamic_slice_in_dim(perms, (i * cfg.batch_size) % (n - cfg.batch_size + 1), cfg.batch_size, axis=1)
+            (loss, nll), grads = jax.value_and_grad(self.loss, has_aux=True)(st.params, x[idx], y[idx])
+            upd, opt_state = opt.update(grads, st.opt_state, st.params)
+            return FitState(optax.apply_updates(st.params, upd), opt_state), nll
+
+        state, nll = jax.lax.scan(body, state, jnp.arange(steps))
+        return state, nll.mean(0)
+
+    def _holdout_metrics(self, params, x, y):
+        """Holdout MSE and NLL per member on normalised targets ``[K]``."""
+        mean, logvar = self.apply_members(params, x)
+        mse = jnp.mean((mean - y[None]) ** 2, axis=(1, 2))
+        nll = jax.vmap(gaussian_nll, in_axes=(0, 0, None))(mean, logvar, y)
+        return mse, nll
+
+    # ----------------------------------------------------------------- fitting
+    def fit(self, data: Transitions, key, progress: bool = True, log: Callable[[dict], None] | None = None):
+        """Fits the ensemble; returns ``(EnsembleModel, info)``.
+
+        ``info`` holds per-epoch holdout MSE/NLL, the epochs run and the stop reason.
+        """
+        from tqdm import tqdm
+
+        cfg = self.config
+        obs = np.asarray(data.obs, np.float32)
+        x_all = np.concatenate([obs, np.asarray(data.actions, np.float32)], -1)
+        y_all = np.asarray(data.next_obs, np.float32) - obs
+        n = len(x_all)
+        if n < 2 * cfg.batch_size:
+            raise ValueError(f"need at least {2 * cfg.batch_size} transitions to fit the dynamics, got {n}")
+        key, k_split, k_init = jax.random.split(key, 3)
+        perm = np.asarray(jax.random.permutation(k_split, n))
+        n_hold = int(min(cfg.max_holdout, max(1, round(cfg.holdout_ratio * n))))
+        hold, train = perm[:n_hold], perm[n_hold:]
+        in_mean, in_std = x_all[train].mean(0), x_all[train].std(0) + 1e-6
+        out_mean, out_std = y_all[train].mean(0), y_all[train].std(0) + 1e-6
+        norm = Normaliser(*(jnp.asarray(v) for v in (in_mean, in_std, out_mean, out_std)))
+        xn = jnp.asarray((x_all - in_mean) / in_std)
+        yn = jnp.asarray((y_all - out_mean) / out_std)
+        x_tr, y_tr, x_ho, y_ho = xn[train], yn[train], xn[hold], yn[hold]
+
+        params = self.init_params(k_init)
+        state = FitState(params, self._optimizer().init(params))
+        steps = cfg.steps_per_epoch or max(1, len(train) // cfg.batch_size)
+        epoch_fn = jax.jit(self._train_epoch, static_argnames="steps")
+        holdout_fn = jax.jit(self._holdout_metrics)
+
+        best_mse, _ = holdout_fn(params, x_ho, y_ho)
+        best_mse = np.asarray(best_mse)
+        best_params = params
+        history, since, stop = [], 0, "max_epochs"
+        bar = tqdm(range(cfg.max_epochs), desc="dynamics fit", disable=not progress, mininterval=2)
+        for epoch in bar:
+            key, sub = jax.random.split(key)
+            state, train_nll = epoch_fn(state, x_tr, y_tr, sub, steps=steps)
+            mse, nll = (np.asarray(v) for v in holdout_fn(state.params, x_ho, y_ho))
+            if not np.all(np.isfinite(mse)):
+                raise FloatingPointError(f"dynamics fit: non-finite holdout loss at epoch {epoch}: {mse}")
+            improved = (best_mse - mse) / np.maximum(best_mse, 1e-12) > cfg.improvement
+            better = mse < best_mse
+            best_params = jax.tree_util.tree_map(
+                lambda b, p: jnp.where(better.reshape((-1,) + (1,) * (p.ndim - 1)), p, b), best_params, state.params
+            )
+            best_mse = np.where(better, mse, best_mse)
+            since = 0 if improved.any() else since + 1
+            rec = {"epoch": epoch, "holdout_mse": float(mse.mean()), "holdout_nll": float(nll.mean()),
+                   "train_nll": float(np.asarray(train_nll).mean()), "grad_steps": (epoch + 1) * steps}
+            history.append(rec)
+            if log:
+                log(rec)
+            bar.set_postfix(holdout_mse=f"{mse.mean():.4f}", nll=f"{nll.mean():.3f}")
+            if since > cfg.patience:
+                stop = "early_stopping"
+                break
+        bar.close()
+        elites = np.argsort(best_mse)[: cfg.num_elites]
+        model = EnsembleModel(params=best_params, norm=norm, elites=jnp.asarray(elites, jnp.int32),
+                              holdout_mse=jnp.asarray(best_mse))
+        info = {"history": history, "epochs": len(history), "stop": stop, "n_train": int(len(train)),
+                "n_holdout": int(n_hold), "holdout_mse_elites": float(best_mse[elites].mean()),
+                "grad_steps": len(history) * steps}
+        return model, info
+
+    # ----------------------------------------------------------------- prediction
+    def predict(self, model: EnsembleModel, obs, act, elites_only: bool = True) -> Prediction:
+        """Per-member Gaussian over s' - s in state units: ``[E, N, d]`` (or ``[K, N, d]``)."""
+        norm = model.norm
+        params = jax.tree_util.tree_map(lambda p: p[model.elites], model.params) if elites_only else model.params
+        x = (jnp.concatenate([obs, act], -1) - norm.in_mean) / norm.in_std
+        mean, logvar = self.apply_members(params, x)
+        return Prediction(mean=mean * norm.out_std + norm.out_mean, std=jnp.exp(0.5 * logvar) * norm.out_std)
+
+    @staticmethod
+    def uncertainty(pred: Prediction, kind: str):
+        """U(s, a) ``[N]`` from elite predictions (state units)."""
+        if kind == "aleatoric":
+            return jnp.max(jnp.linalg.norm(pred.std, axis=-1), axis=0)
+        if kind == "disagreement":
+            return jnp.max(jnp.linalg.norm(pred.mean - pred.mean.mean(0, keepdims=True), axis=-1), axis=0)
+        raise ValueError(f"unknown uncertainty {kind!r}")
+
+    def step(self, model: EnsembleModel, obs, act, key) -> StepOutput:
+        """One model step for ``obs [N, d]``, ``act [N, a]``."""
+        cfg = self.config
+        pred = self.predict(model, obs, act)
+        k_member, k_noise = jax.random.split(key)
+        n = obs.shape[0]
+        if cfg.step_mode == "ensemble_mean":
+            delta = pred.mean.mean(0)
+        else:
+            pick = jax.random.randint(k_member, (n,), 0, pred.mean.shape[0])
+            rows = jnp.arange(n)
+            delta = pred.mean[pick, rows]
+            if cfg.step_mode == "sample":
+                delta = delta + pred.std[pick, rows] * jax.random.normal(k_noise, delta.shape)
+        next_obs = obs + delta
+        if cfg.terminate and self.task is not None:
+            from mboil_jax.envs.tasks import termination_obs
+
+            terminated = termination_obs(self.task, next_obs, jnp)
+        else:
+            terminated = jnp.zeros((n,), bool)
+        return StepOutput(next_obs, self.uncertainty(pred, cfg.penalty), terminated)
+
+    def rollout(self, model: EnsembleModel, policy_apply, policy_params, start_obs, horizon: int, key) -> Rollout:
+        """``lax.scan`` of ``horizon`` steps from ``start_obs [N, d]``.
+
+        ``policy_apply(policy_params, obs [N, d], key) -> (action [N, a], aux pytree)``.
+        """
+
+        def body(carry, k):
+            obs, alive = carry
+            k_pi, k_model = jax.random.split(k)
+            act, aux = policy_apply(policy_params, obs, k_pi)
+            out = self.step(model, obs, act, k_model)
+            valid = alive
+            term = jnp.logical_and(out.terminated, alive)
+            alive = jnp.logical_and(alive, jnp.logical_not(out.terminated))
+            return (out.next_obs, alive), (obs, act, out.next_obs, out.uncertainty, term, valid, aux)
+
+        n = start_obs.shape[0]
+        carry = (start_obs, jnp.ones((n,), bool))
+        (_, alive), (obs, act, nxt, unc, term, valid, aux) = jax.lax.scan(body, carry, jax.random.split(key, horizon))
+        truncated = jnp.zeros_like(term).at[-1].set(alive)
+        return Rollout(obs, act, nxt, unc, term, truncated, valid, aux)

@@ -1,0 +1,68 @@
+"""Linen modules: the dynamics ensemble, the discriminator, the actor and the critic."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+
+def soft_clamp(x, lo, hi):
+    """Smoothly clamps ``x`` into ``[lo, hi]`` (PETS/MBPO's softplus bounds)."""
+    x = hi - jax.nn.softplus(hi - x)
+    return lo + jax.nn.softplus(x - lo)
+
+
+class GaussianMLP(nn.Module):
+    """One ensemble member: ``x [..., in]`` -> (mean, log-variance) ``[..., out]``.
+
+    Hidden layers use swish. The log-variance is soft-clamped between learned bounds
+    ``max_logvar`` / ``min_logvar`` (initialised at 0.5 / -10, as in MBPO).
+    """
+
+    out_size: int
+    hidden: Sequence[int] = (200, 200, 200, 200)
+
+    @nn.compact
+    def __call__(self, x):
+        for i, h in enumerate(self.hidden):
+            x = nn.swish(nn.Dense(h, name=f"hidden_{i}")(x))
+        y = nn.Dense(2 * self.out_size, name="out")(x)
+        mean, logvar = jnp.split(y, 2, axis=-1)
+        max_logvar = self.param("max_logvar", lambda k: jnp.full((self.out_size,), 0.5))
+        min_logvar = self.param("min_logvar", lambda k: jnp.full((self.out_size,), -10.0))
+        return mean, soft_clamp(logvar, min_logvar, max_logvar)
+
+
+def make_ensemble(num_members: int, out_size: int, hidden: Sequence[int]):
+    """K members with stacked parameters, evaluated in one batched computation.
+
+    Input ``[K, B, in]`` (one batch per member) -> mean, logvar ``[K, B, out]``.
+    """
+    return nn.vmap(
+        GaussianMLP,
+        variable_axes={"params": 0},
+        split_rngs={"params": True},
+        in_axes=0,
+        out_axes=0,
+        axis_size=num_members,
+    )(out_size=out_size, hidden=tuple(hidden))
+
+
+class MLP(nn.Module):
+    """Plain MLP ``[..., in] -> [..., out]`` with ``activation`` between layers."""
+
+    hidden: Sequence[int]
+    out_size: int
+    activation: str = "tanh"
+    kernel_init_scale: float = 1.0
+    out_init_scale: float = 1.0
+
+    @nn.compact
+    def __call__(self, x):
+        act = {"tanh": jnp.tanh, "relu": nn.relu, "swish": nn.swish}[self.activation]
+        for h in self.hidden:
+            x = act(nn.Dense(h, kernel_init=nn.initializers.orthogonal(self.kernel_init_scale * jnp.sqrt(2.0)))(x))
+        return nn.Dense(self.out_size, kernel_init=nn.initializers.orthogonal(self.out_init_scale))(x)

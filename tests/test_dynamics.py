@@ -1,0 +1,125 @@
+"""Dynamics ensemble: recovery of a linear-Gaussian system, NLL reference, uncertainty,
+rollout shapes and termination/truncation."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mboil_jax.dynamics import Dynamics, DynamicsConfig, Transitions, gaussian_nll
+from mboil_jax.envs import get_task
+
+OBS, ACT, NOISE = 4, 2, 0.05
+
+
+def linear_system(n, seed, scale=1.0):
+    rng = np.random.default_rng(seed)
+    a_mat = np.eye(OBS) + 0.1 * np.random.default_rng(99).normal(size=(OBS, OBS))
+    b_mat = 0.3 * np.random.default_rng(98).normal(size=(ACT, OBS))
+    s = rng.normal(size=(n, OBS)) * scale
+    a = rng.uniform(-1, 1, size=(n, ACT))
+    s2 = s @ a_mat.T + a @ b_mat + NOISE * rng.normal(size=(n, OBS))
+    return Transitions(s.astype(np.float32), a.astype(np.float32), s2.astype(np.float32)), (a_mat, b_mat)
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    data, mats = linear_system(20000, 0)
+    cfg = DynamicsConfig(num_members=3, num_elites=2, hidden=(64, 64), weight_decay=(0.0, 0.0, 0.0),
+                         max_epochs=60, patience=8)
+    dyn = Dynamics(OBS, ACT, cfg)
+    model, info = dyn.fit(data, jax.random.PRNGKey(0), progress=False)
+    return dyn, model, info, mats
+
+
+def test_recovers_mean_and_calibrated_variance(fitted):
+    dyn, model, info, (a_mat, b_mat) = fitted
+    test, _ = linear_system(4000, 1)
+    pred = dyn.predict(model, jnp.asarray(test.obs), jnp.asarray(test.actions))
+    mean_next = test.obs + np.asarray(pred.mean).mean(0)
+    mse = np.mean((mean_next - test.next_obs) ** 2)
+    assert mse <= 1.2 * NOISE**2, (mse, NOISE**2)
+    var = np.asarray(pred.std).mean(0) ** 2
+    assert np.all(np.abs(var.mean(0) / NOISE**2 - 1.0) <= 0.2), var.mean(0) / NOISE**2
+
+
+def test_gaussian_nll_matches_numpy_reference():
+    rng = np.random.default_rng(0)
+    mean, logvar, y = (rng.normal(size=(5, 3)) for _ in range(3))
+    ref = np.mean(0.5 * ((y - mean) ** 2 / np.exp(logvar) + logvar + np.log(2 * np.pi)))
+    got = gaussian_nll(jnp.asarray(mean), jnp.asarray(logvar), jnp.asarray(y))
+    assert abs(float(got) - ref) <= 1e-5
+    # a hand-computed point: mean 0, logvar 0, y 1 -> 0.5 * (1 + log 2 pi)
+    one = gaussian_nll(jnp.zeros(1), jnp.zeros(1), jnp.ones(1))
+    assert abs(float(one) - 0.5 * (1 + math.log(2 * math.pi))) <= 1e-6
+
+
+def test_uncertainty_larger_far_from_data(fitted):
+    """Epistemic disagreement grows off the data. (The aleatoric estimate need not: on this
+    homoscedastic system nothing ties the extrapolated variance to distance; the README's
+    design section says so.)"""
+    dyn, model, _, _ = fitted
+    near, _ = linear_system(500, 2)
+    far, _ = linear_system(500, 3, scale=8.0)
+    for kind in ("disagreement",):
+        u_near = dyn.uncertainty(dyn.predict(model, near.obs, near.actions), kind)
+        u_far = dyn.uncertainty(dyn.predict(model, far.obs, far.actions), kind)
+        assert float(jnp.median(u_far)) > 2.0 * float(jnp.median(u_near)), kind
+
+
+def test_log_variance_within_learned_bounds(fitted):
+    dyn, model, _, _ = fitted
+    far, _ = linear_system(200, 4, scale=50.0)
+    x = (jnp.concatenate([far.obs, far.actions], -1) - model.norm.in_mean) / model.norm.in_std
+    _, logvar = dyn.apply_members(model.params, x)
+    p = model.params["params"]
+    assert jnp.all(logvar <= p["max_logvar"][:, None, :] + 1e-5)
+    assert jnp.all(logvar >= p["min_logvar"][:, None, :] - 1e-5)
+
+
+def test_elites_are_best_holdout_members(fitted):
+    _, model, info, _ = fitted
+    order = np.argsort(np.asarray(model.holdout_mse))
+    assert list(np.asarray(model.elites)) == list(order[:2])
+    assert info["epochs"] >= 1 and info["history"][-1]["holdout_mse"] > 0
+
+
+def test_rollout_shapes_termination_and_truncation():
+    task = get_task("hopper")
+    obs_dim, act_dim = 11, 3
+    dyn = Dynamics(obs_dim, act_dim, DynamicsConfig(num_members=3, num_elites=2, hidden=(16,),
+                                                     weight_decay=(0.0, 0.0)), task=task)
+    rng = np.random.default_rng(0)
+    s = rng.normal(size=(600, obs_dim)).astype(np.float32) * 0.1
+    s[:, 0] += 1.25  # healthy height
+    data = Transitions(s, rng.uniform(-1, 1, (600, act_dim)).astype(np.float32), s + 0.01)
+    dyn_cfg = dyn.config
+    model, _ = Dynamics(obs_dim, act_dim, dataclass_replace(dyn_cfg, max_epochs=2), task).fit(data, jax.random.PRNGKey(0), progress=False)
+
+    def policy(params, obs, key):
+        return jnp.zeros((obs.shape[0], act_dim)), {"logp": jnp.zeros(obs.shape[0])}
+
+    start = jnp.asarray(s[:8]).at[:4, 0].set(0.72)  # four start just above the 0.7 height bound
+    out = jax.jit(dyn.rollout, static_argnums=(1, 4))(model, policy, None, start, 5, jax.random.PRNGKey(1))
+    assert out.obs.shape == (5, 8, obs_dim) and out.actions.shape == (5, 8, act_dim)
+    assert out.uncertainty.shape == (5, 8) and out.policy_aux["logp"].shape == (5, 8)
+    term, valid, trunc = map(np.asarray, (out.terminated, out.valid, out.truncated))
+    # a rollout terminates at most once, is invalid after, and is truncated at H only if alive
+    assert np.all(term.sum(0) <= 1)
+    for n in range(8):
+        if term[:, n].any():
+            t = int(np.argmax(term[:, n]))
+            assert valid[: t + 1, n].all() and not valid[t + 1 :, n].any() and not trunc[:, n].any()
+        else:
+            assert valid[:, n].all() and trunc[-1, n] and not trunc[:-1, n].any()
+    # termination matches the task rule on the predicted states
+    pred_term = np.asarray(jax.vmap(lambda o: jnp.logical_not(jnp.logical_and(o[:, 0] > 0.7, jnp.abs(o[:, 1]) < 0.2)))(out.next_obs))
+    assert np.all(term <= pred_term)
+
+
+def dataclass_replace(cfg, **kw):
+    import dataclasses
+
+    return dataclasses.replace(cfg, **kw)
