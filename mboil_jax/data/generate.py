@@ -1,0 +1,186 @@
+"""Deterministic dataset generation from the shipped policies, in C MuJoCo (batched).
+
+* ``expert``: full episodes of the expert (deterministic mode, the one the score
+  normaliser uses), from Gymnasium's reset distribution.
+* ``w``: ``size`` transitions from the shipped learning-curve policies in training
+  order (sampled actions), an equal share each: what a slow learner's buffer holds.
+* ``n``: ``size`` transitions of uniform random actions, with resets.
+
+Same arguments -> identical arrays (numpy Generators seeded from ``seed``).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from mboil_jax.data.schema import Dataset, concat, load_dataset, save_dataset
+from mboil_jax.policies import load_manifest, load_policy_file
+
+DEFAULT_SIZES = {"expert": 50, "w": 1_000_000, "n": 1_000_000}
+
+
+def default_data_dir() -> str:
+    base = os.environ.get("MBOIL_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "mboil_jax"))
+    return os.path.join(base, "datasets")
+
+
+def collect(env_name: str, act_fn, size: int | None, rng: np.random.Generator, num_envs: int = 256,
+            episodes: int | None = None, progress=None) -> Dataset:
+    """Runs ``num_envs`` copies with ``act_fn(obs [B, d], rng) -> [B, a]``.
+
+    Stops after ``size`` transitions (whole rows, the last partial episodes marked as
+    timeouts) or, with ``episodes``, after that many complete episodes (one per copy,
+    ``num_envs`` must equal ``episodes``). Episodes are stored contiguously in order of
+    their start.
+    """
+    from mboil_jax.envs import make_cpu
+
+    env = make_cpu(env_name, num_envs=num_envs)
+    obs = env.reset(rng)
+    qpos, qvel = env.qpos.copy(), env.qvel.copy()
+    ep_id = np.arange(num_envs)
+    next_id = num_envs
+    alive = np.ones(num_envs, bool)
+    rows = {k: [] for k in ("obs", "act", "next", "rew", "term", "trunc", "ep", "qpos", "qvel", "keep")}
+    total = 0
+    max_steps = env.spec.max_episode_steps if episodes else int(np.ceil(size / num_envs))
+    for _ in range(max_steps):
+        act = np.clip(act_fn(obs, rng), -1.0, 1.0)
+        res = env.step(act)
+        for k, v in (("obs", obs), ("act", act), ("next", res.obs), ("rew", res.reward), ("term", res.terminated),
+                     ("trunc", res.truncated), ("ep", ep_id.copy()), ("qpos", qpos), ("qvel", qvel), ("keep", alive.copy())):
+            rows[k].append(np.array(v, copy=True))
+        total += int(alive.sum())
+        if progress is not None:
+            progress.update(int(alive.sum()))
+        done = res.terminated | res.truncated
+        obs, qpos, qvel = res.obs, env.qpos.copy(), env.qvel.copy()
+        if episodes:
+            alive &= ~done
+            if not alive.any():
+                break
+        else:
+            if done.any():
+                obs = env.reset_where(done, rng)
+                qpos, qvel = env.qpos.copy(), env.qvel.copy()
+                ep_id = ep_id.copy()
+                ep_id[done] = next_id + np.arange(int(done.sum()))
+                next_id += int(done.sum())
+    env.close()
+    stack = {k: np.stack(v, 1).reshape((-1,) + np.asarray(v[0]).shape[1:]) for k, v in rows.items()}  # [B*T, ...] env-major
+    keep = stack.pop("keep")
+    stack = {k: v[keep] for k, v in stack.items()}
+    order = np.argsort(stack["ep"], kind="stable")  # env-major + time order within an episode
+    stack = {k: v[order] for k, v in stack.items()}
+    if size is not None:
+        stack = {k: v[:size] for k, v in stack.items()}
+    ep = stack["ep"]
+    _, ep = np.unique(ep, return_inverse=True)
+    last = np.ones(len(ep), bool)
+    last[:-1] = ep[1:] != ep[:-1]
+    timeouts = (stack["trunc"] | (last & ~stack["term"])).astype(bool)
+    return Dataset(observations=stack["obs"].astype(np.float32), actions=stack["act"].astype(np.float32),
+                   next_observations=stack["next"].astype(np.float32), rewards=stack["rew"].astype(np.float32),
+                   terminals=stack["term"].astype(bool), timeouts=timeouts, episode=ep.astype(np.int32),
+                   qpos=stack["qpos"], qvel=stack["qvel"])
+
+
+def episode_returns(ds: Dataset) -> np.ndarray:
+    """Returns of the episodes that end in a terminal or a 1000-step timeout."""
+    rets = np.bincount(ds.episode, weights=ds.rewards)
+    lengths = np.bincount(ds.episode)
+    last = np.flatnonzero(np.r_[ds.episode[1:] != ds.episode[:-1], True])
+    complete = ds.terminals[last] | (lengths >= 1000)
+    return rets[complete]
+
+
+def _stats(ds: Dataset) -> dict:
+    r = episode_returns(ds)
+    if len(r) == 0:
+        return {"episodes_complete": 0}
+    hist, edges = np.histogram(r, bins=10)
+    return {"episodes_complete": int(len(r)), "return_mean": float(r.mean()), "return_std": float(r.std()),
+            "return_min": float(r.min()), "return_max": float(r.max()),
+            "return_histogram": {"counts": hist.tolist(), "edges": [float(e) for e in edges]}}
+
+
+def generate(env: str, kind: str, size: int | None = None, seed: int = 0, progress: bool = True,
+             policy_root: str | None = None) -> Dataset:
+    """Builds the dataset ``kind`` in memory (see the module docstring)."""
+    from tqdm import tqdm
+
+    size = DEFAULT_SIZES[kind] if size is None else size
+    if size < 1:
+        raise ValueError(f"--size must be >= 1, got {size}")
+    rng = np.random.default_rng([seed, {"expert": 1, "w": 2, "n": 3}[kind]])
+    meta = {"env": env, "kind": kind, "seed": seed}
+    if kind == "expert":
+        man = load_manifest(env, policy_root)
+        pol = load_policy_file(env, man["expert"]["file"], policy_root)
+        bar = tqdm(total=size * 1000, desc=f"{env} expert", disable=not progress, mininterval=2)
+        ds = collect(env, lambda o, r: pol.act(o), None, rng, num_envs=size, episodes=size, progress=bar)
+        bar.close()
+        meta.update(sources=[{"file": man["expert"]["file"], "mode": "deterministic"}], episodes=size, **_stats(ds))
+    elif kind == "n":
+        bar = tqdm(total=size, desc=f"{env} random", disable=not progress, mininterval=2)
+        ds = collect(env, lambda o, r: r.uniform(-1, 1, size=(len(o), _act_size(env))), size, rng,
+                     num_envs=_num_envs(size), progress=bar)
+        bar.close()
+        meta.update(sources=[{"policy": "uniform random actions"}], **_stats(ds))
+    elif kind == "w":
+        man = load_manifest(env, policy_root)
+        curve = man["learning_curve"]
+        if len(curve) < 1:
+            raise ValueError(f"the shipped manifest for {env} has no learning-curve policies")
+        shares = np.full(len(curve), size // len(curve))
+        shares[: size - shares.sum()] += 1
+        parts, sources = [], []
+        bar = tqdm(total=size, desc=f"{env} w", disable=not progress, mininterval=2)
+        for entry, share in zip(curve, shares):
+            pol = load_policy_file(env, entry["file"], policy_root)
+            part = collect(env, lambda o, r, p=pol: p.act(o, r, deterministic=False), int(share), rng,
+                           num_envs=_num_envs(int(share)), progress=bar)
+            parts.append(part)
+            st = _stats(part)
+            sources.append({"file": entry["file"], "env_steps": entry["env_steps"], "transitions": int(share),
+                            "mode": "stochastic", **{k: st.get(k) for k in ("episodes_complete", "return_mean", "return_std")}})
+        bar.close()
+        ds = concat(parts)
+        meta.update(sources=sources, **_stats(ds))
+    else:
+        raise ValueError(f"unknown dataset kind {kind!r}: expected expert, w or n")
+    ds.meta = meta
+    return ds
+
+
+def _num_envs(size: int) -> int:
+    """Parallel copies so each runs >= 2 full-length episodes: the data cut at its end
+    must not bias the state distribution towards early-episode states."""
+    return int(max(1, min(256, size // 2000)))
+
+
+def _act_size(env: str) -> int:
+    from mboil_jax.data.schema import _env_dims
+
+    return _env_dims(env)[1]
+
+
+def dataset_path(env: str, kind: str, size: int | None, seed: int, data_dir: str | None = None) -> str:
+    size = DEFAULT_SIZES[kind] if size is None else size
+    return os.path.join(data_dir or default_data_dir(), f"{env}_{kind}_{size}_seed{seed}.npz")
+
+
+def ensure_dataset(env: str, kind: str, size: int | None = None, seed: int = 0, data_dir: str | None = None,
+                   progress: bool = True) -> tuple[Dataset, str]:
+    """Loads the cached dataset, building (and caching) it on first use."""
+    path = dataset_path(env, kind, size, seed, data_dir)
+    if os.path.exists(path):
+        return load_dataset(path, env=env, kind=kind), path
+    t = time.time()
+    ds = generate(env, kind, size, seed, progress=progress)
+    ds.meta["build_wall_s"] = round(time.time() - t, 1)
+    save_dataset(path, ds)
+    return load_dataset(path, env=env, kind=kind), path

@@ -1,0 +1,99 @@
+"""Dataset generation determinism, round trip, loader errors, trajectory selection."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from mboil_jax.data import DatasetError, load_dataset, save_dataset, select_trajectories
+from mboil_jax.data.generate import collect, generate
+from mboil_jax.data.schema import Dataset
+
+
+def random_dataset(size=3000, seed=0):
+    rng = np.random.default_rng(seed)
+    return collect("hopper", lambda o, r: r.uniform(-1, 1, (len(o), 3)), size, rng, num_envs=4)
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    ds = random_dataset()
+    path = str(tmp_path_factory.mktemp("ds") / "hopper_n.npz")
+    side = save_dataset(path, ds, {"env": "hopper", "kind": "n"})
+    return ds, path, side
+
+
+def test_generation_is_deterministic():
+    a, b, c = random_dataset(seed=1), random_dataset(seed=1), random_dataset(seed=2)
+    assert a.checksum() == b.checksum() != c.checksum()
+    for k, v in a.arrays().items():
+        np.testing.assert_array_equal(v, b.arrays()[k])
+
+
+def test_round_trip_and_checksum(saved):
+    ds, path, side = saved
+    back = load_dataset(path, env="hopper", kind="n")
+    assert back.checksum() == side["sha256"] == ds.checksum()
+    assert len(back) == 3000 and back.observations.dtype == np.float32
+    np.testing.assert_allclose(back.observations, ds.observations)
+    # episodes contiguous, ends flagged, next_obs continuity holds (validated on load)
+    assert back.num_episodes >= 4
+
+
+def _write(tmp_path, name, **changes):
+    ds = random_dataset(1000)
+    arrays = {k: v for k, v in ds.arrays().items()}
+    arrays.update(changes)
+    arrays = {k: v for k, v in arrays.items() if v is not None}
+    p = str(tmp_path / name)
+    np.savez(p, **arrays)
+    return p
+
+
+@pytest.mark.parametrize("change,field,needle", [
+    ({"actions": None}, "actions", "missing key"),
+    ({"observations": np.zeros((1000, 12), np.float32)}, "observations", "[N, 11]"),
+    ({"rewards": np.full(1000, np.nan, np.float32)}, "rewards", "NaN"),
+])
+def test_loader_errors_name_file_field_expectation(tmp_path, change, field, needle):
+    p = _write(tmp_path, "bad.npz", **change)
+    with pytest.raises(DatasetError) as e:
+        load_dataset(p, env="hopper")
+    assert e.value.field == field and p in str(e.value) and needle in str(e.value)
+
+
+def test_loader_rejects_truncated_file(saved, tmp_path):
+    _, path, _ = saved
+    raw = open(path, "rb").read()
+    p = tmp_path / "trunc.npz"
+    p.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(DatasetError, match="readable .npz"):
+        load_dataset(str(p), env="hopper")
+
+
+def test_loader_rejects_wrong_env(saved):
+    _, path, _ = saved
+    with pytest.raises(DatasetError, match="shape \\[N, 17\\]|'halfcheetah'"):
+        load_dataset(path, env="halfcheetah")
+
+
+def test_loader_rejects_broken_episode_boundary(tmp_path):
+    ds = random_dataset(1000)
+    timeouts = ds.timeouts.copy()
+    term = ds.terminals.copy()
+    ends = np.flatnonzero(np.diff(ds.episode) != 0)
+    timeouts[ends[0]] = term[ends[0]] = False
+    p = _write(tmp_path, "ep.npz", timeouts=timeouts, terminals=term)
+    with pytest.raises(DatasetError, match="episode end"):
+        load_dataset(p, env="hopper")
+
+
+def test_select_trajectories_differs_per_seed(saved):
+    ds, _, _ = saved
+    picks = [select_trajectories(ds, 1, s).meta["selected_episodes"] for s in range(4)]
+    assert len({tuple(p) for p in picks}) == 4
+    three = select_trajectories(ds, 3, 0)
+    assert three.num_episodes == 3
+    with pytest.raises(ValueError, match="holds"):
+        select_trajectories(ds, 10_000, 0)
