@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ASSET_DIR = os.path.join(os.path.dirname(__file__), "assets", "policies")
+ASSET_DIR = os.environ.get("MBOIL_POLICY_DIR", os.path.join(os.path.dirname(__file__), "assets", "policies"))
 
 
 @dataclass

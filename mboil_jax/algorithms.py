@@ -1,0 +1,235 @@
+"""Algorithm 2 (and its variants) as one pure epoch function.
+
+``epoch(state, data, key) -> (state, metrics)``:
+  start states -> rollout of the policy in T_l (N x H) -> k discriminator updates
+  (expert vs rollout) -> reward ``score(f(s')) - lambda * U(s, a)`` -> GAE -> PPO passes
+  with a BC term on expert (s, a).
+
+Everything below is written for one seed; ``make_chunk_fn`` vmaps it over the seed axis
+and scans it over a chunk of epochs inside one ``jit``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from mboil_jax.discriminator import DiscConfig, Discriminator
+from mboil_jax.dynamics import Dynamics, EnsembleModel
+from mboil_jax.ppo import ActorCritic, Batch, PolicyParams, PPOConfig, gae, ppo_loss
+
+START_STATES = ("behaviour", "expert", "initial", "arbitrary")
+
+
+@dataclasses.dataclass(frozen=True)
+class EpochConfig:
+    """What one epoch does (the algorithm's knobs)."""
+
+    horizon: int = 10
+    rollouts: int = 5000
+    penalty_coef: float = 1.0
+    start_states: str = "behaviour"
+    disc_input: str = "state"
+    """'state' (Algorithm 2) or 'state_action' (Algorithm 1)"""
+    use_disc: bool = True
+    """False: no discriminator reward (offline_rl uses a reward model instead)"""
+
+    def __post_init__(self):
+        if self.start_states not in START_STATES:
+            raise ValueError(f"unknown start_states {self.start_states!r}: expected one of {START_STATES}")
+        if self.horizon < 1 or self.rollouts < 1:
+            raise ValueError("horizon and rollouts must be >= 1")
+
+    @property
+    def samples_per_epoch(self) -> int:
+        return self.horizon * self.rollouts
+
+
+class TrainState(struct.PyTreeNode):
+    """Per-seed training state (the driver stacks seeds on a leading axis)."""
+
+    policy: PolicyParams
+    policy_opt: Any
+    disc: Any
+    disc_opt: Any
+    epoch: jax.Array
+
+
+class EpochData(struct.PyTreeNode):
+    """Everything an epoch reads. Per-seed fields have a leading seed axis in the driver;
+    ``start_shared`` (the behaviour states) is shared by all seeds.
+
+    model: the fitted ensemble. expert_obs/expert_act/expert_next_obs ``[Me, ...]``: the
+    seed's expert trajectories. start_seed ``[Q, d]``, start_shared ``[P, d]``: the two
+    pools start states are drawn from (union, uniformly over rows). Per-seed arrays are
+    zero-padded to a common length; ``expert_count``/``start_seed_count`` give the number
+    of real rows (only those are ever sampled). box_lo/box_hi ``[d]``:
+    the data's bounding box ('arbitrary' starts).
+    """
+
+    model: EnsembleModel
+    expert_obs: jax.Array
+    expert_act: jax.Array
+    expert_next_obs: jax.Array
+    expert_count: jax.Array
+    start_seed: jax.Array
+    start_seed_count: jax.Array
+    start_shared: jax.Array
+    box_lo: jax.Array
+    box_hi: jax.Array
+
+
+PER_SEED_AXES = EpochData(model=0, expert_obs=0, expert_act=0, expert_next_obs=0, expert_count=0, start_seed=0,
+                          start_seed_count=0, start_shared=None, box_lo=0, box_hi=0)
+
+
+class Algorithm2:
+    """Static parts of Algorithm 2: networks, optimisers and configs."""
+
+    def __init__(self, obs_size: int, act_size: int, dynamics: Dynamics, ac: ActorCritic,
+                 epoch_cfg: EpochConfig = EpochConfig(), ppo_cfg: PPOConfig = PPOConfig(),
+                 disc_cfg: DiscConfig = DiscConfig()):
+        self.obs_size, self.act_size = obs_size, act_size
+        self.dyn, self.ac = dynamics, ac
+        self.cfg, self.ppo_cfg, self.disc_cfg = epoch_cfg, ppo_cfg, disc_cfg
+        disc_in = obs_size + (act_size if epoch_cfg.disc_input == "state_action" else 0)
+        self.disc = Discriminator(disc_in, disc_cfg)
+        self.policy_opt = optax.chain(optax.clip_by_global_norm(ppo_cfg.max_grad_norm), optax.adam(ppo_cfg.lr))
+
+    # ------------------------------------------------------------------ state
+    def init(self, key) -> TrainState:
+        kp, kd = jax.random.split(key)
+        policy = self.ac.init(kp)
+        disc, disc_opt = self.disc.init(kd)
+        return TrainState(policy, self.policy_opt.init(policy), disc, disc_opt, jnp.zeros((), jnp.int32))
+
+    # ------------------------------------------------------------------ pieces
+    def sample_start(self, data: EpochData, key):
+        n = self.cfg.rollouts
+        if self.cfg.start_states == "arbitrary":
+            u = jax.random.uniform(key, (n, self.obs_size))
+            return data.box_lo + u * (data.box_hi - data.box_lo)
+        if self.cfg.start_states == "expert":
+            return data.start_seed[jax.random.randint(key, (n,), 0, data.start_seed_count)]
+        p, q = data.start_shared.shape[0], data.start_seed_count
+        i = jax.random.randint(key, (n,), 0, p + q)
+        shared = data.start_shared[jnp.clip(i, 0, p - 1)]
+        own = data.start_seed[jnp.clip(i - p, 0, q - 1)]
+        return jnp.where((i < p)[:, None], shared, own)
+
+    def policy_apply(self, params: PolicyParams, obs, key):
+        a, logp = self.ac.sample(params, obs, key)
+        return jnp.clip(a, -1.0, 1.0), {"raw_action": a, "logp": logp}
+
+    def disc_features(self, obs, act):
+        return obs if self.cfg.disc_input == "state" else jnp.concatenate([obs, act], -1)
+
+    def rollout(self, state: TrainState, data: EpochData, key):
+        k_start, k_roll = jax.random.split(key)
+        start = self.sample_start(data, k_start)
+        return self.dyn.rollout(data.model, self.policy_apply, state.policy, start, self.cfg.horizon, k_roll)
+
+    def discriminator_step(self, state: TrainState, data: EpochData, roll, key):
+        d = self.obs_size
+        if self.cfg.disc_input == "state":
+            expert_x = data.expert_obs
+            policy_x = roll.next_obs.reshape(-1, d)
+        else:
+            expert_x = jnp.concatenate([data.expert_obs, data.expert_act], -1)
+            policy_x = jnp.concatenate([roll.obs, roll.actions], -1).reshape(-1, d + self.act_size)
+        w = roll.valid.reshape(-1).astype(jnp.float32)
+        return self.disc.update(state.disc, state.disc_opt, expert_x, data.expert_count, policy_x, w, key)
+
+    def rewards(self, disc_params, roll):
+        if self.cfg.disc_input == "state":
+            score = self.disc.reward(disc_params, roll.next_obs)
+        else:
+            score = self.disc.reward(disc_params, jnp.concatenate([roll.obs, roll.actions], -1))
+        return score - self.cfg.penalty_coef * roll.uncertainty, score
+
+    def ppo_update(self, state: TrainState, data: EpochData, roll, rewards, key):
+        cfg = self.ppo_cfg
+        values = self.ac.value(state.policy, roll.obs)
+        next_values = self.ac.value(state.policy, roll.next_obs)
+        adv, ret = gae(rewards, values, next_values, roll.terminated, roll.truncated, roll.valid,
+                       cfg.gamma, cfg.gae_lambda)
+        w = roll.valid.astype(jnp.float32)
+        if cfg.normalize_advantages:
+            m = jnp.sum(adv * w) / jnp.maximum(w.sum(), 1.0)
+            s = jnp.sqrt(jnp.sum((adv - m) ** 2 * w) / jnp.maximum(w.sum(), 1.0))
+            adv = (adv - m) / (s + 1e-8) * w
+        flat = Batch(obs=roll.obs.reshape(-1, self.obs_size), actions=roll.policy_aux["raw_action"].reshape(-1, self.act_size),
+                     logp=roll.policy_aux["logp"].reshape(-1), advantages=adv.reshape(-1), returns=ret.reshape(-1),
+                     weight=w.reshape(-1))
+        n = flat.obs.shape[0]
+        mb = n // cfg.minibatches
+        loss_fn = lambda p, b, eo, ea: ppo_loss(self.ac, cfg, p, b, eo, ea)  # noqa: E731
+
+        def minibatch_step(carry, xs):
+            params, opt_state = carry
+            idx, k = xs
+            b = jax.tree_util.tree_map(lambda x: x[idx], flat)
+            e = jax.random.randint(k, (cfg.bc_batch,), 0, data.expert_count)
+            (_, m), g = jax.value_and_grad(loss_fn, has_aux=True)(params, b, data.expert_obs[e], data.expert_act[e])
+            upd, opt_state = self.policy_opt.update(g, opt_state, params)
+            return (optax.apply_updates(params, upd), opt_state), m
+
+        def pass_step(carry, k):
+            k_perm, k_mb = jax.random.split(k)
+            perm = jax.random.permutation(k_perm, n)[: mb * cfg.minibatches].reshape(cfg.minibatches, mb)
+            return jax.lax.scan(minibatch_step, carry, (perm, jax.random.split(k_mb, cfg.minibatches)))
+
+        (policy, policy_opt), metrics = jax.lax.scan(pass_step, (state.policy, state.policy_opt),
+                                                     jax.random.split(key, cfg.passes))
+        metrics = jax.tree_util.tree_map(lambda x: x[-1, -1], metrics)
+        metrics["value_mean"] = jnp.sum(values * w) / jnp.maximum(w.sum(), 1.0)
+        return policy, policy_opt, metrics
+
+    # ------------------------------------------------------------------ epoch
+    def epoch(self, state: TrainState, data: EpochData, key):
+        k_roll, k_disc, k_ppo = jax.random.split(key, 3)
+        roll = self.rollout(state, data, k_roll)
+        if self.cfg.use_disc:
+            disc, disc_opt, dm = self.discriminator_step(state, data, roll, k_disc)
+        else:
+            disc, disc_opt, dm = state.disc, state.disc_opt, {}
+        rewards, score = self.rewards(disc, roll)
+        policy, policy_opt, pm = self.ppo_update(state, data, roll, rewards, k_ppo)
+        w = roll.valid.astype(jnp.float32)
+        wsum = jnp.maximum(w.sum(), 1.0)
+        metrics = {**dm, **pm,
+                   "uncertainty_mean": jnp.sum(roll.uncertainty * w) / wsum,
+                   "disc_score_mean": jnp.sum(score * w) / wsum,
+                   "reward_mean": jnp.sum(rewards * w) / wsum,
+                   "terminated_frac": roll.terminated.any(0).mean(),
+                   "valid_frac": w.mean()}
+        new = TrainState(policy, policy_opt, disc, disc_opt, state.epoch + 1)
+        return new, metrics
+
+
+def epoch_keys(seed_keys, start_epoch: int, num_epochs: int):
+    """Per-seed, per-epoch keys ``[S, E, 2]`` = fold_in(seed_key, epoch): a chunk's keys
+    depend only on the epoch numbers, so resumed runs replay the same randomness."""
+    epochs = jnp.arange(start_epoch, start_epoch + num_epochs)
+    return jax.vmap(lambda k: jax.vmap(lambda e: jax.random.fold_in(k, e))(epochs))(seed_keys)
+
+
+def make_chunk_fn(algo, data_axes=PER_SEED_AXES, max_traces: int = 1):
+    """``jit(vmap over seeds)(scan over epochs)``: ``(states [S], data, keys [S, E]) ->
+    (states, metrics [S, E])``. Guarded against silent recompiles."""
+
+    @jax.jit
+    @chex.assert_max_traces(n=max_traces)
+    def run_chunk(states, data, keys):
+        def one_seed(state, d, ks):
+            return jax.lax.scan(lambda s, k: algo.epoch(s, d, k), state, ks)
+
+        return jax.vmap(one_seed, in_axes=(0, data_axes, 0))(states, data, keys)
+
+    return run_chunk

@@ -1,0 +1,56 @@
+"""Behavioural cloning: the same actor as Algorithm 2, trained on expert (s, a) only.
+
+``train_bc`` is pure and vmappable over seeds: a fixed budget of ``steps`` minibatch
+Adam steps on -log pi(a_E | s_E) (or the MSE of the mean), no early stopping.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from mboil_jax.ppo import EXPERT_ACTION_CLIP, ActorCritic, PolicyParams, log_prob
+
+
+@dataclasses.dataclass(frozen=True)
+class BCConfig:
+    steps: int = 5000
+    batch: int = 256
+    lr: float = 1e-3
+    loss: str = "nll"
+    """'nll' or 'mse'"""
+
+
+def bc_loss(ac: ActorCritic, loss: str, params: PolicyParams, obs, act):
+    act = jnp.clip(act, -EXPERT_ACTION_CLIP, EXPERT_ACTION_CLIP)
+    mean, std = ac.dist(params, obs)
+    if loss == "nll":
+        return -jnp.mean(log_prob(mean, std, act))
+    return jnp.mean(jnp.sum((mean - act) ** 2, -1))
+
+
+def train_bc(ac: ActorCritic, cfg: BCConfig, key, expert_obs, expert_act, count=None, valid_obs=None, valid_act=None):
+    """Trains on the first ``count`` rows of ``expert_obs``/``expert_act`` (all if None). Returns (policy params, metrics with per-step train loss ``[steps]`` and, when a
+    validation split is given, validation loss ``[steps]``)."""
+    k_init, k_loop = jax.random.split(key)
+    params = ac.init(k_init)
+    opt = optax.adam(cfg.lr)
+    opt_state = opt.init(params)
+    n = expert_obs.shape[0] if count is None else count
+
+    def body(carry, k):
+        p, o = carry
+        idx = jax.random.randint(k, (cfg.batch,), 0, n)
+        loss, g = jax.value_and_grad(lambda q: bc_loss(ac, cfg.loss, q, expert_obs[idx], expert_act[idx]))(p)
+        upd, o = opt.update(g, o, p)
+        p = optax.apply_updates(p, upd)
+        out = {"train_loss": loss}
+        if valid_obs is not None:
+            out["valid_loss"] = bc_loss(ac, cfg.loss, p, valid_obs, valid_act)
+        return (p, o), out
+
+    (params, _), metrics = jax.lax.scan(body, (params, opt_state), jax.random.split(k_loop, cfg.steps))
+    return params, metrics

@@ -1,0 +1,56 @@
+"""Checkpoints (the only orbax importer) and small pytree files.
+
+* ``Checkpointer(run_dir)``: orbax ``CheckpointManager`` under ``run_dir/checkpoints``.
+  Orbax writes a step into a temporary folder and renames it when complete, so a save
+  interrupted mid-write is never listed, and never restored.
+* ``save_pytree`` / ``load_pytree``: one ``.npz`` of a pytree's leaves, written
+  atomically (fitted dynamics models in the model cache).
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import numpy as np
+
+from mboil_jax.io import atomic_savez
+
+
+class Checkpointer:
+    def __init__(self, run_dir: str, max_to_keep: int = 2):
+        import orbax.checkpoint as ocp
+
+        self._ocp = ocp
+        self.dir = os.path.abspath(os.path.join(run_dir, "checkpoints"))
+        self.mgr = ocp.CheckpointManager(self.dir, options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep))
+
+    def latest_step(self) -> int | None:
+        return self.mgr.latest_step()
+
+    def save(self, step: int, tree) -> None:
+        self.mgr.save(step, args=self._ocp.args.StandardSave(tree))
+        self.mgr.wait_until_finished()
+
+    def restore(self, like, step: int | None = None):
+        step = self.latest_step() if step is None else step
+        abstract = jax.tree_util.tree_map(self._ocp.utils.to_shape_dtype_struct, like)
+        return self.mgr.restore(step, args=self._ocp.args.StandardRestore(abstract))
+
+    def close(self):
+        self.mgr.close()
+
+
+def save_pytree(path: str, tree) -> None:
+    leaves = jax.tree_util.tree_leaves(tree)
+    atomic_savez(path, **{f"leaf_{i:04d}": np.asarray(x) for i, x in enumerate(leaves)})
+
+
+def load_pytree(path: str, like):
+    treedef = jax.tree_util.tree_structure(like)
+    with np.load(path) as f:
+        leaves = [f[f"leaf_{i:04d}"] for i in range(treedef.num_leaves)]
+    for got, want in zip(leaves, jax.tree_util.tree_leaves(like)):
+        if got.shape != np.shape(want):
+            raise ValueError(f"{path}: stored leaf shape {got.shape} does not match expected {np.shape(want)}")
+    return jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(x) for x in leaves])

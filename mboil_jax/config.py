@@ -1,0 +1,87 @@
+"""Run configuration: one frozen dataclass parsed by tyro, with presets.
+
+Fields left at ``None`` take their value from the preset (``quick`` or ``paper``);
+anything given on the command line wins over the preset.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+PRESETS: dict[str, dict] = {
+    # A fresh 2-core CPU finishes this in well under 30 minutes, data and model fit included.
+    "quick": dict(seeds=(0,), epochs=200, model_max_epochs=20, model_steps_per_epoch=250, chunk_epochs=25),
+    # The full-length run (GPU, or a long background CPU run).
+    "paper": dict(seeds=(0, 1, 2), epochs=1000, model_max_epochs=200, model_steps_per_epoch=None, chunk_epochs=50),
+}
+
+# U is in state units, so lambda belongs to the estimator (the paper's public grid
+# {0.05, 0.1, 0.4} was for 'disagreement').
+DEFAULT_PENALTY_COEF = {"aleatoric": 1.0, "disagreement": 0.1}
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Train an imitation policy from a few expert trajectories plus behaviour data."""
+
+    env: Literal["hopper", "halfcheetah", "walker2d"] = "hopper"
+    algo: Literal["alg2", "bc"] = "alg2"
+    """alg2: Algorithm 2 (model-based adversarial IL + BC); bc: behavioural cloning"""
+    behaviour: Literal["w", "n", "none"] = "w"
+    """behaviour data: w (slow learner's buffer), n (random policy), none"""
+    expert_trajs: int = 3
+    """expert trajectories given to the run (1 -> a different one per seed)"""
+    expert_data: str | None = None
+    """expert dataset file (our .npz format); default: generated from the shipped expert"""
+    behaviour_data: str | None = None
+    """behaviour dataset file; default: generated from the shipped policies"""
+    behaviour_size: int | None = None
+    """transitions in the generated behaviour dataset (default 1M)"""
+    seeds: tuple[int, ...] | None = None
+    epochs: int | None = None
+    horizon: int = 10
+    rollouts: int = 5000
+    penalty: Literal["aleatoric", "disagreement"] = "aleatoric"
+    penalty_coef: float | None = None
+    """lambda; default depends on --penalty (aleatoric 1.0, disagreement 0.1)"""
+    bc_coef: float = 2.0
+    start_states: Literal["behaviour", "expert", "initial", "arbitrary"] = "behaviour"
+    disc_clip: float = 0.05
+    disc_loss: Literal["gail", "ipm"] = "gail"
+    preset: Literal["quick", "paper"] = "quick"
+    run_dir: str | None = None
+    """default: runs/ENV-ALGO-BEHAVIOUR-eN"""
+    resume: bool = False
+    overwrite: bool = False
+    chunk_epochs: int | None = None
+    """epochs per jitted chunk (evaluation, logs and a checkpoint after each)"""
+    eval_episodes: int = 10
+    final_eval_episodes: int = 50
+    model_max_epochs: int | None = None
+    model_steps_per_epoch: int | None = None
+    bc_steps: int = 5000
+    compare_bc: bool = True
+    """also train BC on the same expert data and print its score beside alg2's"""
+    data_dir: str | None = None
+    progress: bool = True
+
+    def resolved(self) -> "TrainConfig":
+        """The config with every preset-controlled ``None`` filled in."""
+        preset = PRESETS[self.preset]
+        kw = {k: v for k, v in preset.items() if getattr(self, k) is None}
+        if self.penalty_coef is None:
+            kw["penalty_coef"] = DEFAULT_PENALTY_COEF[self.penalty]
+        return dataclasses.replace(self, **kw)
+
+    @property
+    def default_run_dir(self) -> str:
+        return f"runs/{self.env}-{self.algo}-{self.behaviour}-e{self.expert_trajs}"
+
+    def identity(self) -> dict:
+        """The fields that define a run's results (not where or how it is displayed)."""
+        d = dataclasses.asdict(self.resolved())
+        for k in ("run_dir", "resume", "overwrite", "progress", "data_dir"):
+            d.pop(k)
+        d["seeds"] = list(d["seeds"])
+        return d

@@ -1,0 +1,391 @@
+"""``python -m mboil_jax.train``: fit T_l, train Algorithm 2 (and BC beside it), evaluate.
+
+Host loop per chunk of epochs: one ``jit(vmap over seeds)(scan over epochs)`` call,
+then true-env evaluation of every seed, CSV/TensorBoard logs and an orbax checkpoint.
+The run directory holds ``config.json``, ``metrics.csv``, ``evals.json``, TensorBoard
+events, ``checkpoints/`` and, at the end, ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import platform
+import shutil
+import sys
+import time
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+
+import numpy as np  # noqa: E402
+
+from mboil_jax.config import TrainConfig  # noqa: E402
+from mboil_jax.io import atomic_write_json  # noqa: E402
+
+
+class UserError(Exception):
+    """Bad input: printed as one line, exit code 2, nothing written."""
+
+
+# --------------------------------------------------------------------------- inputs
+def validate(cfg: TrainConfig) -> None:
+    if cfg.expert_trajs < 1:
+        raise UserError(f"--expert-trajs must be >= 1, got {cfg.expert_trajs}")
+    for name in ("epochs", "horizon", "rollouts", "chunk_epochs", "eval_episodes", "final_eval_episodes", "bc_steps"):
+        v = getattr(cfg, name)
+        if v is not None and v < 1:
+            raise UserError(f"--{name.replace('_', '-')} must be >= 1, got {v}")
+    if not cfg.seeds:
+        raise UserError("--seeds needs at least one seed")
+    if len(set(cfg.seeds)) != len(cfg.seeds):
+        raise UserError(f"--seeds must be distinct, got {list(cfg.seeds)}")
+    if cfg.resume and cfg.overwrite:
+        raise UserError("--resume and --overwrite exclude each other")
+    for p in (cfg.expert_data, cfg.behaviour_data):
+        if p is not None and not os.path.exists(p):
+            raise UserError(f"dataset file not found: {p}")
+
+
+def prepare_run_dir(cfg: TrainConfig) -> str:
+    run_dir = cfg.run_dir or cfg.default_run_dir
+    cfg_path = os.path.join(run_dir, "config.json")
+    if os.path.exists(cfg_path):
+        with open(cfg_path) as f:
+            old = json.load(f)
+        if cfg.overwrite:
+            shutil.rmtree(run_dir)
+        elif old != cfg.identity():
+            diff = sorted(k for k in set(old) | set(cfg.identity()) if old.get(k) != cfg.identity().get(k))
+            raise UserError(f"run directory {run_dir} holds a different config (fields {diff}); "
+                            "pass --overwrite to replace it or choose another --run-dir")
+        elif not cfg.resume:
+            raise UserError(f"run directory {run_dir} already holds this run; pass --resume to continue it "
+                            "or --overwrite to start again")
+    elif cfg.resume and os.path.exists(run_dir) and os.listdir(run_dir):
+        raise UserError(f"--resume: {run_dir} has no config.json")
+    return run_dir
+
+
+def load_data(cfg: TrainConfig):
+    """Expert dataset, behaviour dataset (or None), and their file paths."""
+    from mboil_jax.data import DatasetError, load_dataset
+    from mboil_jax.data.generate import ensure_dataset
+
+    try:
+        if cfg.expert_data:
+            expert, expert_path = load_dataset(cfg.expert_data, env=cfg.env), cfg.expert_data
+        else:
+            expert, expert_path = ensure_dataset(cfg.env, "expert", None, 0, cfg.data_dir, progress=cfg.progress)
+        behaviour, behaviour_path = None, None
+        if cfg.behaviour != "none":
+            if cfg.behaviour_data:
+                behaviour, behaviour_path = load_dataset(cfg.behaviour_data, env=cfg.env), cfg.behaviour_data
+            else:
+                behaviour, behaviour_path = ensure_dataset(cfg.env, cfg.behaviour, cfg.behaviour_size, 0, cfg.data_dir,
+                                                           progress=cfg.progress)
+    except DatasetError as e:
+        raise UserError(str(e)) from None
+    except FileNotFoundError as e:
+        raise UserError(str(e)) from None
+    if cfg.expert_trajs > expert.num_episodes:
+        raise UserError(f"--expert-trajs {cfg.expert_trajs} is more than the {expert.num_episodes} trajectories in "
+                        f"the expert dataset {expert_path}")
+    return expert, behaviour, expert_path, behaviour_path
+
+
+# --------------------------------------------------------------------------- model
+def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: bool, log=print):
+    """Fits T_l on ``data_ds`` or loads the cached fit (keyed by data checksum + config)."""
+    import hashlib
+
+    import jax
+
+    from mboil_jax.checkpoint import load_pytree, save_pytree
+    from mboil_jax.dynamics import Transitions
+
+    tag = hashlib.sha256((data_ds.checksum() + json.dumps(dataclasses.asdict(dyn.config), sort_keys=True)
+                          + str(key_seed)).encode()).hexdigest()[:20]
+    path = os.path.join(cache_dir, f"model_{tag}.npz")
+    info_path = path + ".json"
+    trans = Transitions(data_ds.observations, data_ds.actions, data_ds.next_observations)
+    if os.path.exists(path) and os.path.exists(info_path):
+        like, _ = _model_template(dyn, trans)
+        model = load_pytree(path, like)
+        with open(info_path) as f:
+            info = json.load(f)
+        log(f"loaded cached dynamics model {path}")
+        return model, info
+    t = time.time()
+    model, info = dyn.fit(trans, jax.random.PRNGKey(key_seed), progress=progress)
+    info["fit_wall_s"] = round(time.time() - t, 1)
+    info["data_sha256"] = data_ds.checksum()
+    save_pytree(path, model)
+    atomic_write_json(info_path, info)
+    return model, info
+
+
+def _model_template(dyn, trans):
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.dynamics import EnsembleModel, Normaliser
+
+    params = dyn.init_params(jax.random.PRNGKey(0))
+    d, a, k = dyn.obs_size, dyn.act_size, dyn.config.num_members
+    norm = Normaliser(jnp.zeros(d + a), jnp.zeros(d + a), jnp.zeros(d), jnp.zeros(d))
+    return EnsembleModel(params, norm, jnp.zeros(dyn.config.num_elites, jnp.int32), jnp.zeros(k)), None
+
+
+# --------------------------------------------------------------------------- main run
+def device_name() -> str:
+    import jax
+
+    d = jax.devices()[0]
+    return f"{d.platform}:{getattr(d, 'device_kind', '')} ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
+
+
+def run(cfg: TrainConfig) -> dict:
+    cfg = cfg.resolved()
+    validate(cfg)
+    run_dir = prepare_run_dir(cfg)
+    t_start = time.time()
+    expert, behaviour, expert_path, behaviour_path = load_data(cfg)
+
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.algorithms import Algorithm2, EpochConfig, EpochData, epoch_keys, make_chunk_fn
+    from mboil_jax.bc import BCConfig, train_bc
+    from mboil_jax.checkpoint import Checkpointer
+    from mboil_jax.data import select_trajectories
+    from mboil_jax.data.schema import concat
+    from mboil_jax.discriminator import DiscConfig
+    from mboil_jax.dynamics import Dynamics, DynamicsConfig
+    from mboil_jax.envs import get_task
+    from mboil_jax.evaluate import evaluate_seeds, normalise, reference_returns
+    from mboil_jax.ppo import ActorCritic, PPOConfig
+
+    try:
+        ref = reference_returns(cfg.env)
+    except FileNotFoundError as e:
+        raise UserError(str(e)) from None
+    os.makedirs(run_dir, exist_ok=True)
+    atomic_write_json(os.path.join(run_dir, "config.json"), cfg.identity())
+    task = get_task(cfg.env)
+    d, a = expert.observations.shape[1], expert.actions.shape[1]
+    seeds = list(cfg.seeds)
+    S = len(seeds)
+    subsets = [select_trajectories(expert, cfg.expert_trajs, s) for s in seeds]
+    ac = ActorCritic(d, a)
+    act_fn = jax.jit(jax.vmap(ac.act_deterministic))
+    log_lines: list[str] = []
+
+    def say(msg):
+        log_lines.append(msg)
+        print(msg, flush=True)
+
+    say(f"[mboil_jax] {cfg.algo} on {cfg.env}: {cfg.expert_trajs} expert trajectories, behaviour {cfg.behaviour}"
+        f"{'' if behaviour is None else f' ({len(behaviour)} transitions)'}, seeds {seeds}, device {device_name()}")
+
+    # ---------------------------------------------------------------- BC
+    results: dict = {}
+    bc_path = os.path.join(run_dir, "bc.json")
+    if cfg.algo == "bc" or cfg.compare_bc:
+        if os.path.exists(bc_path):
+            with open(bc_path) as f:
+                results["bc"] = json.load(f)
+        else:
+            bc_cfg = BCConfig(steps=cfg.bc_steps)
+            eo, cnt = pad_stack([s.observations for s in subsets])
+            ea, _ = pad_stack([s.actions for s in subsets])
+            keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds) + 10_000)
+            t = time.time()
+            bc_params, bc_m = jax.jit(jax.vmap(lambda k, o, x, c: train_bc(ac, bc_cfg, k, o, x, c)))(keys, eo, ea, cnt)
+            rets = evaluate_seeds(cfg.env, act_fn, bc_params, S, cfg.final_eval_episodes, seed=123)
+            scores = normalise(rets.mean(1), ref)
+            results["bc"] = {"scores": scores.tolist(), "returns": rets.mean(1).tolist(),
+                             "final_train_loss": np.asarray(bc_m["train_loss"][:, -1]).tolist(),
+                             "steps": cfg.bc_steps, "wall_s": round(time.time() - t, 1)}
+            atomic_write_json(bc_path, results["bc"])
+        say(f"bc: normalised score {np.mean(results['bc']['scores']):.3f} +- {np.std(results['bc']['scores']):.3f}")
+
+    if cfg.algo == "alg2":
+        results["alg2"] = run_alg2(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say)
+
+    wall = time.time() - t_start
+    main_scores = results[cfg.algo]["scores"]
+    summary = {
+        "algo": cfg.algo, "env": cfg.env, "behaviour": cfg.behaviour, "expert_trajs": cfg.expert_trajs,
+        "seeds": seeds, "scores": main_scores, "mean": float(np.mean(main_scores)), "std": float(np.std(main_scores)),
+        "start_states": cfg.start_states, "horizon": cfg.horizon, "penalty": cfg.penalty,
+        "penalty_coef": cfg.penalty_coef, "epochs": cfg.epochs, "wall_s": round(wall, 1), "device": device_name(),
+        "reference_returns": {"random": ref[0], "expert": ref[1]},
+        "expert_data": expert_path, "expert_sha256": expert.checksum(),
+        "behaviour_data": behaviour_path, "behaviour_sha256": None if behaviour is None else behaviour.checksum(),
+        "command": " ".join(sys.argv), "commit": _commit(),
+        "results": results,
+    }
+    atomic_write_json(os.path.join(run_dir, "summary.json"), summary)
+    print_table(summary)
+    return summary
+
+
+def run_alg2(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say):
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.algorithms import Algorithm2, EpochConfig, EpochData, epoch_keys, make_chunk_fn
+    from mboil_jax.checkpoint import Checkpointer
+    from mboil_jax.data.schema import concat
+    from mboil_jax.discriminator import DiscConfig
+    from mboil_jax.dynamics import Dynamics, DynamicsConfig
+    from mboil_jax.evaluate import evaluate_seeds, normalise
+    from mboil_jax.logs import RunLogger
+    from mboil_jax.ppo import PPOConfig
+
+    seeds = list(cfg.seeds)
+    S = len(seeds)
+    d, a = expert.observations.shape[1], expert.actions.shape[1]
+    dyn_cfg = DynamicsConfig(penalty=cfg.penalty, max_epochs=cfg.model_max_epochs, steps_per_epoch=cfg.model_steps_per_epoch)
+    dyn = Dynamics(d, a, dyn_cfg, task=task)
+    from mboil_jax.data.generate import default_data_dir
+
+    cache = os.path.join(cfg.data_dir or default_data_dir(), "models")
+    models, fit_infos, seen = [], [], {}
+    for s, sub in zip(seeds, subsets):
+        fit_ds = sub if behaviour is None else concat([behaviour, sub])
+        key = tuple(sub.meta["selected_episodes"])
+        if key not in seen:
+            seen[key] = fit_or_load_model(dyn, fit_ds, 0, cache, cfg.progress, log=say)
+        m, info = seen[key]
+        models.append(m)
+        fit_infos.append({k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps") if k in info}
+                         | {"fit_wall_s": info.get("fit_wall_s")})
+    say(f"dynamics: holdout MSE (elites, normalised) {[round(f['holdout_mse_elites'], 4) for f in fit_infos]}")
+    start_mode = cfg.start_states
+    if behaviour is None and start_mode == "behaviour":
+        say("start states: no behaviour data, 'behaviour' falls back to 'expert'")
+        start_mode = "expert"
+    stack = lambda xs: jnp.stack([jnp.asarray(x) for x in xs])  # noqa: E731
+    pad = lambda xs: pad_stack(xs)[0]  # noqa: E731
+
+    def initial_states(ds):
+        first = np.r_[True, ds.episode[1:] != ds.episode[:-1]]
+        return ds.observations[first]
+
+    if start_mode == "initial":
+        shared = initial_states(behaviour) if behaviour is not None else initial_states(subsets[0])[:1]
+        own = [initial_states(s) for s in subsets]
+    else:
+        shared = behaviour.observations if behaviour is not None else subsets[0].observations[:1]
+        own = [s.observations for s in subsets]
+    all_obs = [np.concatenate([shared, s.observations]) for s in subsets]
+    data = EpochData(
+        model=jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models),
+        expert_obs=pad([s.observations for s in subsets]),
+        expert_act=pad([s.actions for s in subsets]),
+        expert_next_obs=pad([s.next_observations for s in subsets]),
+        expert_count=pad_stack([s.observations for s in subsets])[1],
+        start_seed=pad(own), start_seed_count=pad_stack(own)[1], start_shared=jnp.asarray(shared),
+        box_lo=stack([o.min(0) for o in all_obs]), box_hi=stack([o.max(0) for o in all_obs]),
+    )
+    epoch_cfg = EpochConfig(horizon=cfg.horizon, rollouts=cfg.rollouts, penalty_coef=cfg.penalty_coef,
+                            start_states=start_mode if start_mode != "behaviour" or behaviour is not None else "expert")
+    algo = Algorithm2(d, a, dyn, ac, epoch_cfg, PPOConfig(bc_coef=cfg.bc_coef),
+                      DiscConfig(loss=cfg.disc_loss, clip=cfg.disc_clip))
+    seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
+    states = jax.vmap(algo.init)(seed_keys)
+    run_chunk = make_chunk_fn(algo)
+    ckpt = Checkpointer(run_dir)
+    evals_path = os.path.join(run_dir, "evals.json")
+    evals: list[dict] = []
+    epoch = 0
+    if cfg.resume and ckpt.latest_step() is not None:
+        restored = ckpt.restore({"states": states, "epoch": jnp.zeros((), jnp.int32)})
+        states, epoch = restored["states"], int(restored["epoch"])
+        if os.path.exists(evals_path):
+            with open(evals_path) as f:
+                evals = [e for e in json.load(f) if e["epoch"] <= epoch]
+        say(f"resumed from {ckpt.dir} at epoch {epoch}")
+    logger = RunLogger(run_dir, seeds, resume_epoch=epoch)
+    from tqdm import tqdm
+
+    bar = tqdm(total=cfg.epochs, initial=epoch, desc=f"alg2 {cfg.env}", disable=not cfg.progress, file=sys.stdout)
+    t_loop = time.time()
+    try:
+        while epoch < cfg.epochs:
+            n = min(cfg.chunk_epochs, cfg.epochs - epoch)
+            new_states, metrics = run_chunk(states, data, epoch_keys(seed_keys, epoch, n))
+            metrics = jax.tree_util.tree_map(np.asarray, metrics)
+            bad = [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
+            if bad or not all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(new_states.policy)):
+                e_bad = epoch + int(np.argmax(~np.isfinite(metrics[bad[0]]).any(0))) if bad else epoch + n
+                raise FloatingPointError(f"non-finite {bad or ['policy parameters']} at epoch {e_bad}; "
+                                         f"the last good checkpoint (epoch {ckpt.latest_step()}) is kept")
+            states = new_states
+            epoch += n
+            rets = evaluate_seeds(cfg.env, act_fn, states.policy, S, cfg.eval_episodes, seed=epoch)
+            scores = normalise(rets.mean(1), ref)
+            evals.append({"epoch": epoch, "scores": scores.tolist(), "returns": rets.mean(1).tolist()})
+            logger.log_chunk(epoch - n, metrics, scores)
+            ckpt.save(epoch, {"states": states, "epoch": jnp.asarray(epoch, jnp.int32)})
+            atomic_write_json(evals_path, evals)
+            bar.update(n)
+            bar.set_postfix(score=f"{scores.mean():.3f}+-{scores.std():.3f}", U=f"{metrics['uncertainty_mean'][:, -1].mean():.3f}")
+    except KeyboardInterrupt:
+        bar.close()
+        logger.close()
+        say(f"interrupted: the checkpoint at epoch {ckpt.latest_step()} is kept; continue with --resume")
+        ckpt.close()
+        raise SystemExit(130)
+    bar.close()
+    logger.close()
+    ckpt.close()
+    loop_wall = time.time() - t_loop
+    rets = evaluate_seeds(cfg.env, act_fn, states.policy, S, cfg.final_eval_episodes, seed=99_991)
+    scores = normalise(rets.mean(1), ref)
+    return {"scores": scores.tolist(), "returns": rets.mean(1).tolist(), "eval_episodes": cfg.final_eval_episodes,
+            "model_fits": fit_infos, "train_loop_wall_s": round(loop_wall, 1), "evals": evals[-5:]}
+
+
+def pad_stack(arrays):
+    """Zero-pads ``[n_i, ...]`` arrays to a common length: (``[S, max n, ...]``, counts ``[S]``)."""
+    import jax.numpy as jnp
+
+    m = max(len(x) for x in arrays)
+    out = np.stack([np.concatenate([x, np.zeros((m - len(x),) + x.shape[1:], x.dtype)]) for x in arrays])
+    return jnp.asarray(out), jnp.asarray([len(x) for x in arrays], jnp.int32)
+
+
+def _commit() -> str:
+    from mboil_jax.experts import git_commit
+
+    return git_commit()
+
+
+def print_table(summary: dict) -> None:
+    res = summary["results"]
+    seeds = summary["seeds"]
+    algos = [k for k in ("alg2", "bc") if k in res]
+    print("\n" + " | ".join(["seed"] + algos))
+    for i, s in enumerate(seeds):
+        print(" | ".join([str(s)] + [f"{res[a]['scores'][i]:.3f}" for a in algos]))
+    print(" | ".join(["mean+-std"] + [f"{np.mean(res[a]['scores']):.3f}+-{np.std(res[a]['scores']):.3f}" for a in algos]))
+    print(f"wall {summary['wall_s']:.0f} s on {summary['device']}")
+
+
+def main(argv=None) -> None:
+    import tyro
+
+    cfg = tyro.cli(TrainConfig, args=argv)
+    try:
+        run(cfg)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()
