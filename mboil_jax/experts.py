@@ -174,7 +174,7 @@ def train(args: TrainArgs) -> str:
             key = jax.numpy.asarray(f["key"])
             rng.bit_generator.state = json.loads(str(f["rng_state"]))
         with open(os.path.join(work, "curve.json")) as fh:
-            curve = json.load(fh)["snapshots"]
+            curve = [c for c in json.load(fh)["snapshots"] if c["env_steps"] <= t]
         print(f"resumed {args.env} from {ckpt_path} at step {t}", flush=True)
 
     def save_checkpoint():

@@ -1,0 +1,74 @@
+"""The jitted epoch: vmapped seed i equals a single run with seed i; no recompiles."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mboil_jax.algorithms import Algorithm2, EpochConfig, EpochData, epoch_keys, make_chunk_fn
+from mboil_jax.discriminator import DiscConfig
+from mboil_jax.dynamics import Dynamics, DynamicsConfig, Transitions
+from mboil_jax.envs import get_task
+from mboil_jax.ppo import ActorCritic, PolicyConfig, PPOConfig
+
+D, A = 11, 3
+
+
+@pytest.fixture(scope="module")
+def setup():
+    rng = np.random.default_rng(0)
+    s = (rng.normal(size=(1500, D)) * 0.1).astype(np.float32)
+    s[:, 0] += 1.25
+    act = rng.uniform(-1, 1, (1500, A)).astype(np.float32)
+    s2 = s + 0.02 * np.tanh(act @ rng.normal(size=(A, D))).astype(np.float32)
+    dyn = Dynamics(D, A, DynamicsConfig(num_members=3, num_elites=2, hidden=(32, 32), weight_decay=(0, 0, 0),
+                                        max_epochs=2), task=get_task("hopper"))
+    model, _ = dyn.fit(Transitions(s, act, s2), jax.random.PRNGKey(0), progress=False)
+    ac = ActorCritic(D, A, PolicyConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)))
+    algo = Algorithm2(D, A, dyn, ac, EpochConfig(horizon=4, rollouts=64), PPOConfig(minibatches=4, bc_batch=32),
+                      DiscConfig(batch=64, steps=2))
+
+    def data_for(n_seeds):
+        st = lambda x: jnp.stack([jnp.asarray(x)] * n_seeds)  # noqa: E731
+        return EpochData(model=jax.tree_util.tree_map(st, model), expert_obs=st(s[:100]), expert_act=st(act[:100]),
+                         expert_next_obs=st(s2[:100]), expert_count=st(np.int32(100)), start_seed=st(s[:100]),
+                         start_seed_count=st(np.int32(100)), start_shared=jnp.asarray(s),
+                         box_lo=st(s.min(0)), box_hi=st(s.max(0)))
+
+    return algo, data_for
+
+
+def test_vmapped_seed_equals_single_run(setup):
+    algo, data_for = setup
+    with jax.default_matmul_precision("highest"):
+        keys3 = jax.vmap(jax.random.PRNGKey)(jnp.arange(3))
+        run3 = make_chunk_fn(algo)
+        st3, m3 = run3(jax.vmap(algo.init)(keys3), data_for(3), epoch_keys(keys3, 0, 3))
+        keys1 = keys3[1:2]
+        chex.clear_trace_counter()  # a second, differently-shaped run of the guarded chunk
+        run1 = make_chunk_fn(algo)
+        st1, m1 = run1(jax.vmap(algo.init)(keys1), data_for(1), epoch_keys(keys1, 0, 3))
+    for a, b in zip(jax.tree_util.tree_leaves(st3), jax.tree_util.tree_leaves(st1)):
+        np.testing.assert_allclose(np.asarray(a[1]), np.asarray(b[0]), atol=1e-5, rtol=1e-5)
+    np.testing.assert_allclose(m3["pg_loss"][1], m1["pg_loss"][0], atol=1e-5)
+    # the seeds really differ
+    assert not np.allclose(np.asarray(st3.policy.actor["params"]["Dense_0"]["kernel"][0]),
+                           np.asarray(st3.policy.actor["params"]["Dense_0"]["kernel"][1]))
+
+
+def test_chunk_compiles_once(setup):
+    algo, data_for = setup
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(2))
+    chex.clear_trace_counter()
+    run = make_chunk_fn(algo)
+    states = jax.vmap(algo.init)(keys)
+    for start in (0, 2, 4):
+        states, m = run(states, data_for(2), epoch_keys(keys, start, 2))
+    assert int(states.epoch[0]) == 6
+    assert run._cache_size() == 1
+    # a new shape would retrace: the guard turns that into an error
+    with pytest.raises(AssertionError, match="traced > 1"):
+        run(jax.vmap(algo.init)(jax.vmap(jax.random.PRNGKey)(jnp.arange(3))), data_for(3),
+            epoch_keys(jax.vmap(jax.random.PRNGKey)(jnp.arange(3)), 0, 2))
+    assert all(np.all(np.isfinite(np.asarray(v))) for v in m.values())

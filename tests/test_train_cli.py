@@ -1,0 +1,126 @@
+"""The real CLI end to end on tiny synthetic data: smoke run, kill-and-resume, bad input."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from fakes import make_fake_assets
+
+TINY = ["--rollouts", "128", "--epochs", "6", "--chunk-epochs", "2", "--model-max-epochs", "2",
+        "--model-steps-per-epoch", "10", "--eval-episodes", "2", "--final-eval-episodes", "2", "--bc-steps", "20",
+        "--seeds", "0", "1", "--expert-trajs", "2", "--no-progress"]
+
+
+@pytest.fixture(scope="session")
+def assets(tmp_path_factory):
+    root = str(tmp_path_factory.mktemp("assets"))
+    return make_fake_assets(root)
+
+
+def cli_env(assets, tmp):
+    env = dict(os.environ)
+    env.update(MBOIL_POLICY_DIR=assets["policy_root"], MBOIL_CACHE=os.path.join(tmp, "cache"),
+               JAX_COMPILATION_CACHE_DIR=os.path.join(os.path.expanduser("~"), ".cache", "mboil_jax", "jax_test_cache"),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1", JAX_PLATFORMS="cpu",
+               XLA_FLAGS="--xla_cpu_enable_concurrency_optimized_scheduler=false")
+    return env
+
+
+def train_cmd(assets, run_dir, *extra):
+    """The tiny command; flags in ``extra`` replace the same flags of TINY."""
+    flags = set(a for a in extra if a.startswith("--"))
+    base, skip = [], False
+    for i, a in enumerate(TINY):
+        if a.startswith("--"):
+            skip = a in flags
+        if not skip:
+            base.append(a)
+    return [sys.executable, "-m", "mboil_jax.train", "--expert-data", assets["expert"], "--behaviour-data",
+            assets["behaviour"], "--run-dir", run_dir, *base, *extra]
+
+
+@pytest.fixture(scope="session")
+def uninterrupted(assets, tmp_path_factory):
+    tmp = str(tmp_path_factory.mktemp("runA"))
+    run_dir = os.path.join(tmp, "run")
+    p = subprocess.run(train_cmd(assets, run_dir), env=cli_env(assets, tmp), capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return run_dir, p.stdout, tmp
+
+
+def test_cli_smoke_run_writes_summary_logs_and_table(uninterrupted):
+    run_dir, out, _ = uninterrupted
+    with open(os.path.join(run_dir, "summary.json")) as f:
+        s = json.load(f)
+    for k in ("algo", "env", "behaviour", "expert_trajs", "seeds", "scores", "mean", "std", "wall_s", "device"):
+        assert k in s
+    assert s["algo"] == "alg2" and s["seeds"] == [0, 1] and len(s["scores"]) == 2
+    assert np.all(np.isfinite(s["scores"])) and np.all(np.isfinite(s["results"]["bc"]["scores"]))
+    assert "mean+-std" in out and "bc" in out
+    rows = open(os.path.join(run_dir, "metrics.csv")).read().splitlines()
+    assert len(rows) == 1 + 6 * 2  # header + epochs x seeds
+    assert any(f.startswith("events") for f in os.listdir(os.path.join(run_dir, "tb")))
+    assert sorted(os.listdir(os.path.join(run_dir, "checkpoints"))) == ["4", "6"]
+
+
+def _final_params(run_dir):
+    import orbax.checkpoint as ocp
+
+    ck = ocp.StandardCheckpointer()
+    tree = ck.restore(os.path.join(os.path.abspath(run_dir), "checkpoints", "6", "default"))
+    import jax
+
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
+
+
+def test_sigkill_then_resume_matches_uninterrupted_run(assets, uninterrupted, tmp_path):
+    run_a, _, _ = uninterrupted
+    tmp = str(tmp_path)
+    run_b = os.path.join(tmp, "run")
+    env = cli_env(assets, tmp)
+    proc = subprocess.Popen(train_cmd(assets, run_b), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    ck = os.path.join(run_b, "checkpoints", "2")
+    deadline = time.time() + 600
+    while not os.path.isdir(ck) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert proc.poll() is None, "run finished before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not os.path.exists(os.path.join(run_b, "summary.json"))
+    p = subprocess.run(train_cmd(assets, run_b, "--resume"), env=env, capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "resumed from" in p.stdout
+    sa = json.load(open(os.path.join(run_a, "summary.json")))
+    sb = json.load(open(os.path.join(run_b, "summary.json")))
+    assert sa["scores"] == sb["scores"]
+    for x, y in zip(_final_params(run_a), _final_params(run_b)):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_existing_run_dir_needs_resume_or_overwrite(assets, uninterrupted):
+    run_a, _, tmp = uninterrupted
+    env = cli_env(assets, tmp)
+    p = subprocess.run(train_cmd(assets, run_a), env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and "--resume" in p.stderr and "Traceback" not in p.stderr
+    p = subprocess.run(train_cmd(assets, run_a, "--horizon", "3"), env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and "different config" in p.stderr and "horizon" in p.stderr
+
+
+@pytest.mark.parametrize("extra,needle", [
+    (["--expert-trajs", "0"], "--expert-trajs must be >= 1"),
+    (["--expert-trajs", "50"], "more than the 6 trajectories"),
+    (["--horizon", "0"], "--horizon must be >= 1"),
+    (["--rollouts", "-5"], "--rollouts must be >= 1"),
+])
+def test_bad_arguments_exit_2_and_write_nothing(assets, tmp_path, extra, needle):
+    run_dir = str(tmp_path / "run")
+    p = subprocess.run(train_cmd(assets, run_dir, *extra), env=cli_env(assets, str(tmp_path)), capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2, p.stderr[-2000:]
+    assert needle in p.stderr and "Traceback" not in p.stderr
+    assert not os.path.exists(run_dir)
