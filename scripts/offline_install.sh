@@ -18,8 +18,8 @@ wheels=()
 for entry in "${pkgs[@]}"; do
   dist=${entry%%:*}; mod=${entry#*:}
   if python3 -c "import $mod" >/dev/null 2>&1; then echo "present: $dist"; continue; fi
-  norm=$(echo "$dist" | tr '-' '_')
-  w=$(ls "$dir"/${norm}-*.whl "$dir"/${dist}-*.whl 2>/dev/null | head -n 1 || true)
+  norm=$(echo "$dist" | tr '-' '_'); lower=$(echo "$norm" | tr 'A-Z' 'a-z')
+  w=$(ls "$dir"/${norm}-*.whl "$dir"/${lower}-*.whl "$dir"/${dist}-*.whl 2>/dev/null | head -n 1 || true)
   [ -n "$w" ] || { echo "offline_install: no wheel for missing package '$dist' in $dir" >&2; exit 2; }
   wheels+=("$w")
 done

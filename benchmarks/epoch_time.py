@@ -1,0 +1,153 @@
+"""Seconds per Algorithm 2 epoch at paper defaults, HalfCheetah dimensions (obs 17, act 6).
+
+Defaults: 7x(4x200) ensemble (5 elites), N=5000, H=10, discriminator 2x64 (5 steps of
+1024), actor 2x256 / critic 2x256, 2 PPO passes x 10 minibatches. Synthetic data and an
+unfitted (randomly initialised) ensemble: the cost does not depend on the values.
+
+Reports ``epoch_s`` (1 seed, a chunk of epochs / epochs), ``epoch_s_4_seeds``, the split
+``rollout_s`` / ``discriminator_s`` / ``ppo_s`` (each part jitted alone), the FLOP count
+per epoch (matmuls only), and ``epoch_s_reference_sizes``: ensemble 4x256, actor 2x256,
+critic 2x64, 5 full-batch PPO epochs over the 50k samples.
+
+    python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest]
+
+Last line: JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mboil_jax.algorithms import Algorithm2, EpochConfig, EpochData, epoch_keys, make_chunk_fn  # noqa: E402
+from mboil_jax.discriminator import DiscConfig  # noqa: E402
+from mboil_jax.dynamics import Dynamics, DynamicsConfig, EnsembleModel, Normaliser  # noqa: E402
+from mboil_jax.envs import get_task  # noqa: E402
+from mboil_jax.ppo import ActorCritic, PolicyConfig, PPOConfig  # noqa: E402
+
+D, A = 17, 6
+
+
+def mlp_flops(sizes):
+    return sum(2 * a * b for a, b in zip(sizes[:-1], sizes[1:]))
+
+
+def epoch_flops(dyn_cfg, pol_cfg, ppo_cfg, disc_cfg, n=5000, h=10):
+    ens = mlp_flops([D + A, *dyn_cfg.hidden, 2 * D]) * dyn_cfg.num_elites
+    actor = mlp_flops([D, *pol_cfg.actor_hidden, A])
+    critic = mlp_flops([D, *pol_cfg.critic_hidden, 1])
+    disc = mlp_flops([D, *disc_cfg.hidden, 1])
+    rollout = n * h * (ens + actor)
+    disc_f = disc_cfg.steps * 2 * disc_cfg.batch * 3 * disc + n * h * disc  # updates + reward
+    values = 2 * n * h * critic
+    ppo = ppo_cfg.passes * (n * h + ppo_cfg.minibatches * ppo_cfg.bc_batch) * 3 * (actor + critic)
+    return rollout + disc_f + values + ppo
+
+
+def build(dyn_cfg, pol_cfg, ppo_cfg, disc_cfg, seeds):
+    dyn = Dynamics(D, A, dyn_cfg, task=get_task("halfcheetah"))
+    ac = ActorCritic(D, A, pol_cfg)
+    algo = Algorithm2(D, A, dyn, ac, EpochConfig(), ppo_cfg, disc_cfg)
+    rng = np.random.default_rng(0)
+    params = dyn.init_params(jax.random.PRNGKey(0))
+    norm = Normaliser(jnp.zeros(D + A), jnp.ones(D + A), jnp.zeros(D), 0.1 * jnp.ones(D))
+    model = EnsembleModel(params, norm, jnp.arange(dyn_cfg.num_elites, dtype=jnp.int32), jnp.zeros(dyn_cfg.num_members))
+    st = lambda x: jnp.stack([jnp.asarray(x)] * seeds)  # noqa: E731
+    expert = rng.normal(size=(3000, D)).astype(np.float32)
+    data = EpochData(model=jax.tree_util.tree_map(st, model), expert_obs=st(expert),
+                     expert_act=st(rng.uniform(-1, 1, (3000, A)).astype(np.float32)), expert_next_obs=st(expert),
+                     expert_count=st(np.int32(3000)), start_seed=st(expert), start_seed_count=st(np.int32(3000)),
+                     start_shared=jnp.asarray(rng.normal(size=(100_000, D)), jnp.float32),
+                     box_lo=st(-np.ones(D, np.float32)), box_hi=st(np.ones(D, np.float32)))
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(seeds))
+    return algo, data, keys
+
+
+def time_epochs(algo, data, keys, epochs=3, reps=2):
+    import chex
+
+    chex.clear_trace_counter()
+    run = make_chunk_fn(algo)
+    states = jax.vmap(algo.init)(keys)
+    t = time.perf_counter()
+    states, _ = run(states, data, epoch_keys(keys, 0, epochs))
+    jax.block_until_ready(states)
+    compile_s = time.perf_counter() - t
+    ts = []
+    for r in range(reps):
+        t = time.perf_counter()
+        states, _ = run(states, data, epoch_keys(keys, (r + 1) * epochs, epochs))
+        jax.block_until_ready(states)
+        ts.append((time.perf_counter() - t) / epochs)
+    return float(np.median(ts)), compile_s
+
+
+def time_parts(algo, data, keys):
+    """Each stage of one epoch jitted alone (1 seed)."""
+    d1 = jax.tree_util.tree_map(lambda x: x[0], data, is_leaf=lambda x: x is None)
+    d1 = d1.replace(start_shared=data.start_shared)
+    state = algo.init(keys[0])
+    key = keys[0]
+    roll_fn = jax.jit(algo.rollout)
+    roll = roll_fn(state, d1, key)
+
+    def disc_fn(state, d, roll, k):
+        return algo.discriminator_step(state, d, roll, k)
+
+    disc_j = jax.jit(disc_fn)
+    disc_params, _, _ = disc_j(state, d1, roll, key)
+    rewards, _ = algo.rewards(disc_params, roll)
+    ppo_j = jax.jit(algo.ppo_update)
+
+    def t(fn, *a):
+        jax.block_until_ready(fn(*a))
+        ts = []
+        for _ in range(3):
+            s = time.perf_counter()
+            jax.block_until_ready(fn(*a))
+            ts.append(time.perf_counter() - s)
+        return float(np.median(ts))
+
+    return t(roll_fn, state, d1, key), t(disc_j, state, d1, roll, key), t(ppo_j, state, d1, roll, rewards, key)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, nargs="*", default=[1, 4])
+    ap.add_argument("--precision", default="default", choices=["default", "highest"])
+    ap.add_argument("--skip-reference", action="store_true")
+    args = ap.parse_args()
+    out = {"device": str(jax.devices()[0]), "precision": args.precision}
+    with jax.default_matmul_precision(None if args.precision == "default" else args.precision):
+        cfgs = (DynamicsConfig(), PolicyConfig(), PPOConfig(), DiscConfig())
+        out["gflop_per_epoch"] = round(epoch_flops(*cfgs) / 1e9, 1)
+        for s in args.seeds:
+            algo, data, keys = build(*cfgs, s)
+            e, c = time_epochs(algo, data, keys)
+            out["epoch_s" if s == 1 else f"epoch_s_{s}_seeds"] = round(e, 4)
+            out[f"compile_s_{s}_seeds"] = round(c, 1)
+            if s == 1:
+                r, d, p = time_parts(algo, data, keys)
+                out.update(rollout_s=round(r, 4), discriminator_s=round(d, 4), ppo_s=round(p, 4))
+            print(s, "seeds:", e, flush=True)
+        if not args.skip_reference:
+            ref = (DynamicsConfig(hidden=(256,) * 4, weight_decay=(0.0,) * 5),
+                   PolicyConfig(actor_hidden=(256, 256), critic_hidden=(64, 64)),
+                   PPOConfig(passes=5, minibatches=1), DiscConfig())
+            algo, data, keys = build(*ref, 1)
+            e, _ = time_epochs(algo, data, keys, epochs=2, reps=1)
+            out["epoch_s_reference_sizes"] = round(e, 4)
+            out["gflop_per_epoch_reference_sizes"] = round(epoch_flops(*ref) / 1e9, 1)
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
