@@ -3,8 +3,10 @@
 * ``Checkpointer(run_dir)``: orbax ``CheckpointManager`` under ``run_dir/checkpoints``.
   Orbax writes a step into a temporary folder and renames it when complete, so a save
   interrupted mid-write is never listed, and never restored.
+* ``save_tree`` / ``load_tree``: one pytree in an orbax folder (fitted dynamics models
+  in the model cache); orbax finalises the folder only once it is complete.
 * ``save_pytree`` / ``load_pytree``: one ``.npz`` of a pytree's leaves, written
-  atomically (fitted dynamics models in the model cache).
+  atomically (small host-side files).
 """
 
 from __future__ import annotations
@@ -39,6 +41,25 @@ class Checkpointer:
 
     def close(self):
         self.mgr.close()
+
+
+def save_tree(path: str, tree) -> None:
+    import orbax.checkpoint as ocp
+
+    ck = ocp.StandardCheckpointer()
+    ck.save(os.path.abspath(path), tree)
+    ck.wait_until_finished()
+    ck.close()
+
+
+def load_tree(path: str, like):
+    import orbax.checkpoint as ocp
+
+    ck = ocp.StandardCheckpointer()
+    abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, like)
+    out = ck.restore(os.path.abspath(path), abstract)
+    ck.close()
+    return out
 
 
 def save_pytree(path: str, tree) -> None:

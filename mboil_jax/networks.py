@@ -9,6 +9,18 @@ import jax
 import jax.numpy as jnp
 
 
+def swish(x):
+    """``x * sigmoid(x)`` as ``x / (1 + exp(-x))``: equal to ``jax.nn.swish`` within 1e-6
+    and about twice as fast on XLA:CPU (its logistic is slow). The clamp keeps exp finite
+    (below -30 swish is 0 to float32 precision)."""
+    return x / (1.0 + jnp.exp(-jnp.maximum(x, -30.0)))
+
+
+def tanh(x):
+    """``tanh`` as ``2 / (1 + exp(-2x)) - 1``: equal within 1e-6, faster on XLA:CPU."""
+    return 2.0 / (1.0 + jnp.exp(-2.0 * jnp.clip(x, -15.0, 15.0))) - 1.0
+
+
 def soft_clamp(x, lo, hi):
     """Smoothly clamps ``x`` into ``[lo, hi]`` (PETS/MBPO's softplus bounds)."""
     x = hi - jax.nn.softplus(hi - x)
@@ -28,7 +40,7 @@ class GaussianMLP(nn.Module):
     @nn.compact
     def __call__(self, x):
         for i, h in enumerate(self.hidden):
-            x = nn.swish(nn.Dense(h, name=f"hidden_{i}")(x))
+            x = swish(nn.Dense(h, name=f"hidden_{i}")(x))
         y = nn.Dense(2 * self.out_size, name="out")(x)
         mean, logvar = jnp.split(y, 2, axis=-1)
         max_logvar = self.param("max_logvar", lambda k: jnp.full((self.out_size,), 0.5))
@@ -62,7 +74,7 @@ class MLP(nn.Module):
 
     @nn.compact
     def __call__(self, x):
-        act = {"tanh": jnp.tanh, "relu": nn.relu, "swish": nn.swish}[self.activation]
+        act = {"tanh": tanh, "relu": nn.relu, "swish": swish}[self.activation]
         for h in self.hidden:
             x = act(nn.Dense(h, kernel_init=nn.initializers.orthogonal(self.kernel_init_scale * jnp.sqrt(2.0)))(x))
         return nn.Dense(self.out_size, kernel_init=nn.initializers.orthogonal(self.out_init_scale))(x)

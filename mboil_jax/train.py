@@ -102,27 +102,29 @@ def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: boo
 
     import jax
 
-    from mboil_jax.checkpoint import load_pytree, save_pytree
+    from mboil_jax.checkpoint import load_tree, save_tree
     from mboil_jax.dynamics import Transitions
 
     tag = hashlib.sha256((data_ds.checksum() + json.dumps(dataclasses.asdict(dyn.config), sort_keys=True)
                           + str(key_seed)).encode()).hexdigest()[:20]
-    path = os.path.join(cache_dir, f"model_{tag}.npz")
+    path = os.path.join(cache_dir, f"model_{tag}")
     info_path = path + ".json"
     trans = Transitions(data_ds.observations, data_ds.actions, data_ds.next_observations)
     if os.path.exists(path) and os.path.exists(info_path):
         like, _ = _model_template(dyn, trans)
-        model = load_pytree(path, like)
+        model = load_tree(path, like)
         with open(info_path) as f:
             info = json.load(f)
         log(f"loaded cached dynamics model {path}")
         return model, info
+    if os.path.exists(path):  # a save interrupted before its info file: fit again
+        shutil.rmtree(path)
     t = time.time()
     model, info = dyn.fit(trans, jax.random.PRNGKey(key_seed), progress=progress)
     info["fit_wall_s"] = round(time.time() - t, 1)
     info["data_sha256"] = data_ds.checksum()
-    save_pytree(path, model)
-    atomic_write_json(info_path, info)
+    save_tree(path, model)
+    atomic_write_json(info_path, info)  # written last: a model without its info is refitted
     return model, info
 
 

@@ -123,3 +123,15 @@ def dataclass_replace(cfg, **kw):
     import dataclasses
 
     return dataclasses.replace(cfg, **kw)
+
+
+def test_fast_activations_match_reference():
+    from mboil_jax.networks import swish, tanh
+
+    x = jnp.linspace(-60.0, 60.0, 200001)
+    assert float(jnp.max(jnp.abs(swish(x) - jax.nn.swish(x)))) <= 1e-6
+    assert float(jnp.max(jnp.abs(tanh(x) - jnp.tanh(x)))) <= 1e-6
+    g = jax.grad(lambda v: jnp.sum(swish(v)) + jnp.sum(tanh(v)))(jnp.asarray([-1e4, -100.0, 0.0, 3.0, 1e4]))
+    assert bool(jnp.all(jnp.isfinite(g)))
+    np.testing.assert_allclose(np.asarray(jax.grad(lambda v: jnp.sum(swish(v)))(x[::1000])),
+                               np.asarray(jax.grad(lambda v: jnp.sum(jax.nn.swish(v)))(x[::1000])), atol=1e-5)
