@@ -83,10 +83,12 @@ class EpochData(struct.PyTreeNode):
     start_shared: jax.Array
     box_lo: jax.Array
     box_hi: jax.Array
+    reward_params: Any = None
+    """offline_rl only: the fitted reward model (per seed)"""
 
 
 PER_SEED_AXES = EpochData(model=0, expert_obs=0, expert_act=0, expert_next_obs=0, expert_count=0, start_seed=0,
-                          start_seed_count=0, start_shared=None, box_lo=0, box_hi=0)
+                          start_seed_count=0, start_shared=None, box_lo=0, box_hi=0, reward_params=0)
 
 
 class Algorithm2:
@@ -94,7 +96,8 @@ class Algorithm2:
 
     def __init__(self, obs_size: int, act_size: int, dynamics: Dynamics, ac: ActorCritic,
                  epoch_cfg: EpochConfig = EpochConfig(), ppo_cfg: PPOConfig = PPOConfig(),
-                 disc_cfg: DiscConfig = DiscConfig()):
+                 disc_cfg: DiscConfig = DiscConfig(), reward_model=None):
+        self.reward_model = reward_model
         self.obs_size, self.act_size = obs_size, act_size
         self.dyn, self.ac = dynamics, ac
         self.cfg, self.ppo_cfg, self.disc_cfg = epoch_cfg, ppo_cfg, disc_cfg
@@ -146,8 +149,10 @@ class Algorithm2:
         w = roll.valid.reshape(-1).astype(jnp.float32)
         return self.disc.update(state.disc, state.disc_opt, expert_x, data.expert_count, policy_x, w, key)
 
-    def rewards(self, disc_params, roll):
-        if self.cfg.disc_input == "state":
+    def rewards(self, disc_params, roll, data: EpochData | None = None):
+        if not self.cfg.use_disc:
+            score = self.reward_model.apply(data.reward_params, roll.obs, roll.actions, roll.next_obs)
+        elif self.cfg.disc_input == "state":
             score = self.disc.reward(disc_params, roll.next_obs)
         else:
             score = self.disc.reward(disc_params, jnp.concatenate([roll.obs, roll.actions], -1))
@@ -199,7 +204,7 @@ class Algorithm2:
             disc, disc_opt, dm = self.discriminator_step(state, data, roll, k_disc)
         else:
             disc, disc_opt, dm = state.disc, state.disc_opt, {}
-        rewards, score = self.rewards(disc, roll)
+        rewards, score = self.rewards(disc, roll, data)
         policy, policy_opt, pm = self.ppo_update(state, data, roll, rewards, k_ppo)
         w = roll.valid.astype(jnp.float32)
         wsum = jnp.maximum(w.sum(), 1.0)

@@ -170,16 +170,17 @@ class Dynamics:
     def _optimizer(self):
         return optax.adam(self.config.lr)
 
-    def _train_epoch(self, state: FitState, x, y, key, steps: int):
+    def _train_epoch(self, state: FitState, x, y, key, steps: int, batch: int | None = None):
         """``steps`` minibatch updates; member k reads its own permutation of the data."""
         cfg = self.config
+        batch = batch or cfg.batch_size
         n = x.shape[0]
         keys = jax.random.split(key, cfg.num_members)
         perms = jax.vmap(lambda k: jax.random.permutation(k, n))(keys)  # [K, N]
         opt = self._optimizer()
 
         def body(st, i):
-            idx = jax.lax.dynamic_slice_in_dim(perms, (i * cfg.batch_size) % (n - cfg.batch_size + 1), cfg.batch_size, axis=1)
+            idx = jax.lax.dynamic_slice_in_dim(perms, (i * batch) % (n - batch + 1), batch, axis=1)
             (loss, nll), grads = jax.value_and_grad(self.loss, has_aux=True)(st.params, x[idx], y[idx])
             upd, opt_state = opt.update(grads, st.opt_state, st.params)
             return FitState(optax.apply_updates(st.params, upd), opt_state), nll
@@ -207,8 +208,8 @@ class Dynamics:
         x_all = np.concatenate([obs, np.asarray(data.actions, np.float32)], -1)
         y_all = np.asarray(data.next_obs, np.float32) - obs
         n = len(x_all)
-        if n < 2 * cfg.batch_size:
-            raise ValueError(f"need at least {2 * cfg.batch_size} transitions to fit the dynamics, got {n}")
+        if n < 20:
+            raise ValueError(f"need at least 20 transitions to fit the dynamics, got {n}")
         key, k_split, k_init = jax.random.split(key, 3)
         perm = np.asarray(jax.random.permutation(k_split, n))
         n_hold = int(min(cfg.max_holdout, max(1, round(cfg.holdout_ratio * n))))
@@ -222,8 +223,9 @@ class Dynamics:
 
         params = self.init_params(k_init)
         state = FitState(params, self._optimizer().init(params))
-        steps = cfg.steps_per_epoch or max(1, len(train) // cfg.batch_size)
-        epoch_fn = jax.jit(self._train_epoch, static_argnames="steps")
+        batch = min(cfg.batch_size, len(train))
+        steps = cfg.steps_per_epoch or max(1, len(train) // batch)
+        epoch_fn = jax.jit(self._train_epoch, static_argnames=("steps", "batch"))
         holdout_fn = jax.jit(self._holdout_metrics)
 
         best_mse, _ = holdout_fn(params, x_ho, y_ho)
@@ -233,7 +235,7 @@ class Dynamics:
         bar = tqdm(range(cfg.max_epochs), desc="dynamics fit", disable=not progress, mininterval=2)
         for epoch in bar:
             key, sub = jax.random.split(key)
-            state, train_nll = epoch_fn(state, x_tr, y_tr, sub, steps=steps)
+            state, train_nll = epoch_fn(state, x_tr, y_tr, sub, steps=steps, batch=batch)
             mse, nll = (np.asarray(v) for v in holdout_fn(state.params, x_ho, y_ho))
             if not np.all(np.isfinite(mse)):
                 raise FloatingPointError(f"dynamics fit: non-finite holdout loss at epoch {epoch}: {mse}")

@@ -79,7 +79,9 @@ def load_data(cfg: TrainConfig):
         else:
             expert, expert_path = ensure_dataset(cfg.env, "expert", None, 0, cfg.data_dir, progress=cfg.progress)
         behaviour, behaviour_path = None, None
-        if cfg.behaviour != "none":
+        if cfg.algo == "offline_rl" and cfg.behaviour == "none":
+            raise UserError("--algo offline_rl needs behaviour data (its reward labels): pass --behaviour w or n")
+        if cfg.behaviour != "none" and cfg.algo != "alg2_expert":
             if cfg.behaviour_data:
                 behaviour, behaviour_path = load_dataset(cfg.behaviour_data, env=cfg.env), cfg.behaviour_data
             else:
@@ -120,7 +122,10 @@ def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: boo
     if os.path.exists(path):  # a save interrupted before its info file: fit again
         shutil.rmtree(path)
     t = time.time()
-    model, info = dyn.fit(trans, jax.random.PRNGKey(key_seed), progress=progress)
+    try:
+        model, info = dyn.fit(trans, jax.random.PRNGKey(key_seed), progress=progress)
+    except ValueError as e:
+        raise UserError(f"dynamics fit: {e}") from None
     info["fit_wall_s"] = round(time.time() - t, 1)
     info["data_sha256"] = data_ds.checksum()
     save_tree(path, model)
@@ -213,13 +218,13 @@ def run(cfg: TrainConfig) -> dict:
             atomic_write_json(bc_path, results["bc"])
         say(f"bc: normalised score {np.mean(results['bc']['scores']):.3f} +- {np.std(results['bc']['scores']):.3f}")
 
-    if cfg.algo == "alg2":
-        results["alg2"] = run_alg2(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say)
+    if cfg.algo in MODEL_BASED:
+        results[cfg.algo] = run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say)
 
     wall = time.time() - t_start
     main_scores = results[cfg.algo]["scores"]
     summary = {
-        "algo": cfg.algo, "env": cfg.env, "behaviour": cfg.behaviour, "expert_trajs": cfg.expert_trajs,
+        "algo": cfg.algo, "env": cfg.env, "behaviour": "none" if behaviour is None else cfg.behaviour, "expert_trajs": cfg.expert_trajs,
         "seeds": seeds, "scores": main_scores, "mean": float(np.mean(main_scores)), "std": float(np.std(main_scores)),
         "start_states": cfg.start_states, "horizon": cfg.horizon, "penalty": cfg.penalty,
         "penalty_coef": cfg.penalty_coef, "epochs": cfg.epochs, "wall_s": round(wall, 1), "device": device_name(),
@@ -234,7 +239,11 @@ def run(cfg: TrainConfig) -> dict:
     return summary
 
 
-def run_alg2(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say):
+MODEL_BASED = ("alg2", "alg1", "alg2_expert", "offline_rl")
+
+
+def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say):
+    """Algorithm 2 and its model-based variants: one code path, chosen by ``cfg.algo``."""
     import jax
     import jax.numpy as jnp
 
@@ -295,8 +304,20 @@ def run_alg2(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, sa
     )
     epoch_cfg = EpochConfig(horizon=cfg.horizon, rollouts=cfg.rollouts, penalty_coef=cfg.penalty_coef,
                             start_states=start_mode if start_mode != "behaviour" or behaviour is not None else "expert")
-    algo = Algorithm2(d, a, dyn, ac, epoch_cfg, PPOConfig(bc_coef=cfg.bc_coef),
-                      DiscConfig(loss=cfg.disc_loss, clip=cfg.disc_clip))
+    reward_model = None
+    if cfg.algo == "offline_rl":
+        from mboil_jax.reward_model import RewardModel
+
+        reward_model = RewardModel(d, a)
+        rp, rmse = reward_model.fit(behaviour.observations, behaviour.actions, behaviour.next_observations,
+                                    behaviour.rewards, jax.random.PRNGKey(7))
+        say(f"reward model: train MSE {rmse:.4f} (reward units)")
+        data = data.replace(reward_params=jax.tree_util.tree_map(lambda x: jnp.stack([x] * S), rp))
+    epoch_cfg = dataclasses.replace(epoch_cfg, disc_input="state_action" if cfg.algo == "alg1" else "state",
+                                    use_disc=cfg.algo != "offline_rl")
+    bc_coef = 0.0 if cfg.algo in ("alg1", "offline_rl") else cfg.bc_coef
+    algo = Algorithm2(d, a, dyn, ac, epoch_cfg, PPOConfig(bc_coef=bc_coef),
+                      DiscConfig(loss=cfg.disc_loss, clip=cfg.disc_clip), reward_model=reward_model)
     seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
     states = jax.vmap(algo.init)(seed_keys)
     run_chunk = make_chunk_fn(algo)
@@ -314,7 +335,7 @@ def run_alg2(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, sa
     logger = RunLogger(run_dir, seeds, resume_epoch=epoch)
     from tqdm import tqdm
 
-    bar = tqdm(total=cfg.epochs, initial=epoch, desc=f"alg2 {cfg.env}", disable=not cfg.progress, file=sys.stdout)
+    bar = tqdm(total=cfg.epochs, initial=epoch, desc=f"{cfg.algo} {cfg.env}", disable=not cfg.progress, file=sys.stdout)
     t_loop = time.time()
     try:
         while epoch < cfg.epochs:
@@ -370,7 +391,7 @@ def _commit() -> str:
 def print_table(summary: dict) -> None:
     res = summary["results"]
     seeds = summary["seeds"]
-    algos = [k for k in ("alg2", "bc") if k in res]
+    algos = [k for k in (*MODEL_BASED, "bc") if k in res]
     print("\n" + " | ".join(["seed"] + algos))
     for i, s in enumerate(seeds):
         print(" | ".join([str(s)] + [f"{res[a]['scores'][i]:.3f}" for a in algos]))

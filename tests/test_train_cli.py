@@ -124,3 +124,17 @@ def test_bad_arguments_exit_2_and_write_nothing(assets, tmp_path, extra, needle)
     assert p.returncode == 2, p.stderr[-2000:]
     assert needle in p.stderr and "Traceback" not in p.stderr
     assert not os.path.exists(run_dir)
+
+
+@pytest.mark.parametrize("algo", ["bc", "alg1", "alg2_expert", "offline_rl"])
+def test_every_algorithm_runs_end_to_end(assets, tmp_path, algo):
+    run_dir = str(tmp_path / "run")
+    p = subprocess.run(train_cmd(assets, run_dir, "--algo", algo, "--epochs", "2", "--seeds", "0"),
+                       env=cli_env(assets, str(tmp_path)), capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    s = json.load(open(os.path.join(run_dir, "summary.json")))
+    assert s["algo"] == algo and len(s["scores"]) == 1 and np.isfinite(s["scores"][0])
+    if algo == "alg2_expert":
+        assert s["behaviour"] == "none" and "falls back to 'expert'" in p.stdout
+    if algo == "offline_rl":
+        assert "reward model: train MSE" in p.stdout
