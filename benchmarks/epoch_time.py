@@ -92,7 +92,7 @@ def time_epochs(algo, data, keys, epochs=3, reps=2):
 
 def time_parts(algo, data, keys):
     """Each stage of one epoch jitted alone (1 seed)."""
-    d1 = jax.tree_util.tree_map(lambda x: x[0], data, is_leaf=lambda x: x is None)
+    d1 = jax.tree_util.tree_map(lambda x: None if x is None else x[0], data, is_leaf=lambda x: x is None)
     d1 = d1.replace(start_shared=data.start_shared)
     state = algo.init(keys[0])
     key = keys[0]
