@@ -96,8 +96,11 @@ class Algorithm2:
 
     def __init__(self, obs_size: int, act_size: int, dynamics: Dynamics, ac: ActorCritic,
                  epoch_cfg: EpochConfig = EpochConfig(), ppo_cfg: PPOConfig = PPOConfig(),
-                 disc_cfg: DiscConfig = DiscConfig(), reward_model=None):
+                 disc_cfg: DiscConfig = DiscConfig(), reward_model=None, true_env=None):
+        """``true_env``: an ``MjxEnv`` to roll out in instead of T_l (Adversarial IL); start
+        pools then hold ``concat(qpos, qvel)`` rows instead of observations."""
         self.reward_model = reward_model
+        self.true_env = true_env
         self.obs_size, self.act_size = obs_size, act_size
         self.dyn, self.ac = dynamics, ac
         self.cfg, self.ppo_cfg, self.disc_cfg = epoch_cfg, ppo_cfg, disc_cfg
@@ -116,7 +119,7 @@ class Algorithm2:
     def sample_start(self, data: EpochData, key):
         n = self.cfg.rollouts
         if self.cfg.start_states == "arbitrary":
-            u = jax.random.uniform(key, (n, self.obs_size))
+            u = jax.random.uniform(key, data.box_lo.shape[:-1] + (n, data.box_lo.shape[-1]))
             return data.box_lo + u * (data.box_hi - data.box_lo)
         if self.cfg.start_states == "expert":
             return data.start_seed[jax.random.randint(key, (n,), 0, data.start_seed_count)]
@@ -136,6 +139,10 @@ class Algorithm2:
     def rollout(self, state: TrainState, data: EpochData, key):
         k_start, k_roll = jax.random.split(key)
         start = self.sample_start(data, k_start)
+        if self.true_env is not None:
+            from mboil_jax.rollout import true_env_rollout
+
+            return true_env_rollout(self.true_env, self.policy_apply, state.policy, start, self.cfg.horizon, k_roll)
         return self.dyn.rollout(data.model, self.policy_apply, state.policy, start, self.cfg.horizon, k_roll)
 
     def discriminator_step(self, state: TrainState, data: EpochData, roll, key):

@@ -26,8 +26,9 @@ class TrainConfig:
     """Train an imitation policy from a few expert trajectories plus behaviour data."""
 
     env: Literal["hopper", "halfcheetah", "walker2d"] = "hopper"
-    algo: Literal["alg2", "bc", "alg1", "alg2_expert", "offline_rl"] = "alg2"
+    algo: Literal["alg2", "bc", "advil", "alg1", "alg2_expert", "offline_rl"] = "alg2"
     """alg2: Algorithm 2 (model-based adversarial IL + BC); bc: behavioural cloning;
+    advil: Algorithm 2's loop with rollouts in the true MJX env (no model, no penalty);
     alg1: state-action discriminator, no BC term; alg2_expert: Algorithm 2 with T_l fitted
     on the given expert trajectories only, rollouts from expert states; offline_rl: PPO in
     T_l on a reward model fitted to the behaviour data's reward labels (no expert data)"""

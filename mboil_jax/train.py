@@ -239,7 +239,7 @@ def run(cfg: TrainConfig) -> dict:
     return summary
 
 
-MODEL_BASED = ("alg2", "alg1", "alg2_expert", "offline_rl")
+MODEL_BASED = ("alg2", "advil", "alg1", "alg2_expert", "offline_rl")
 
 
 def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say):
@@ -247,6 +247,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     import jax
     import jax.numpy as jnp
 
+    from mboil_jax import envs
     from mboil_jax.algorithms import Algorithm2, EpochConfig, EpochData, epoch_keys, make_chunk_fn
     from mboil_jax.checkpoint import Checkpointer
     from mboil_jax.data.schema import concat
@@ -265,7 +266,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
 
     cache = os.path.join(cfg.data_dir or default_data_dir(), "models")
     models, fit_infos, seen = [], [], {}
-    for s, sub in zip(seeds, subsets):
+    for s, sub in zip(seeds, [] if cfg.algo == "advil" else subsets):
         fit_ds = sub if behaviour is None else concat([behaviour, sub])
         key = tuple(sub.meta["selected_episodes"])
         if key not in seen:
@@ -274,7 +275,8 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
         models.append(m)
         fit_infos.append({k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps") if k in info}
                          | {"fit_wall_s": info.get("fit_wall_s")})
-    say(f"dynamics: holdout MSE (elites, normalised) {[round(f['holdout_mse_elites'], 4) for f in fit_infos]}")
+    if fit_infos:
+        say(f"dynamics: holdout MSE (elites, normalised) {[round(f['holdout_mse_elites'], 4) for f in fit_infos]}")
     start_mode = cfg.start_states
     if behaviour is None and start_mode == "behaviour":
         say("start states: no behaviour data, 'behaviour' falls back to 'expert'")
@@ -282,19 +284,28 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     stack = lambda xs: jnp.stack([jnp.asarray(x) for x in xs])  # noqa: E731
     pad = lambda xs: pad_stack(xs)[0]  # noqa: E731
 
+    def rows(ds):
+        """Start-state rows: observations (model rollouts) or qpos|qvel (true-env rollouts)."""
+        if cfg.algo != "advil":
+            return ds.observations
+        if ds.qpos is None or ds.qvel is None:
+            raise UserError("--algo advil starts the true env from dataset states and needs 'qpos'/'qvel' in the "
+                            "datasets; these have none (e.g. Minari imports)")
+        return np.concatenate([ds.qpos, ds.qvel], -1).astype(np.float32)
+
     def initial_states(ds):
         first = np.r_[True, ds.episode[1:] != ds.episode[:-1]]
-        return ds.observations[first]
+        return rows(ds)[first]
 
     if start_mode == "initial":
         shared = initial_states(behaviour) if behaviour is not None else initial_states(subsets[0])[:1]
         own = [initial_states(s) for s in subsets]
     else:
-        shared = behaviour.observations if behaviour is not None else subsets[0].observations[:1]
-        own = [s.observations for s in subsets]
-    all_obs = [np.concatenate([shared, s.observations]) for s in subsets]
+        shared = rows(behaviour) if behaviour is not None else rows(subsets[0])[:1]
+        own = [rows(s) for s in subsets]
+    all_obs = [np.concatenate([shared, rows(s)]) for s in subsets]
     data = EpochData(
-        model=jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models),
+        model=jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models) if models else None,
         expert_obs=pad([s.observations for s in subsets]),
         expert_act=pad([s.actions for s in subsets]),
         expert_next_obs=pad([s.next_observations for s in subsets]),
@@ -302,7 +313,8 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
         start_seed=pad(own), start_seed_count=pad_stack(own)[1], start_shared=jnp.asarray(shared),
         box_lo=stack([o.min(0) for o in all_obs]), box_hi=stack([o.max(0) for o in all_obs]),
     )
-    epoch_cfg = EpochConfig(horizon=cfg.horizon, rollouts=cfg.rollouts, penalty_coef=cfg.penalty_coef,
+    epoch_cfg = EpochConfig(horizon=cfg.horizon, rollouts=cfg.rollouts,
+                            penalty_coef=0.0 if cfg.algo == "advil" else cfg.penalty_coef,
                             start_states=start_mode if start_mode != "behaviour" or behaviour is not None else "expert")
     reward_model = None
     if cfg.algo == "offline_rl":
@@ -317,7 +329,8 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
                                     use_disc=cfg.algo != "offline_rl")
     bc_coef = 0.0 if cfg.algo in ("alg1", "offline_rl") else cfg.bc_coef
     algo = Algorithm2(d, a, dyn, ac, epoch_cfg, PPOConfig(bc_coef=bc_coef),
-                      DiscConfig(loss=cfg.disc_loss, clip=cfg.disc_clip), reward_model=reward_model)
+                      DiscConfig(loss=cfg.disc_loss, clip=cfg.disc_clip), reward_model=reward_model,
+                      true_env=envs.make(cfg.env) if cfg.algo == "advil" else None)
     seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
     states = jax.vmap(algo.init)(seed_keys)
     run_chunk = make_chunk_fn(algo)

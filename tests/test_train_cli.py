@@ -126,10 +126,11 @@ def test_bad_arguments_exit_2_and_write_nothing(assets, tmp_path, extra, needle)
     assert not os.path.exists(run_dir)
 
 
-@pytest.mark.parametrize("algo", ["bc", "alg1", "alg2_expert", "offline_rl"])
+@pytest.mark.parametrize("algo", ["bc", "advil", "alg1", "alg2_expert", "offline_rl"])
 def test_every_algorithm_runs_end_to_end(assets, tmp_path, algo):
     run_dir = str(tmp_path / "run")
-    p = subprocess.run(train_cmd(assets, run_dir, "--algo", algo, "--epochs", "2", "--seeds", "0"),
+    small = ["--rollouts", "16", "--horizon", "3"] if algo == "advil" else []  # MJX on CPU is slow
+    p = subprocess.run(train_cmd(assets, run_dir, "--algo", algo, "--epochs", "2", "--seeds", "0", *small),
                        env=cli_env(assets, str(tmp_path)), capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
     s = json.load(open(os.path.join(run_dir, "summary.json")))
