@@ -421,6 +421,9 @@ def main(argv=None) -> None:
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+    except FloatingPointError as e:
+        print(f"error: numerical fault: {e}", file=sys.stderr)
+        sys.exit(3)
 
 
 if __name__ == "__main__":
