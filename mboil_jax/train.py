@@ -215,7 +215,13 @@ def run(cfg: TrainConfig) -> dict:
             results["bc"] = {"scores": scores.tolist(), "returns": rets.mean(1).tolist(),
                              "final_train_loss": np.asarray(bc_m["train_loss"][:, -1]).tolist(),
                              "steps": cfg.bc_steps, "wall_s": round(time.time() - t, 1)}
-            atomic_write_json(bc_path, results["bc"])
+            from mboil_jax.checkpoint import save_tree
+
+            bc_dir = os.path.join(run_dir, "bc_policy")
+            if os.path.exists(bc_dir):
+                shutil.rmtree(bc_dir)
+            save_tree(bc_dir, {"policy": bc_params})
+            atomic_write_json(bc_path, results["bc"])  # last: bc.json marks the BC result complete
         say(f"bc: normalised score {np.mean(results['bc']['scores']):.3f} +- {np.std(results['bc']['scores']):.3f}")
 
     if cfg.algo in MODEL_BASED:
@@ -275,6 +281,13 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
         models.append(m)
         fit_infos.append({k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps") if k in info}
                          | {"fit_wall_s": info.get("fit_wall_s")})
+    if models:
+        from mboil_jax.checkpoint import save_tree
+
+        model_dir = os.path.join(run_dir, "models")
+        if os.path.exists(model_dir):
+            shutil.rmtree(model_dir)
+        save_tree(model_dir, {"models": jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models)})
     if fit_infos:
         say(f"dynamics: holdout MSE (elites, normalised) {[round(f['holdout_mse_elites'], 4) for f in fit_infos]}")
     start_mode = cfg.start_states

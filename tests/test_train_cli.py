@@ -139,3 +139,22 @@ def test_every_algorithm_runs_end_to_end(assets, tmp_path, algo):
         assert s["behaviour"] == "none" and "falls back to 'expert'" in p.stdout
     if algo == "offline_rl":
         assert "reward model: train MSE" in p.stdout
+
+
+def test_load_policy_reproduces_the_evaluated_policy(uninterrupted):
+    import jax
+    import jax.numpy as jnp
+
+    import mboil_jax
+    from mboil_jax.load import policy_params
+
+    run_dir, _, _ = uninterrupted
+    obs = jnp.asarray(np.random.default_rng(0).normal(size=(5, 11)), jnp.float32)
+    act0 = jax.jit(mboil_jax.load_policy(run_dir, seed_index=0))
+    act1 = mboil_jax.load_policy(run_dir, seed_index=1)
+    a0 = np.asarray(act0(obs, jax.random.PRNGKey(0)))
+    assert a0.shape == (5, 3) and np.all(np.abs(a0) <= 1.0)
+    assert not np.allclose(a0, np.asarray(act1(obs, None)))
+    bc = mboil_jax.load_policy(run_dir, which="bc")
+    assert np.asarray(bc(obs, None)).shape == (5, 3)
+    assert np.asarray(policy_params(run_dir).log_std).shape == (2, 3)

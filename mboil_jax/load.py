@@ -1,0 +1,72 @@
+"""Load trained policies (and models) back from a run directory.
+
+    act = mboil_jax.load_policy("runs/hopper-alg2-w-e3")      # seed index 0
+    a = act(obs, key)                                           # obs [..., d] -> [..., a]
+
+``act`` is a pure, jittable function of (obs, key) with the parameters closed over as
+constants (they are small); ``deterministic=True`` (default) returns the clipped mean.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+
+
+def _restore_raw(path: str):
+    import orbax.checkpoint as ocp
+
+    ck = ocp.StandardCheckpointer()
+    out = ck.restore(os.path.abspath(path))
+    ck.close()
+    return out
+
+
+def run_config(run_dir: str) -> dict:
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{run_dir} is not a run directory (no config.json)")
+    with open(path) as f:
+        return json.load(f)
+
+
+def policy_params(run_dir: str, which: str | None = None):
+    """Stacked per-seed ``PolicyParams`` of the run's algorithm (``which='bc'`` for the BC
+    policy trained beside it). Raw pytrees restored from the latest checkpoint."""
+    from mboil_jax.ppo import PolicyParams
+
+    cfg = run_config(run_dir)
+    algo = which or cfg["algo"]
+    if algo == "bc":
+        raw = _restore_raw(os.path.join(run_dir, "bc_policy"))["policy"]
+    else:
+        ck_dir = os.path.join(run_dir, "checkpoints")
+        steps = sorted(int(s) for s in os.listdir(ck_dir) if s.isdigit()) if os.path.isdir(ck_dir) else []
+        if not steps:
+            raise FileNotFoundError(f"{run_dir} has no complete checkpoint")
+        raw = _restore_raw(os.path.join(ck_dir, str(steps[-1]), "default"))["states"]["policy"]
+    return PolicyParams(actor=raw["actor"], critic=raw["critic"], log_std=jnp.asarray(raw["log_std"]))
+
+
+def load_policy(run_dir: str, seed_index: int = 0, which: str | None = None, deterministic: bool = True):
+    """A jittable ``act(obs, key) -> action`` for one seed of a trained run."""
+    from mboil_jax.envs import get_task
+    from mboil_jax.data.schema import _env_dims
+    from mboil_jax.ppo import ActorCritic
+
+    cfg = run_config(run_dir)
+    get_task(cfg["env"])
+    d, a, _, _ = _env_dims(cfg["env"])
+    ac = ActorCritic(d, a)
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[seed_index], policy_params(run_dir, which))
+
+    def act(obs, key=None):
+        if deterministic:
+            return ac.act_deterministic(params, obs)
+        mean, std = ac.dist(params, obs)
+        return jnp.clip(mean + std * jax.random.normal(key, mean.shape), -1.0, 1.0)
+
+    return act
