@@ -158,3 +158,13 @@ def test_load_policy_reproduces_the_evaluated_policy(uninterrupted):
     bc = mboil_jax.load_policy(run_dir, which="bc")
     assert np.asarray(bc(obs, None)).shape == (5, 3)
     assert np.asarray(policy_params(run_dir).log_std).shape == (2, 3)
+
+
+def test_diagnose_writes_json_and_png(assets, uninterrupted):
+    run_dir, _, tmp = uninterrupted
+    p = subprocess.run([sys.executable, "-m", "mboil_jax.diagnose", "--run-dir", run_dir, "--n", "16", "--horizon", "4"],
+                       env=cli_env(assets, tmp), capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    out = json.load(open(os.path.join(run_dir, "diagnose.json")))
+    assert len(out["one_step_error"]) == 4 and all(np.isfinite(out["open_loop_error"]))
+    assert "disc_logit_expert" in out and os.path.getsize(os.path.join(run_dir, "diagnose.png")) > 1000
