@@ -17,10 +17,18 @@ import jax.numpy as jnp
 
 
 def _restore_raw(path: str):
+    """Restores an orbax pytree onto this process's first device, whatever the topology
+    it was saved from (e.g. seeds sharded over several GPUs)."""
     import orbax.checkpoint as ocp
 
     ck = ocp.StandardCheckpointer()
-    out = ck.restore(os.path.abspath(path))
+    path = os.path.abspath(path)
+    meta = ck.metadata(path)
+    tree = getattr(meta, "item_metadata", meta)
+    tree = getattr(tree, "tree", tree)
+    dev = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+    target = jax.tree_util.tree_map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=dev), tree)
+    out = ck.restore(path, target)
     ck.close()
     return out
 

@@ -345,7 +345,14 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
                       DiscConfig(loss=cfg.disc_loss, clip=cfg.disc_clip), reward_model=reward_model,
                       true_env=envs.make(cfg.env) if cfg.algo == "advil" else None)
     seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
-    states = jax.vmap(algo.init)(seed_keys)
+    from mboil_jax.algorithms import PER_SEED_AXES
+    from mboil_jax.sharding import seed_mesh, shard_epoch_data, shard_seeds
+
+    mesh = seed_mesh(S)
+    states = shard_seeds(jax.vmap(algo.init)(seed_keys), mesh)
+    data = shard_epoch_data(data, mesh, PER_SEED_AXES)
+    if mesh.size > 1:
+        say(f"seeds sharded over {mesh.size} devices")
     run_chunk = make_chunk_fn(algo)
     ckpt = Checkpointer(run_dir)
     evals_path = os.path.join(run_dir, "evals.json")
@@ -353,7 +360,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     epoch = 0
     if cfg.resume and ckpt.latest_step() is not None:
         restored = ckpt.restore({"states": states, "epoch": jnp.zeros((), jnp.int32)})
-        states, epoch = restored["states"], int(restored["epoch"])
+        states, epoch = shard_seeds(restored["states"], mesh), int(restored["epoch"])
         if os.path.exists(evals_path):
             with open(evals_path) as f:
                 evals = [e for e in json.load(f) if e["epoch"] <= epoch]
@@ -366,7 +373,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     try:
         while epoch < cfg.epochs:
             n = min(cfg.chunk_epochs, cfg.epochs - epoch)
-            new_states, metrics = run_chunk(states, data, epoch_keys(seed_keys, epoch, n))
+            new_states, metrics = run_chunk(states, data, shard_seeds(epoch_keys(seed_keys, epoch, n), mesh))
             metrics = jax.tree_util.tree_map(np.asarray, metrics)
             bad = [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
             if bad or not all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(new_states.policy)):

@@ -168,3 +168,26 @@ def test_diagnose_writes_json_and_png(assets, uninterrupted):
     out = json.load(open(os.path.join(run_dir, "diagnose.json")))
     assert len(out["one_step_error"]) == 4 and all(np.isfinite(out["open_loop_error"]))
     assert "disc_logit_expert" in out and os.path.getsize(os.path.join(run_dir, "diagnose.png")) > 1000
+
+
+def test_seeds_sharded_over_4_host_devices_match_one_device(assets, tmp_path):
+    runs = {}
+    for n_dev in (1, 4):
+        env = cli_env(assets, str(tmp_path / f"d{n_dev}"))
+        env["XLA_FLAGS"] += f" --xla_force_host_platform_device_count={n_dev}"
+        env["JAX_DEFAULT_MATMUL_PRECISION"] = "highest"
+        run_dir = str(tmp_path / f"run{n_dev}")
+        p = subprocess.run(train_cmd(assets, run_dir, "--seeds", "0", "1", "2", "3", "--epochs", "2",
+                                     "--no-compare-bc"), env=env, capture_output=True, text=True, timeout=900)
+        assert p.returncode == 0, p.stderr[-3000:]
+        assert ("sharded over 4 devices" in p.stdout) == (n_dev == 4)
+        runs[n_dev] = run_dir
+    import jax
+
+    from mboil_jax.load import policy_params
+
+    def params(run_dir):
+        return [np.asarray(x) for x in jax.tree_util.tree_leaves(policy_params(run_dir))]
+
+    for x, y in zip(params(runs[1]), params(runs[4])):
+        np.testing.assert_allclose(x, y, atol=1e-5, rtol=1e-5)
