@@ -46,3 +46,75 @@ def reference_returns(env_name: str) -> tuple[float, float]:
 def normalise(returns, ref: tuple[float, float]):
     lo, hi = ref
     return (np.asarray(returns) - lo) / (hi - lo)
+
+
+# D4RL's reference returns (d4rl/infos.py REF_MIN_SCORE / REF_MAX_SCORE) for the -v2 tasks.
+D4RL_REF = {"hopper": (-20.272305, 3234.3), "halfcheetah": (-280.178953, 12135.0), "walker2d": (1.629008, 4592.3)}
+
+
+def evaluate_gymnasium(run_dir: str, episodes: int = 10, seed_index: int = 0, which: str | None = None,
+                       max_steps: int | None = None, seed: int = 0) -> dict:
+    """Runs a trained policy in Gymnasium's own v5 env; returns returns and both scores."""
+    import gymnasium as gym
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.envs import get_task
+    from mboil_jax.load import load_policy, run_config
+
+    cfg = run_config(run_dir)
+    name = cfg["env"]
+    act = jax.jit(load_policy(run_dir, seed_index, which))
+    env = gym.make(get_task(name).gym_id, max_episode_steps=max_steps) if max_steps else gym.make(get_task(name).gym_id)
+    rets = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed * 1000 + i)
+        done, ret = False, 0.0
+        while not done:
+            a = np.asarray(act(jnp.asarray(obs, jnp.float32)[None], None))[0]
+            obs, r, term, trunc, _ = env.step(a)
+            ret += float(r)
+            done = term or trunc
+        rets.append(ret)
+    env.close()
+    rets = np.asarray(rets)
+    out = {"run_dir": run_dir, "env": name, "gym_id": get_task(name).gym_id, "episodes": episodes,
+           "return_mean": float(rets.mean()), "return_std": float(rets.std()),
+           "d4rl_normalised_score": float(normalise(rets.mean(), D4RL_REF[name]))}
+    try:
+        out["normalised_score"] = float(normalise(rets.mean(), reference_returns(name)))
+    except FileNotFoundError:
+        out["normalised_score"] = None
+    return out
+
+
+def main(argv=None):
+    import dataclasses
+    import json
+    import sys
+
+    import tyro
+
+    @dataclasses.dataclass(frozen=True)
+    class Args:
+        """Evaluate a trained run's policy in Gymnasium's own v5 environment."""
+
+        run_dir: str
+        gymnasium: bool = True
+        """evaluate in Gymnasium's env (C MuJoCo) and print our and D4RL's normalised scores"""
+        episodes: int = 10
+        seed_index: int = 0
+        which: str | None = None
+        """'bc' for the BC policy trained beside the run"""
+        max_steps: int | None = None
+
+    a = tyro.cli(Args, args=argv)
+    try:
+        print(json.dumps(evaluate_gymnasium(a.run_dir, a.episodes, a.seed_index, a.which, a.max_steps)))
+    except FileNotFoundError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

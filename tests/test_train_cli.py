@@ -191,3 +191,16 @@ def test_seeds_sharded_over_4_host_devices_match_one_device(assets, tmp_path):
 
     for x, y in zip(params(runs[1]), params(runs[4])):
         np.testing.assert_allclose(x, y, atol=1e-5, rtol=1e-5)
+
+
+def test_evaluate_in_gymnasium_reports_both_scores(assets, uninterrupted):
+    run_dir, _, tmp = uninterrupted
+    p = subprocess.run([sys.executable, "-m", "mboil_jax.evaluate", "--run-dir", run_dir, "--gymnasium",
+                        "--episodes", "2", "--max-steps", "50"], env=cli_env(assets, tmp), capture_output=True,
+                       text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    assert out["gym_id"] == "Hopper-v5" and out["episodes"] == 2
+    ref_lo, ref_hi = -20.272305, 3234.3
+    assert abs(out["d4rl_normalised_score"] - (out["return_mean"] - ref_lo) / (ref_hi - ref_lo)) < 1e-9
+    assert abs(out["normalised_score"] - (out["return_mean"] - 10.0) / 90.0) < 1e-9  # the fake manifest's refs
