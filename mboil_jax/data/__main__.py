@@ -6,7 +6,9 @@ import dataclasses
 import json
 import sys
 import time
-from typing import Literal
+from typing import Annotated, Literal
+
+import tyro
 
 
 @dataclasses.dataclass(frozen=True)
@@ -22,6 +24,37 @@ class MakeArgs:
     """default: ~/.cache/mboil_jax/datasets"""
     force: bool = False
     """rebuild even if the file exists"""
+
+
+@dataclasses.dataclass(frozen=True)
+class ImportArgs:
+    """Convert a local D4RL HDF5 file or Minari dataset folder into our format."""
+
+    path: tyro.conf.Positional[str]
+    from_: Annotated[Literal["d4rl-hdf5", "minari"], tyro.conf.arg(name="from")] = "d4rl-hdf5"
+    env: Literal["hopper", "halfcheetah", "walker2d"] = "hopper"
+    kind: str = "imported"
+    """label stored in the sidecar (expert, w, n, medium-replay, ...)"""
+    out: str | None = None
+    """output .npz (default: DATA_DIR/ENV_KIND_imported.npz)"""
+    data_dir: str | None = None
+
+
+def import_(args: ImportArgs) -> dict:
+    import os
+
+    from mboil_jax.data.generate import default_data_dir
+    from mboil_jax.data.importers import from_d4rl_hdf5, from_minari
+    from mboil_jax.data.schema import load_dataset, save_dataset, validate_arrays, _env_dims
+
+    ds = from_d4rl_hdf5(args.path) if args.from_ == "d4rl-hdf5" else from_minari(args.path)
+    d, a, nq, nv = _env_dims(args.env)
+    validate_arrays(args.path, ds.arrays(), d, a, nq, nv)
+    out = args.out or os.path.join(args.data_dir or default_data_dir(), f"{args.env}_{args.kind}_imported.npz")
+    side = save_dataset(out, ds, dict(ds.meta, env=args.env, kind=args.kind))
+    back = load_dataset(out, env=args.env)
+    return {"path": out, "size": len(back), "episodes": back.num_episodes, "sha256": side["sha256"],
+            "has_qpos_qvel": back.qpos is not None}
 
 
 def make(args: MakeArgs) -> dict:
@@ -43,13 +76,11 @@ def make(args: MakeArgs) -> dict:
 
 
 def main(argv=None):
-    import tyro
-
     from mboil_jax.data.schema import DatasetError
 
-    cmd = tyro.extras.subcommand_cli_from_dict({"make": MakeArgs}, args=argv)
+    cmd = tyro.extras.subcommand_cli_from_dict({"make": MakeArgs, "import": ImportArgs}, args=argv)
     try:
-        print(json.dumps(make(cmd)))
+        print(json.dumps(make(cmd) if isinstance(cmd, MakeArgs) else import_(cmd)))
     except (DatasetError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
