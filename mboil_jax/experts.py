@@ -285,10 +285,13 @@ def ship(args: ShipArgs) -> dict:
     def norm(r):
         return (r - r_rnd) / (r_exp - r_rnd)
 
-    eligible = [s for s in snaps if norm(s["return_mean"]) <= args.curve_max_score and s["env_steps"] < best["env_steps"]]
+    # every snapshot at or below the score cap, in training order (a dip after the peak is a
+    # learning-curve policy too); if too many, spread them evenly and keep the strongest
+    eligible = [s for s in snaps if norm(s["return_mean"]) <= args.curve_max_score and s is not best]
     if len(eligible) > args.max_curve:
-        idx = np.unique(np.round(np.linspace(0, len(eligible) - 1, args.max_curve)).astype(int))
-        eligible = [eligible[i] for i in idx]
+        top = max(range(len(eligible)), key=lambda i: eligible[i]["return_mean"])
+        idx = set(np.round(np.linspace(0, len(eligible) - 1, args.max_curve - 1)).astype(int).tolist()) | {top}
+        eligible = [eligible[i] for i in sorted(idx)]
     curve_entries = []
     for s in eligible:
         p = NumpyPolicy.load(os.path.join(work, "snapshots", s["file"]))

@@ -376,9 +376,12 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
             new_states, metrics = run_chunk(states, data, shard_seeds(epoch_keys(seed_keys, epoch, n), mesh))
             metrics = jax.tree_util.tree_map(np.asarray, metrics)
             bad = [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
-            if bad or not all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(new_states.policy)):
-                e_bad = epoch + int(np.argmax(~np.isfinite(metrics[bad[0]]).any(0))) if bad else epoch + n
-                raise FloatingPointError(f"non-finite {bad or ['policy parameters']} at epoch {e_bad}; "
+            bad_params = [name for name, tree in (("policy parameters", new_states.policy),
+                                                  ("discriminator parameters", new_states.disc))
+                          if not all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(tree))]
+            if bad or bad_params:
+                e_bad = epoch + int(np.argmax(~np.isfinite(metrics[bad[0]]).any(0))) if bad else epoch + n - 1
+                raise FloatingPointError(f"non-finite {bad + bad_params} at epoch {e_bad}; "
                                          f"the last good checkpoint (epoch {ckpt.latest_step()}) is kept")
             states = new_states
             epoch += n

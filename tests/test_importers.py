@@ -94,3 +94,33 @@ def test_import_cli_validates_dims(source, tmp_path):
                         "--out", str(tmp_path / "x.npz")], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "observations" in r.stderr and "[N, 17]" in r.stderr
     assert not os.path.exists(tmp_path / "x.npz")
+
+
+def test_dataset_written_by_minaris_own_collector(tmp_path, monkeypatch):
+    """A dataset created by minari.DataCollector from Gymnasium's Hopper-v5 converts and validates."""
+    minari = pytest.importorskip("minari")
+    import warnings
+
+    import gymnasium as gym
+
+    from mboil_jax.data.schema import _env_dims, validate_arrays
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari_home"))
+    env = minari.DataCollector(gym.make("Hopper-v5"))
+    steps = 0
+    for i in range(4):
+        env.reset(seed=i)
+        for _ in range(1000):
+            _, _, te, tr, _ = env.step(env.action_space.sample())
+            steps += 1
+            if te or tr:
+                break
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env.create_dataset(dataset_id="mboil/hopper-test-v0", algorithm_name="random")
+    folder = str(tmp_path / "minari_home" / "mboil" / "hopper-test-v0")
+    ds = from_minari(folder)
+    assert len(ds) == steps and ds.num_episodes == 4 and ds.qpos is None
+    d, a, nq, nv = _env_dims("hopper")
+    validate_arrays(folder, ds.arrays(), d, a, nq, nv)
+    assert ds.terminals.sum() >= 1

@@ -93,14 +93,21 @@ def test_sigkill_then_resume_matches_uninterrupted_run(assets, uninterrupted, tm
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not os.path.exists(os.path.join(run_b, "summary.json"))
+    # a save interrupted mid-write (orbax's temporary folder) must never be restored
+    half = os.path.join(run_b, "checkpoints", "1000.orbax-checkpoint-tmp-1234567")
+    os.makedirs(os.path.join(half, "default"))
+    open(os.path.join(half, "default", "garbage"), "w").write("half-written")
     p = subprocess.run(train_cmd(assets, run_b, "--resume"), env=env, capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "resumed from" in p.stdout
     sa = json.load(open(os.path.join(run_a, "summary.json")))
     sb = json.load(open(os.path.join(run_b, "summary.json")))
     assert sa["scores"] == sb["scores"]
+    assert "at epoch 1000" not in p.stdout
     for x, y in zip(_final_params(run_a), _final_params(run_b)):
         np.testing.assert_array_equal(x, y)
+    # determinism: the same config and seeds give identical per-epoch metrics
+    assert open(os.path.join(run_a, "metrics.csv")).read() == open(os.path.join(run_b, "metrics.csv")).read()
 
 
 def test_existing_run_dir_needs_resume_or_overwrite(assets, uninterrupted):
