@@ -1,0 +1,96 @@
+"""Shared pieces of the experiment scripts: run a cell (skipping finished ones),
+aggregate ``summary.json`` files into result rows, write ``results/<name>.{json,md}``.
+
+A *cell* is one (env, algo, behaviour, expert_trajs, start_states, horizon, ...) setting
+with its seeds; it runs as one ``python -m mboil_jax.train`` invocation (seeds vmapped)
+in its own run directory, so re-running a script skips every finished cell.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shlex
+import subprocess
+import sys
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+RESULTS = os.path.join(HERE, "results")
+ROW_KEYS = ("env", "algo", "behaviour", "expert_trajs", "start_states", "horizon", "seeds", "scores", "mean", "std",
+            "command", "commit", "device", "wall_s")
+
+
+def paper_reference() -> dict:
+    with open(os.path.join(HERE, "paper_reference.json")) as f:
+        return json.load(f)
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    env: str
+    algo: str
+    behaviour: str
+    expert_trajs: int
+    seeds: tuple[int, ...]
+    start_states: str = "behaviour"
+    horizon: int = 10
+    extra: tuple[str, ...] = ()
+
+    @property
+    def name(self) -> str:
+        tag = f"{self.env}-{self.algo}-{self.behaviour}-e{self.expert_trajs}-{self.start_states}-h{self.horizon}"
+        return tag + ("-" + "-".join(a.strip("-") for a in self.extra) if self.extra else "")
+
+    def argv(self, runs_root: str, preset: str) -> list[str]:
+        return ["--env", self.env, "--algo", self.algo, "--behaviour", self.behaviour,
+                "--expert-trajs", str(self.expert_trajs), "--seeds", *map(str, self.seeds),
+                "--start-states", self.start_states, "--horizon", str(self.horizon), "--preset", preset,
+                "--run-dir", os.path.join(runs_root, self.name), "--no-progress", *self.extra]
+
+
+def run_cell(cell: Cell, runs_root: str, preset: str) -> dict | None:
+    """Runs the cell unless its summary exists (resumes an interrupted one). Returns the summary."""
+    summary = os.path.join(runs_root, cell.name, "summary.json")
+    if not os.path.exists(summary):
+        args = cell.argv(runs_root, preset)
+        resume = ["--resume"] if os.path.exists(os.path.join(runs_root, cell.name, "config.json")) else []
+        cmd = [sys.executable, "-m", "mboil_jax.train", *args, *resume]
+        print("+", " ".join(shlex.quote(c) for c in cmd), flush=True)
+        p = subprocess.run(cmd)
+        if p.returncode != 0 or not os.path.exists(summary):
+            print(f"cell {cell.name} failed (exit {p.returncode})", flush=True)
+            return None
+    with open(summary) as f:
+        return json.load(f)
+
+
+def row(summary: dict) -> dict:
+    return {k: summary.get(k) for k in ROW_KEYS}
+
+
+def not_run(cell: Cell, reason: str) -> dict:
+    return {"env": cell.env, "algo": cell.algo, "behaviour": cell.behaviour, "expert_trajs": cell.expert_trajs,
+            "start_states": cell.start_states, "horizon": cell.horizon, "seeds": list(cell.seeds), "scores": None,
+            "mean": None, "std": None, "command": None, "commit": None, "device": None, "wall_s": None,
+            "not_run": reason}
+
+
+def fmt(mean, std) -> str:
+    return "not run" if mean is None else f"{mean:.2f} ± {std:.2f}"
+
+
+def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> None:
+    from mboil_jax.io import atomic_write_json, atomic_write_text
+
+    os.makedirs(RESULTS, exist_ok=True)
+    atomic_write_json(os.path.join(RESULTS, f"{name}.json"), rows)
+    head = f"# {name}\n\n" + ("**Partial**: cells marked 'not run' are pending.\n\n" if partial else "")
+    atomic_write_text(os.path.join(RESULTS, f"{name}.md"), head + table_md)
+
+
+def seeds_mean_std(scores) -> tuple[float, float]:
+    s = np.asarray(scores, float)
+    return float(s.mean()), float(s.std())

@@ -1,0 +1,85 @@
+"""Table 1: BC (20 seeds), Adversarial IL, Algorithm 2 with behaviour w and n, for 1, 3,
+10, 30 expert trajectories on hopper, halfcheetah, walker2d.
+
+    python experiments/table1.py [--envs hopper] [--trajs 1 3] [--algos bc alg2_w] [--preset paper]
+
+Writes experiments/results/table1.{json,md} (ours beside the paper's value) and
+table1.png (score vs expert trajectories per task). Finished cells are skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from common import Cell, fmt, not_run, paper_reference, row, run_cell, write_results
+
+COLUMNS = {"bc": ("bc", "w"), "advil": ("advil", "w"), "alg2_w": ("alg2", "w"), "alg2_n": ("alg2", "n")}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--envs", nargs="*", default=["hopper", "halfcheetah", "walker2d"])
+    ap.add_argument("--trajs", nargs="*", type=int, default=[1, 3, 10, 30])
+    ap.add_argument("--algos", nargs="*", default=list(COLUMNS))
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--bc-seeds", type=int, default=20)
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--runs-root", default="runs/table1")
+    ap.add_argument("--plan-only", action="store_true", help="write the table from finished cells only")
+    args = ap.parse_args()
+    ref = paper_reference()["table1"]
+    rows, md = [], ["| env | expert trajs | " + " | ".join(f"{c} (ours)" + f" | {c} (paper)" for c in COLUMNS) + " |",
+                    "|" + "---|" * (2 + 2 * len(COLUMNS))]
+    partial = False
+    for env in ["hopper", "halfcheetah", "walker2d"]:
+        for n in [1, 3, 10, 30]:
+            cells = []
+            for col, (algo, beh) in COLUMNS.items():
+                seeds = tuple(range(args.bc_seeds if algo == "bc" else args.seeds))
+                cell = Cell(env, algo, beh, n, seeds)
+                wanted = env in args.envs and n in args.trajs and col in args.algos
+                summary = None
+                if wanted and not args.plan_only:
+                    summary = run_cell(cell, args.runs_root, args.preset)
+                elif os.path.exists(os.path.join(args.runs_root, cell.name, "summary.json")):
+                    summary = run_cell(cell, args.runs_root, args.preset)
+                r = row(summary) if summary else not_run(cell, "not selected in this invocation" if not wanted else "failed")
+                r["column"] = col
+                partial |= summary is None
+                rows.append(r)
+                p = ref[env][str(n)][col]
+                cells.append(f"{fmt(r['mean'], r['std'])} | {p[0]:.2f} ± {p[1]:.2f}")
+            md.append(f"| {env} | {n} | " + " | ".join(cells) + " |")
+    write_results("table1", rows, "\n".join(md) + "\n", partial)
+    _plot(rows)
+
+
+def _plot(rows):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from common import RESULTS
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.5))
+    for ax, env in zip(axes, ["hopper", "halfcheetah", "walker2d"]):
+        for col in COLUMNS:
+            pts = [(r["expert_trajs"], r["mean"], r["std"]) for r in rows if r["env"] == env and r["column"] == col
+                   and r["mean"] is not None]
+            if pts:
+                x, m, s = zip(*sorted(pts))
+                ax.errorbar(x, m, yerr=s, marker="o", capsize=3, label=col)
+        ax.set_xscale("log")
+        ax.set_xticks([1, 3, 10, 30], ["1", "3", "10", "30"])
+        ax.set_title(env)
+        ax.set_xlabel("expert trajectories")
+        ax.set_ylabel("normalised score")
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(os.path.join(RESULTS, "table1.png"), dpi=100)
+
+
+if __name__ == "__main__":
+    main()
