@@ -285,17 +285,23 @@ def ship(args: ShipArgs) -> dict:
     def norm(r):
         return (r - r_rnd) / (r_exp - r_rnd)
 
-    # every snapshot at or below the score cap, in training order (a dip after the peak is a
-    # learning-curve policy too); if too many, spread them evenly and keep the strongest
-    eligible = [s for s in snaps if norm(s["return_mean"]) <= args.curve_max_score and s is not best]
-    if len(eligible) > args.max_curve:
-        top = max(range(len(eligible)), key=lambda i: eligible[i]["return_mean"])
-        idx = set(np.round(np.linspace(0, len(eligible) - 1, args.max_curve - 1)).astype(int).tolist()) | {top}
-        eligible = [eligible[i] for i in sorted(idx)]
-    curve_entries = []
-    for s in eligible:
+    # Candidates: every snapshot (but the expert) whose training-time evaluation is near or
+    # below the cap, in training order (a dip after the peak is a learning-curve policy too).
+    # Each is re-measured and kept only if its re-measured score is at most the cap; if too
+    # many remain, they are spread evenly over training and the strongest is always kept.
+    candidates = [s for s in snaps if norm(s["return_mean"]) <= args.curve_max_score + 0.1 and s is not best]
+    measured = []
+    for s in candidates:
         p = NumpyPolicy.load(os.path.join(work, "snapshots", s["file"]))
-        rets, lens = evaluate_policy(args.env, p, args.curve_episodes, seed=900 + s["env_steps"] // 1000)
+        rets, _ = evaluate_policy(args.env, p, args.curve_episodes, seed=900 + s["env_steps"] // 1000)
+        if norm(float(rets.mean())) <= args.curve_max_score:
+            measured.append((s, p, rets))
+    if len(measured) > args.max_curve:
+        top = max(range(len(measured)), key=lambda i: measured[i][2].mean())
+        idx = set(np.round(np.linspace(0, len(measured) - 1, args.max_curve - 1)).astype(int).tolist()) | {top}
+        measured = [measured[i] for i in sorted(idx)]
+    curve_entries = []
+    for s, p, rets in measured:
         name = f"curve_{s['env_steps']:08d}.npz"
         p.save(os.path.join(out, name))
         curve_entries.append({"file": name, "env_steps": s["env_steps"], "return_mean": float(rets.mean()),

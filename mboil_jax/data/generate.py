@@ -168,9 +168,24 @@ def _act_size(env: str) -> int:
     return _env_dims(env)[1]
 
 
+def _policies_tag(env: str) -> str:
+    """Short checksum of the shipped manifest: datasets built from other policies get
+    another file name, so a cached dataset is never silently reused across policy updates."""
+    import hashlib
+
+    from mboil_jax.policies import policy_dir
+
+    path = os.path.join(policy_dir(env), "manifest.json")
+    if not os.path.exists(path):
+        return "nopolicies"
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()[:10]
+
+
 def dataset_path(env: str, kind: str, size: int | None, seed: int, data_dir: str | None = None) -> str:
     size = DEFAULT_SIZES[kind] if size is None else size
-    return os.path.join(data_dir or default_data_dir(), f"{env}_{kind}_{size}_seed{seed}.npz")
+    tag = "" if kind == "n" else "_" + _policies_tag(env)
+    return os.path.join(data_dir or default_data_dir(), f"{env}_{kind}_{size}_seed{seed}{tag}.npz")
 
 
 def ensure_dataset(env: str, kind: str, size: int | None = None, seed: int = 0, data_dir: str | None = None,
