@@ -176,7 +176,13 @@ class Dynamics:
         batch = batch or cfg.batch_size
         n = x.shape[0]
         keys = jax.random.split(key, cfg.num_members)
-        perms = jax.vmap(lambda k: jax.random.permutation(k, n))(keys)  # [K, N]
+        if steps * batch < n // 2:
+            # a partial epoch: sample rows (with replacement, a bootstrap per member) instead
+            # of sorting K permutations of all N rows
+            perms = jax.vmap(lambda k: jax.random.randint(k, (steps * batch,), 0, n))(keys)  # [K, S*B]
+            n = steps * batch
+        else:
+            perms = jax.vmap(lambda k: jax.random.permutation(k, n))(keys)  # [K, N]
         opt = self._optimizer()
 
         def body(st, i):

@@ -135,3 +135,12 @@ def test_fast_activations_match_reference():
     assert bool(jnp.all(jnp.isfinite(g)))
     np.testing.assert_allclose(np.asarray(jax.grad(lambda v: jnp.sum(swish(v)))(x[::1000])),
                                np.asarray(jax.grad(lambda v: jnp.sum(jax.nn.swish(v)))(x[::1000])), atol=1e-5)
+
+
+def test_partial_epochs_sample_rows_and_still_learn():
+    data, _ = linear_system(20000, 5)
+    cfg = DynamicsConfig(num_members=2, num_elites=1, hidden=(32,), weight_decay=(0.0, 0.0), max_epochs=6,
+                         steps_per_epoch=20, patience=100)
+    _, info = Dynamics(OBS, ACT, cfg).fit(data, jax.random.PRNGKey(1), progress=False)
+    h = [r["holdout_mse"] for r in info["history"]]
+    assert info["grad_steps"] == 120 and h[-1] < h[0]
