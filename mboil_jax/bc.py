@@ -22,6 +22,7 @@ class BCConfig:
     lr: float = 1e-3
     loss: str = "nll"
     """'nll' or 'mse'"""
+    valid_every: int = 100
 
 
 def bc_loss(ac: ActorCritic, loss: str, params: PolicyParams, obs, act):
@@ -41,16 +42,20 @@ def train_bc(ac: ActorCritic, cfg: BCConfig, key, expert_obs, expert_act, count=
     opt_state = opt.init(params)
     n = expert_obs.shape[0] if count is None else count
 
-    def body(carry, k):
+    def body(carry, xs):
         p, o = carry
+        k, i = xs
         idx = jax.random.randint(k, (cfg.batch,), 0, n)
         loss, g = jax.value_and_grad(lambda q: bc_loss(ac, cfg.loss, q, expert_obs[idx], expert_act[idx]))(p)
         upd, o = opt.update(g, o, p)
         p = optax.apply_updates(p, upd)
         out = {"train_loss": loss}
-        if valid_obs is not None:
-            out["valid_loss"] = bc_loss(ac, cfg.loss, p, valid_obs, valid_act)
+        if valid_obs is not None:  # every valid_every steps (NaN elsewhere)
+            out["valid_loss"] = jax.lax.cond((i + 1) % cfg.valid_every == 0,
+                                             lambda q: bc_loss(ac, cfg.loss, q, valid_obs, valid_act),
+                                             lambda q: jnp.asarray(jnp.nan, jnp.float32), p)
         return (p, o), out
 
-    (params, _), metrics = jax.lax.scan(body, (params, opt_state), jax.random.split(k_loop, cfg.steps))
+    (params, _), metrics = jax.lax.scan(body, (params, opt_state),
+                                        (jax.random.split(k_loop, cfg.steps), jnp.arange(cfg.steps)))
     return params, metrics

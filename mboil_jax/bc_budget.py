@@ -54,10 +54,11 @@ def choose_budget(args: BudgetArgs) -> dict:
                                           jnp.asarray(expert.actions[vidx])))(jax.random.PRNGKey(s))
         curves.append(np.asarray(m["valid_loss"]))
     mean = np.mean(curves, 0)
-    best = int(np.argmin(mean)) + 1
+    at = np.flatnonzero(np.isfinite(mean))  # the steps where validation ran
+    best = int(at[np.argmin(mean[at])]) + 1
     out = {"env": args.env, "expert_trajs": args.expert_trajs, "seeds": list(args.seeds), "budget_steps": best,
            "valid_nll_at_budget": float(mean[best - 1]),
-           "valid_nll_every_500": [float(x) for x in mean[499::500]]}
+           "valid_nll_every_1000": [float(x) for x in mean[999::1000]]}
     if args.out:
         from mboil_jax.io import atomic_write_json
 
