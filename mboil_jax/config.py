@@ -64,7 +64,9 @@ class TrainConfig:
     final_eval_episodes: int = 50
     model_max_epochs: int | None = None
     model_steps_per_epoch: int | None = None
-    bc_steps: int = 5000
+    bc_steps: int = 20000
+    """BC budget (steps at batch 256): chosen by validation NLL with `python -m mboil_jax.bc_budget`
+    (hopper, 3 trajectories: still improving at 20k, experiments/results/bc_budget_hopper_3traj.json)"""
     compare_bc: bool = True
     """also train BC on the same expert data and print its score beside alg2's"""
     data_dir: str | None = None
