@@ -5,8 +5,6 @@
   interrupted mid-write is never listed, and never restored.
 * ``save_tree`` / ``load_tree``: one pytree in an orbax folder (fitted dynamics models
   in the model cache); orbax finalises the folder only once it is complete.
-* ``save_pytree`` / ``load_pytree``: one ``.npz`` of a pytree's leaves, written
-  atomically (small host-side files).
 """
 
 from __future__ import annotations
@@ -14,9 +12,6 @@ from __future__ import annotations
 import os
 
 import jax
-import numpy as np
-
-from mboil_jax.io import atomic_savez
 
 
 class Checkpointer:
@@ -60,18 +55,3 @@ def load_tree(path: str, like):
     out = ck.restore(os.path.abspath(path), abstract)
     ck.close()
     return out
-
-
-def save_pytree(path: str, tree) -> None:
-    leaves = jax.tree_util.tree_leaves(tree)
-    atomic_savez(path, **{f"leaf_{i:04d}": np.asarray(x) for i, x in enumerate(leaves)})
-
-
-def load_pytree(path: str, like):
-    treedef = jax.tree_util.tree_structure(like)
-    with np.load(path) as f:
-        leaves = [f[f"leaf_{i:04d}"] for i in range(treedef.num_leaves)]
-    for got, want in zip(leaves, jax.tree_util.tree_leaves(like)):
-        if got.shape != np.shape(want):
-            raise ValueError(f"{path}: stored leaf shape {got.shape} does not match expected {np.shape(want)}")
-    return jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(x) for x in leaves])

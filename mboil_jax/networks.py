@@ -48,21 +48,6 @@ class GaussianMLP(nn.Module):
         return mean, soft_clamp(logvar, min_logvar, max_logvar)
 
 
-def make_ensemble(num_members: int, out_size: int, hidden: Sequence[int]):
-    """K members with stacked parameters, evaluated in one batched computation.
-
-    Input ``[K, B, in]`` (one batch per member) -> mean, logvar ``[K, B, out]``.
-    """
-    return nn.vmap(
-        GaussianMLP,
-        variable_axes={"params": 0},
-        split_rngs={"params": True},
-        in_axes=0,
-        out_axes=0,
-        axis_size=num_members,
-    )(out_size=out_size, hidden=tuple(hidden))
-
-
 class MLP(nn.Module):
     """Plain MLP ``[..., in] -> [..., out]`` with ``activation`` between layers."""
 

@@ -58,10 +58,6 @@ class TaskSpec:
 
         return os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", self.xml_file)
 
-    @property
-    def has_termination(self) -> bool:
-        return self.terminate_when_unhealthy
-
 
 TASKS: dict[str, TaskSpec] = {
     "hopper": TaskSpec(
