@@ -85,10 +85,16 @@ class EpochData(struct.PyTreeNode):
     box_hi: jax.Array
     reward_params: Any = None
     """offline_rl only: the fitted reward model (per seed)"""
+    penalty_coef: jax.Array | None = None
+    """lambda (per seed, scalar); None: ``EpochConfig.penalty_coef``. Traced, so a sweep
+    over lambda is a vmap axis and compiles once."""
+    bc_coef: jax.Array | None = None
+    """BC weight (per seed, scalar); None: ``PPOConfig.bc_coef``"""
 
 
 PER_SEED_AXES = EpochData(model=0, expert_obs=0, expert_act=0, expert_next_obs=0, expert_count=0, start_seed=0,
-                          start_seed_count=0, start_shared=None, box_lo=0, box_hi=0, reward_params=0)
+                          start_seed_count=0, start_shared=None, box_lo=0, box_hi=0, reward_params=0,
+                          penalty_coef=0, bc_coef=0)
 
 
 class Algorithm2:
@@ -163,7 +169,8 @@ class Algorithm2:
             score = self.disc.reward(disc_params, roll.next_obs)
         else:
             score = self.disc.reward(disc_params, jnp.concatenate([roll.obs, roll.actions], -1))
-        return score - self.cfg.penalty_coef * roll.uncertainty, score
+        lam = self.cfg.penalty_coef if data is None or data.penalty_coef is None else data.penalty_coef
+        return score - lam * roll.uncertainty, score
 
     def ppo_update(self, state: TrainState, data: EpochData, roll, rewards, key):
         cfg = self.ppo_cfg
@@ -181,7 +188,8 @@ class Algorithm2:
                      weight=w.reshape(-1))
         n = flat.obs.shape[0]
         mb = n // cfg.minibatches
-        loss_fn = lambda p, b, eo, ea: ppo_loss(self.ac, cfg, p, b, eo, ea)  # noqa: E731
+        bc_coef = cfg.bc_coef if data.bc_coef is None else data.bc_coef
+        loss_fn = lambda p, b, eo, ea: ppo_loss(self.ac, cfg, p, b, eo, ea, bc_coef)  # noqa: E731
 
         def minibatch_step(carry, xs):
             params, opt_state = carry

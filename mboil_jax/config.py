@@ -67,6 +67,9 @@ class TrainConfig:
     bc_steps: int = 20000
     """BC budget (steps at batch 256): chosen by validation NLL with `python -m mboil_jax.bc_budget`
     (hopper, 3 trajectories: still improving at 20k, experiments/results/bc_budget_hopper_3traj.json)"""
+    policy_init: Literal["bc", "scratch"] = "bc"
+    """model-based algorithms: start the actor from the BC policy (trained with --bc-steps on
+    the same expert data) or from a random initialisation"""
     compare_bc: bool = True
     """also train BC on the same expert data and print its score beside alg2's"""
     data_dir: str | None = None

@@ -141,8 +141,11 @@ def gae(rewards, values, next_values, terminated, truncated, valid, gamma: float
     return adv, adv + values
 
 
-def ppo_loss(ac: ActorCritic, cfg: PPOConfig, params: PolicyParams, batch: Batch, expert_obs, expert_act):
-    """Clipped surrogate + value loss - entropy bonus + bc_coef * BC loss. Returns (loss, metrics)."""
+def ppo_loss(ac: ActorCritic, cfg: PPOConfig, params: PolicyParams, batch: Batch, expert_obs, expert_act,
+             bc_coef=None):
+    """Clipped surrogate + value loss - entropy bonus + bc_coef * BC loss (``bc_coef``
+    defaults to ``cfg.bc_coef``; may be traced). Returns (loss, metrics)."""
+    bc_coef = cfg.bc_coef if bc_coef is None else bc_coef
     w = batch.weight
     wsum = jnp.maximum(w.sum(), 1.0)
     mean, std = ac.dist(params, batch.obs)
@@ -160,7 +163,7 @@ def ppo_loss(ac: ActorCritic, cfg: PPOConfig, params: PolicyParams, batch: Batch
         bc = -jnp.mean(log_prob(mean_e, std_e, a_e))
     else:
         bc = jnp.mean(jnp.sum((mean_e - a_e) ** 2, -1))
-    loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * ent + cfg.bc_coef * bc
+    loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * ent + bc_coef * bc
     approx_kl = jnp.sum(((ratio - 1) - (logp - batch.logp)) * w) / wsum
     clip_frac = jnp.sum((jnp.abs(ratio - 1) > cfg.clip_eps) * w) / wsum
     return loss, {"pg_loss": pg_loss, "value_loss": v_loss, "bc_loss": bc, "entropy": ent,

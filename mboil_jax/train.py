@@ -163,16 +163,12 @@ def run(cfg: TrainConfig) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from mboil_jax.algorithms import Algorithm2, EpochConfig, EpochData, epoch_keys, make_chunk_fn
     from mboil_jax.bc import BCConfig, train_bc
-    from mboil_jax.checkpoint import Checkpointer
+    from mboil_jax.checkpoint import load_tree, save_tree
     from mboil_jax.data import select_trajectories
-    from mboil_jax.data.schema import concat
-    from mboil_jax.discriminator import DiscConfig
-    from mboil_jax.dynamics import Dynamics, DynamicsConfig
     from mboil_jax.envs import get_task
     from mboil_jax.evaluate import evaluate_seeds, normalise, reference_returns
-    from mboil_jax.ppo import ActorCritic, PPOConfig
+    from mboil_jax.ppo import ActorCritic
 
     try:
         ref = reference_returns(cfg.env)
@@ -199,10 +195,15 @@ def run(cfg: TrainConfig) -> dict:
     # ---------------------------------------------------------------- BC
     results: dict = {}
     bc_path = os.path.join(run_dir, "bc.json")
-    if cfg.algo == "bc" or cfg.compare_bc:
-        if os.path.exists(bc_path):
+    bc_dir = os.path.join(run_dir, "bc_policy")
+    warm = cfg.algo in MODEL_BASED and cfg.policy_init == "bc"
+    bc_params = None
+    if cfg.algo == "bc" or cfg.compare_bc or warm:
+        if os.path.exists(bc_path) and os.path.exists(bc_dir):
             with open(bc_path) as f:
                 results["bc"] = json.load(f)
+            like = jax.vmap(ac.init)(jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds)))
+            bc_params = load_tree(bc_dir, {"policy": like})["policy"]
         else:
             bc_cfg = BCConfig(steps=cfg.bc_steps)
             eo, cnt = pad_stack([s.observations for s in subsets])
@@ -215,9 +216,6 @@ def run(cfg: TrainConfig) -> dict:
             results["bc"] = {"scores": scores.tolist(), "returns": rets.mean(1).tolist(),
                              "final_train_loss": np.asarray(bc_m["train_loss"][:, -1]).tolist(),
                              "steps": cfg.bc_steps, "wall_s": round(time.time() - t, 1)}
-            from mboil_jax.checkpoint import save_tree
-
-            bc_dir = os.path.join(run_dir, "bc_policy")
             if os.path.exists(bc_dir):
                 shutil.rmtree(bc_dir)
             save_tree(bc_dir, {"policy": bc_params})
@@ -225,7 +223,10 @@ def run(cfg: TrainConfig) -> dict:
         say(f"bc: normalised score {np.mean(results['bc']['scores']):.3f} +- {np.std(results['bc']['scores']):.3f}")
 
     if cfg.algo in MODEL_BASED:
-        results[cfg.algo] = run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say)
+        results[cfg.algo] = run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say,
+                                            init_policy=bc_params if warm else None)
+    if cfg.algo != "bc" and not cfg.compare_bc:
+        results.pop("bc", None)
 
     wall = time.time() - t_start
     main_scores = results[cfg.algo]["scores"]
@@ -248,19 +249,17 @@ def run(cfg: TrainConfig) -> dict:
 MODEL_BASED = ("alg2", "advil", "alg1", "alg2_expert", "offline_rl")
 
 
-def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say):
-    """Algorithm 2 and its model-based variants: one code path, chosen by ``cfg.algo``."""
+def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=None):
+    """Fits (or loads) T_l per expert subset and builds the algorithm and its per-seed
+    ``EpochData``: returns (algo, data, fit_infos). Shared by the trainer and sweeps."""
     import jax
     import jax.numpy as jnp
 
     from mboil_jax import envs
-    from mboil_jax.algorithms import Algorithm2, EpochConfig, EpochData, epoch_keys, make_chunk_fn
-    from mboil_jax.checkpoint import Checkpointer
+    from mboil_jax.algorithms import Algorithm2, EpochConfig, EpochData
     from mboil_jax.data.schema import concat
     from mboil_jax.discriminator import DiscConfig
     from mboil_jax.dynamics import Dynamics, DynamicsConfig
-    from mboil_jax.evaluate import evaluate_seeds, normalise
-    from mboil_jax.logs import RunLogger
     from mboil_jax.ppo import PPOConfig
 
     seeds = list(cfg.seeds)
@@ -281,7 +280,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
         models.append(m)
         fit_infos.append({k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps") if k in info}
                          | {"fit_wall_s": info.get("fit_wall_s")})
-    if models:
+    if models and run_dir is not None:
         from mboil_jax.checkpoint import save_tree
 
         model_dir = os.path.join(run_dir, "models")
@@ -295,7 +294,6 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
         say("start states: no behaviour data, 'behaviour' falls back to 'expert'")
         start_mode = "expert"
     stack = lambda xs: jnp.stack([jnp.asarray(x) for x in xs])  # noqa: E731
-    pad = lambda xs: pad_stack(xs)[0]  # noqa: E731
 
     def rows(ds):
         """Start-state rows: observations (model rollouts) or qpos|qvel (true-env rollouts)."""
@@ -317,17 +315,20 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
         shared = rows(behaviour) if behaviour is not None else rows(subsets[0])[:1]
         own = [rows(s) for s in subsets]
     all_obs = [np.concatenate([shared, rows(s)]) for s in subsets]
+    expert_obs, expert_count = pad_stack([s.observations for s in subsets])
+    start_seed, start_seed_count = pad_stack(own)
     data = EpochData(
         model=jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models) if models else None,
-        expert_obs=pad([s.observations for s in subsets]),
-        expert_act=pad([s.actions for s in subsets]),
-        expert_next_obs=pad([s.next_observations for s in subsets]),
-        expert_count=pad_stack([s.observations for s in subsets])[1],
-        start_seed=pad(own), start_seed_count=pad_stack(own)[1], start_shared=jnp.asarray(shared),
+        expert_obs=expert_obs,
+        expert_act=pad_stack([s.actions for s in subsets])[0],
+        expert_next_obs=pad_stack([s.next_observations for s in subsets])[0],
+        expert_count=expert_count,
+        start_seed=start_seed, start_seed_count=start_seed_count, start_shared=jnp.asarray(shared),
         box_lo=stack([o.min(0) for o in all_obs]), box_hi=stack([o.max(0) for o in all_obs]),
+        penalty_coef=jnp.full((S,), 0.0 if cfg.algo == "advil" else cfg.penalty_coef, jnp.float32),
+        bc_coef=jnp.full((S,), 0.0 if cfg.algo in ("alg1", "offline_rl") else cfg.bc_coef, jnp.float32),
     )
     epoch_cfg = EpochConfig(horizon=cfg.horizon, rollouts=cfg.rollouts,
-                            penalty_coef=0.0 if cfg.algo == "advil" else cfg.penalty_coef,
                             start_states=start_mode if start_mode != "behaviour" or behaviour is not None else "expert")
     reward_model = None
     if cfg.algo == "offline_rl":
@@ -340,16 +341,33 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
         data = data.replace(reward_params=jax.tree_util.tree_map(lambda x: jnp.stack([x] * S), rp))
     epoch_cfg = dataclasses.replace(epoch_cfg, disc_input="state_action" if cfg.algo == "alg1" else "state",
                                     use_disc=cfg.algo != "offline_rl")
-    bc_coef = 0.0 if cfg.algo in ("alg1", "offline_rl") else cfg.bc_coef
-    algo = Algorithm2(d, a, dyn, ac, epoch_cfg, PPOConfig(bc_coef=bc_coef),
+    algo = Algorithm2(d, a, dyn, ac, epoch_cfg, PPOConfig(),
                       DiscConfig(loss=cfg.disc_loss, clip=cfg.disc_clip), reward_model=reward_model,
                       true_env=envs.make(cfg.env) if cfg.algo == "advil" else None)
-    seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
-    from mboil_jax.algorithms import PER_SEED_AXES
+    return algo, data, fit_infos
+
+
+def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say, init_policy=None):
+    """Algorithm 2 and its model-based variants: one code path, chosen by ``cfg.algo``.
+    ``init_policy``: stacked per-seed policy parameters to start from (``--policy-init bc``)."""
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.algorithms import PER_SEED_AXES, epoch_keys, make_chunk_fn
+    from mboil_jax.checkpoint import Checkpointer
+    from mboil_jax.evaluate import evaluate_seeds, normalise
+    from mboil_jax.logs import RunLogger
     from mboil_jax.sharding import seed_mesh, shard_epoch_data, shard_seeds
 
+    seeds = list(cfg.seeds)
+    S = len(seeds)
+    algo, data, fit_infos = prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir)
+    seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
     mesh = seed_mesh(S)
-    states = shard_seeds(jax.vmap(algo.init)(seed_keys), mesh)
+    states = jax.vmap(algo.init)(seed_keys)
+    if init_policy is not None:
+        states = states.replace(policy=init_policy, policy_opt=jax.vmap(algo.policy_opt.init)(init_policy))
+    states = shard_seeds(states, mesh)
     data = shard_epoch_data(data, mesh, PER_SEED_AXES)
     if mesh.size > 1:
         say(f"seeds sharded over {mesh.size} devices")

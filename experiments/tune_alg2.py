@@ -1,0 +1,142 @@
+"""Hyper-parameter sweep for Algorithm 2 on tuning seeds (disjoint from the evaluation seeds).
+
+The grid (penalty coefficient lambda x BC weight) is a vmap axis beside the seeds: lambda
+and the BC weight are traced per-run scalars in ``EpochData``, so the whole grid compiles
+once and runs as one batched computation. Every run of a seed shares that seed's expert
+subset, model, initial parameters and randomness, so grid points are paired comparisons.
+
+    python experiments/tune_alg2.py --env hopper --penalty-coefs 0 0.1 0.3 1 --epochs 300
+
+Writes ``--out`` (JSON): per run the evaluation curve, end-of-chunk metrics, and the BC
+scores of the same seeds; command, commit, device and wall time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import os
+import sys
+import time
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneConfig:
+    env: str = "hopper"
+    expert_trajs: int = 3
+    seeds: tuple[int, ...] = (100, 101, 102)
+    """tuning seeds (the evaluation seeds are 0, 1, 2)"""
+    penalty: str = "aleatoric"
+    penalty_coefs: tuple[float, ...] = (0.0, 0.1, 0.3, 1.0)
+    bc_coefs: tuple[float, ...] = (2.0,)
+    policy_init: str = "bc"
+    preset: str = "paper"
+    epochs: int = 300
+    eval_every: int = 50
+    eval_episodes: int = 10
+    model_max_epochs: int | None = None
+    model_steps_per_epoch: int | None = None
+    bc_steps: int = 20000
+    start_states: str = "behaviour"
+    horizon: int = 10
+    data_dir: str | None = None
+    out: str = "experiments/results/tune_alg2.json"
+
+
+def main(tc: TuneConfig) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax import train
+    from mboil_jax.algorithms import epoch_keys, make_chunk_fn
+    from mboil_jax.bc import BCConfig, train_bc
+    from mboil_jax.config import TrainConfig
+    from mboil_jax.data import select_trajectories
+    from mboil_jax.envs import get_task
+    from mboil_jax.evaluate import evaluate_seeds, normalise, reference_returns
+    from mboil_jax.experts import git_commit
+    from mboil_jax.io import atomic_write_json
+    from mboil_jax.ppo import ActorCritic
+
+    t0 = time.time()
+    cfg = TrainConfig(env=tc.env, expert_trajs=tc.expert_trajs, seeds=tc.seeds, penalty=tc.penalty, preset=tc.preset,
+                      epochs=tc.epochs, model_max_epochs=tc.model_max_epochs, horizon=tc.horizon,
+                      model_steps_per_epoch=tc.model_steps_per_epoch, start_states=tc.start_states,
+                      data_dir=tc.data_dir, progress=False).resolved()
+    expert, behaviour, _, _ = train.load_data(cfg)
+    subsets = [select_trajectories(expert, cfg.expert_trajs, s) for s in cfg.seeds]
+    d, a = expert.observations.shape[1], expert.actions.shape[1]
+    ac = ActorCritic(d, a)
+    algo, data, fit_infos = train.prepare_model_based(cfg, expert, behaviour, subsets, ac, get_task(cfg.env), print)
+    S = len(cfg.seeds)
+    grid = list(itertools.product(tc.penalty_coefs, tc.bc_coefs))
+    G = len(grid)
+    R = G * S  # run r = g * S + i
+    tile = lambda x: jnp.concatenate([x] * G)  # noqa: E731
+    data = data.replace(
+        model=jax.tree_util.tree_map(tile, data.model), expert_obs=tile(data.expert_obs),
+        expert_act=tile(data.expert_act), expert_next_obs=tile(data.expert_next_obs),
+        expert_count=tile(data.expert_count), start_seed=tile(data.start_seed),
+        start_seed_count=tile(data.start_seed_count), box_lo=tile(data.box_lo), box_hi=tile(data.box_hi),
+        penalty_coef=jnp.asarray([g[0] for g in grid for _ in range(S)], jnp.float32),
+        bc_coef=jnp.asarray([g[1] for g in grid for _ in range(S)], jnp.float32))
+
+    ref = reference_returns(cfg.env)
+    act_fn = jax.jit(jax.vmap(ac.act_deterministic))
+    eo, cnt = train.pad_stack([s.observations for s in subsets])
+    ea, _ = train.pad_stack([s.actions for s in subsets])
+    bc_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(cfg.seeds) + 10_000)  # as the trainer does
+    bc_params, _ = jax.jit(jax.vmap(lambda k, o, x, c: train_bc(ac, BCConfig(steps=tc.bc_steps), k, o, x, c)))(
+        bc_keys, eo, ea, cnt)
+    bc_scores = normalise(evaluate_seeds(cfg.env, act_fn, bc_params, S, 50, seed=123).mean(1), ref)
+    print(f"bc (tuning seeds {list(cfg.seeds)}): {np.round(bc_scores, 3).tolist()}", flush=True)
+
+    seed_keys = tile(jax.vmap(jax.random.PRNGKey)(jnp.asarray(cfg.seeds)))
+    states = jax.vmap(algo.init)(seed_keys)
+    if tc.policy_init == "bc":
+        init = jax.tree_util.tree_map(tile, bc_params)
+        states = states.replace(policy=init, policy_opt=jax.vmap(algo.policy_opt.init)(init))
+    run_chunk = make_chunk_fn(algo)
+    curves, metrics_log = [], []
+    epoch, t_loop = 0, time.time()
+    while epoch < tc.epochs:
+        n = min(tc.eval_every, tc.epochs - epoch)
+        states, m = run_chunk(states, data, epoch_keys(seed_keys, epoch, n))
+        epoch += n
+        sc = normalise(evaluate_seeds(cfg.env, act_fn, states.policy, R, tc.eval_episodes, seed=epoch).mean(1), ref)
+        curves.append({"epoch": epoch, "scores": sc.tolist()})
+        metrics_log.append({"epoch": epoch, **{k: np.asarray(v[:, -1]).tolist() for k, v in m.items()}})
+        by_g = sc.reshape(G, S).mean(1)
+        print(f"epoch {epoch} ({time.time() - t_loop:.0f} s): " +
+              "  ".join(f"lam={g[0]} bc={g[1]}: {s:.3f}" for g, s in zip(grid, by_g)), flush=True)
+    final = normalise(evaluate_seeds(cfg.env, act_fn, states.policy, R, 50, seed=99_991).mean(1), ref)
+    runs = [{"penalty_coef": grid[r // S][0], "bc_coef": grid[r // S][1], "seed": cfg.seeds[r % S],
+             "final_score": float(final[r]), "curve": [c["scores"][r] for c in curves],
+             "uncertainty_mean": [ml["uncertainty_mean"][r] for ml in metrics_log],
+             "disc_accuracy": [ml["disc_accuracy"][r] for ml in metrics_log],
+             "bc_loss": [ml["bc_loss"][r] for ml in metrics_log]} for r in range(R)]
+    summary = [{"penalty_coef": g[0], "bc_coef": g[1],
+                "final_mean": float(final.reshape(G, S)[i].mean()), "final_std": float(final.reshape(G, S)[i].std()),
+                "minus_bc_mean": float((final.reshape(G, S)[i] - bc_scores).mean())} for i, g in enumerate(grid)]
+    out = {"config": dataclasses.asdict(tc), "train_config": cfg.identity(), "bc_scores": bc_scores.tolist(),
+           "eval_epochs": [c["epoch"] for c in curves], "summary": summary, "runs": runs, "model_fits": fit_infos,
+           "command": " ".join(["python experiments/tune_alg2.py"] + sys.argv[1:]), "commit": git_commit(),
+           "device": train.device_name(), "wall_s": round(time.time() - t0, 1),
+           "train_loop_wall_s": round(time.time() - t_loop, 1)}
+    os.makedirs(os.path.dirname(os.path.abspath(tc.out)), exist_ok=True)
+    atomic_write_json(tc.out, out)
+    for row in summary:
+        print(row)
+    return out
+
+
+if __name__ == "__main__":
+    import tyro
+
+    main(tyro.cli(TuneConfig))
