@@ -19,8 +19,8 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RESULTS = os.path.join(HERE, "results")
-ROW_KEYS = ("env", "algo", "behaviour", "expert_trajs", "start_states", "horizon", "seeds", "scores", "mean", "std",
-            "command", "commit", "device", "wall_s")
+ROW_KEYS = ("env", "algo", "behaviour", "expert_trajs", "start_states", "horizon", "penalty", "penalty_coef", "seeds",
+            "scores", "mean", "std", "command", "commit", "device", "wall_s", "expert_sha256", "behaviour_sha256")
 
 
 def paper_reference() -> dict:
@@ -68,7 +68,11 @@ def run_cell(cell: Cell, runs_root: str, preset: str) -> dict | None:
 
 
 def row(summary: dict) -> dict:
-    return {k: summary.get(k) for k in ROW_KEYS}
+    r = {k: summary.get(k) for k in ROW_KEYS}
+    u = summary.get("results", {}).get(summary.get("algo"), {}).get("uncertainty_mean")
+    if u is not None:
+        r["uncertainty_mean"] = u
+    return r
 
 
 def not_run(cell: Cell, reason: str) -> dict:

@@ -30,12 +30,15 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 class TuneConfig:
     env: str = "hopper"
     expert_trajs: int = 3
-    seeds: tuple[int, ...] = (100, 101, 102)
-    """tuning seeds (the evaluation seeds are 0, 1, 2)"""
+    seeds: tuple[int, ...] = (10, 11, 12)
+    """tuning seeds; their expert subsets must be disjoint from those of the evaluation
+    seeds 0, 1, 2 (checked: selection is modulo the dataset's trajectory count)"""
     penalty: str = "aleatoric"
     penalty_coefs: tuple[float, ...] = (0.0, 0.1, 0.3, 1.0)
     bc_coefs: tuple[float, ...] = (2.0,)
     policy_init: str = "bc"
+    policy_stds: tuple[float, ...] = (0.6,)
+    """each std is a separate compile (the grid above is one vmap axis within it)"""
     preset: str = "paper"
     epochs: int = 300
     eval_every: int = 50
@@ -49,30 +52,18 @@ class TuneConfig:
     out: str = "experiments/results/tune_alg2.json"
 
 
-def main(tc: TuneConfig) -> dict:
+def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a) -> dict:
     import jax
     import jax.numpy as jnp
 
     from mboil_jax import train
     from mboil_jax.algorithms import epoch_keys, make_chunk_fn
     from mboil_jax.bc import BCConfig, train_bc
-    from mboil_jax.config import TrainConfig
-    from mboil_jax.data import select_trajectories
     from mboil_jax.envs import get_task
     from mboil_jax.evaluate import evaluate_seeds, normalise, reference_returns
-    from mboil_jax.experts import git_commit
-    from mboil_jax.io import atomic_write_json
-    from mboil_jax.ppo import ActorCritic
+    from mboil_jax.ppo import ActorCritic, PolicyConfig
 
-    t0 = time.time()
-    cfg = TrainConfig(env=tc.env, expert_trajs=tc.expert_trajs, seeds=tc.seeds, penalty=tc.penalty, preset=tc.preset,
-                      epochs=tc.epochs, model_max_epochs=tc.model_max_epochs, horizon=tc.horizon,
-                      model_steps_per_epoch=tc.model_steps_per_epoch, start_states=tc.start_states,
-                      data_dir=tc.data_dir, progress=False).resolved()
-    expert, behaviour, _, _ = train.load_data(cfg)
-    subsets = [select_trajectories(expert, cfg.expert_trajs, s) for s in cfg.seeds]
-    d, a = expert.observations.shape[1], expert.actions.shape[1]
-    ac = ActorCritic(d, a)
+    ac = ActorCritic(d, a, PolicyConfig(std_init=std))
     algo, data, fit_infos = train.prepare_model_based(cfg, expert, behaviour, subsets, ac, get_task(cfg.env), print)
     S = len(cfg.seeds)
     grid = list(itertools.product(tc.penalty_coefs, tc.bc_coefs))
@@ -102,6 +93,9 @@ def main(tc: TuneConfig) -> dict:
     if tc.policy_init == "bc":
         init = jax.tree_util.tree_map(tile, bc_params)
         states = states.replace(policy=init, policy_opt=jax.vmap(algo.policy_opt.init)(init))
+    import chex
+
+    chex.clear_trace_counter()  # a new algorithm (another std) is meant to compile once more
     run_chunk = make_chunk_fn(algo)
     curves, metrics_log = [], []
     epoch, t_loop = 0, time.time()
@@ -113,24 +107,53 @@ def main(tc: TuneConfig) -> dict:
         curves.append({"epoch": epoch, "scores": sc.tolist()})
         metrics_log.append({"epoch": epoch, **{k: np.asarray(v[:, -1]).tolist() for k, v in m.items()}})
         by_g = sc.reshape(G, S).mean(1)
-        print(f"epoch {epoch} ({time.time() - t_loop:.0f} s): " +
+        print(f"std {std} epoch {epoch} ({time.time() - t_loop:.0f} s): " +
               "  ".join(f"lam={g[0]} bc={g[1]}: {s:.3f}" for g, s in zip(grid, by_g)), flush=True)
     final = normalise(evaluate_seeds(cfg.env, act_fn, states.policy, R, 50, seed=99_991).mean(1), ref)
-    runs = [{"penalty_coef": grid[r // S][0], "bc_coef": grid[r // S][1], "seed": cfg.seeds[r % S],
+    runs = [{"policy_std": std, "penalty_coef": grid[r // S][0], "bc_coef": grid[r // S][1], "seed": cfg.seeds[r % S],
              "final_score": float(final[r]), "curve": [c["scores"][r] for c in curves],
              "uncertainty_mean": [ml["uncertainty_mean"][r] for ml in metrics_log],
              "disc_accuracy": [ml["disc_accuracy"][r] for ml in metrics_log],
              "bc_loss": [ml["bc_loss"][r] for ml in metrics_log]} for r in range(R)]
-    summary = [{"penalty_coef": g[0], "bc_coef": g[1],
+    summary = [{"policy_std": std, "penalty_coef": g[0], "bc_coef": g[1],
                 "final_mean": float(final.reshape(G, S)[i].mean()), "final_std": float(final.reshape(G, S)[i].std()),
                 "minus_bc_mean": float((final.reshape(G, S)[i] - bc_scores).mean())} for i, g in enumerate(grid)]
-    out = {"config": dataclasses.asdict(tc), "train_config": cfg.identity(), "bc_scores": bc_scores.tolist(),
-           "eval_epochs": [c["epoch"] for c in curves], "summary": summary, "runs": runs, "model_fits": fit_infos,
-           "command": " ".join(["python experiments/tune_alg2.py"] + sys.argv[1:]), "commit": git_commit(),
-           "device": train.device_name(), "wall_s": round(time.time() - t0, 1),
-           "train_loop_wall_s": round(time.time() - t_loop, 1)}
-    os.makedirs(os.path.dirname(os.path.abspath(tc.out)), exist_ok=True)
-    atomic_write_json(tc.out, out)
+    return {"summary": summary, "runs": runs, "model_fits": fit_infos, "bc_scores": bc_scores.tolist(),
+            "curves": curves}
+
+
+def main(tc: TuneConfig) -> dict:
+    from mboil_jax import train
+    from mboil_jax.config import TrainConfig
+    from mboil_jax.data import select_trajectories
+    from mboil_jax.experts import git_commit
+    from mboil_jax.io import atomic_write_json
+
+    t0 = time.time()
+    cfg = TrainConfig(env=tc.env, expert_trajs=tc.expert_trajs, seeds=tc.seeds, penalty=tc.penalty, preset=tc.preset,
+                      epochs=tc.epochs, model_max_epochs=tc.model_max_epochs, horizon=tc.horizon,
+                      model_steps_per_epoch=tc.model_steps_per_epoch, start_states=tc.start_states,
+                      data_dir=tc.data_dir, progress=False).resolved()
+    expert, behaviour, _, _ = train.load_data(cfg)
+    subsets = [select_trajectories(expert, cfg.expert_trajs, s) for s in cfg.seeds]
+    d, a = expert.observations.shape[1], expert.actions.shape[1]
+    eval_subsets = [tuple(select_trajectories(expert, cfg.expert_trajs, s).meta["selected_episodes"]) for s in (0, 1, 2)]
+    overlap = sorted(set(sum(eval_subsets, ())) & set(sum((tuple(x.meta["selected_episodes"]) for x in subsets), ())))
+    if overlap:
+        print(f"warning: tuning seeds share expert trajectories {overlap} with evaluation seeds 0-2", flush=True)
+    results = {}
+    for std in tc.policy_stds:  # results are written after each std (a cut-off call keeps them)
+        results[std] = tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a)
+        summary = [row for r in results.values() for row in r["summary"]]
+        out = {"config": dataclasses.asdict(tc), "train_config": cfg.identity(),
+               "bc_scores": {str(k): v["bc_scores"] for k, v in results.items()},
+               "eval_epochs": [c["epoch"] for c in results[std]["curves"]], "summary": summary,
+               "runs": [row for r in results.values() for row in r["runs"]],
+               "model_fits": results[tc.policy_stds[0]]["model_fits"], "expert_trajectory_overlap_with_eval": overlap,
+               "command": " ".join(["python experiments/tune_alg2.py"] + sys.argv[1:]), "commit": git_commit(),
+               "device": train.device_name(), "wall_s": round(time.time() - t0, 1)}
+        os.makedirs(os.path.dirname(os.path.abspath(tc.out)), exist_ok=True)
+        atomic_write_json(tc.out, out)
     for row in summary:
         print(row)
     return out

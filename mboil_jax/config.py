@@ -67,6 +67,9 @@ class TrainConfig:
     bc_steps: int = 20000
     """BC budget (steps at batch 256): chosen by validation NLL with `python -m mboil_jax.bc_budget`
     (hopper, 3 trajectories: still improving at 20k, experiments/results/bc_budget_hopper_3traj.json)"""
+    policy_std: float = 0.6
+    """the actor's fixed Gaussian std during training (the paper's public code: 0.6);
+    evaluation uses the mean action"""
     policy_init: Literal["bc", "scratch"] = "bc"
     """model-based algorithms: start the actor from the BC policy (trained with --bc-steps on
     the same expert data) or from a random initialisation"""

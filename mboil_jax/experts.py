@@ -39,10 +39,16 @@ def default_work_dir(env: str) -> str:
 
 
 def git_commit() -> str:
+    """HEAD of the source checkout (``MBOIL_COMMIT`` overrides it: a copied tree whose git
+    metadata may be stale, such as a remote machine's), ``+dirty`` with uncommitted edits."""
+    if os.environ.get("MBOIL_COMMIT"):
+        return os.environ["MBOIL_COMMIT"]
     try:
-        return subprocess.check_output(
-            ["git", "rev-parse", "HEAD"], cwd=os.path.dirname(__file__), stderr=subprocess.DEVNULL, text=True
-        ).strip()
+        here = os.path.dirname(__file__)
+        head = subprocess.check_output(["git", "rev-parse", "HEAD"], cwd=here, stderr=subprocess.DEVNULL, text=True).strip()
+        dirty = subprocess.check_output(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                                        stderr=subprocess.DEVNULL, text=True).strip()
+        return head + ("+dirty" if dirty else "")
     except Exception:
         return "unknown"
 

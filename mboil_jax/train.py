@@ -33,6 +33,8 @@ class UserError(Exception):
 def validate(cfg: TrainConfig) -> None:
     if cfg.expert_trajs < 1:
         raise UserError(f"--expert-trajs must be >= 1, got {cfg.expert_trajs}")
+    if not cfg.policy_std > 0:
+        raise UserError(f"--policy-std must be > 0, got {cfg.policy_std}")
     for name in ("epochs", "horizon", "rollouts", "chunk_epochs", "eval_episodes", "final_eval_episodes", "bc_steps"):
         v = getattr(cfg, name)
         if v is not None and v < 1:
@@ -168,7 +170,7 @@ def run(cfg: TrainConfig) -> dict:
     from mboil_jax.data import select_trajectories
     from mboil_jax.envs import get_task
     from mboil_jax.evaluate import evaluate_seeds, normalise, reference_returns
-    from mboil_jax.ppo import ActorCritic
+    from mboil_jax.ppo import ActorCritic, PolicyConfig
 
     try:
         ref = reference_returns(cfg.env)
@@ -181,7 +183,7 @@ def run(cfg: TrainConfig) -> dict:
     seeds = list(cfg.seeds)
     S = len(seeds)
     subsets = [select_trajectories(expert, cfg.expert_trajs, s) for s in seeds]
-    ac = ActorCritic(d, a)
+    ac = ActorCritic(d, a, PolicyConfig(std_init=cfg.policy_std))
     act_fn = jax.jit(jax.vmap(ac.act_deterministic))
     log_lines: list[str] = []
 
@@ -375,6 +377,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     ckpt = Checkpointer(run_dir)
     evals_path = os.path.join(run_dir, "evals.json")
     evals: list[dict] = []
+    last_u = None
     epoch = 0
     if cfg.resume and ckpt.latest_step() is not None:
         restored = ckpt.restore({"states": states, "epoch": jnp.zeros((), jnp.int32)})
@@ -403,6 +406,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
                                          f"the last good checkpoint (epoch {ckpt.latest_step()}) is kept")
             states = new_states
             epoch += n
+            last_u = metrics["uncertainty_mean"].mean(1)  # per seed, mean over the chunk's epochs
             rets = evaluate_seeds(cfg.env, act_fn, states.policy, S, cfg.eval_episodes, seed=epoch)
             scores = normalise(rets.mean(1), ref)
             evals.append({"epoch": epoch, "scores": scores.tolist(), "returns": rets.mean(1).tolist()})
@@ -424,7 +428,8 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     rets = evaluate_seeds(cfg.env, act_fn, states.policy, S, cfg.final_eval_episodes, seed=99_991)
     scores = normalise(rets.mean(1), ref)
     return {"scores": scores.tolist(), "returns": rets.mean(1).tolist(), "eval_episodes": cfg.final_eval_episodes,
-            "model_fits": fit_infos, "train_loop_wall_s": round(loop_wall, 1), "evals": evals[-5:]}
+            "model_fits": fit_infos, "train_loop_wall_s": round(loop_wall, 1), "evals": evals[-5:],
+            "uncertainty_mean": None if last_u is None else last_u.tolist()}
 
 
 def pad_stack(arrays):

@@ -1,0 +1,58 @@
+"""Rollout-length and penalty study: Algorithm 2 (behaviour w, 3 expert trajectories) with
+H in {1, 5, 10, 15, 25}, and lambda in {0, default, 4 x default} at H = 10, reporting the
+mean U along the training rollouts (last chunk) beside the score.
+
+    python experiments/horizon.py [--envs hopper] [--horizons 1 5 10] [--preset paper]
+
+Writes experiments/results/horizon.{json,md}. Finished cells are skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import numpy as np
+from common import Cell, fmt, not_run, row, run_cell, write_results
+
+from mboil_jax.config import DEFAULT_PENALTY_COEF
+
+HORIZONS = [1, 5, 10, 15, 25]
+ENVS = ["hopper", "halfcheetah", "walker2d"]
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--envs", nargs="*", default=["hopper"])
+    ap.add_argument("--horizons", nargs="*", type=int, default=HORIZONS)
+    ap.add_argument("--penalty", default="aleatoric")
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--runs-root", default="runs/horizon")
+    ap.add_argument("--plan-only", action="store_true", help="write the table from finished cells only")
+    args = ap.parse_args()
+    lam = DEFAULT_PENALTY_COEF[args.penalty]
+    seeds = tuple(range(args.seeds))
+    plan = [("horizon", h, lam) for h in HORIZONS] + [("penalty", 10, c) for c in (0.0, 4 * lam)]
+    rows, partial = [], False
+    md = [f"| env | study | H | lambda ({args.penalty}) | score (ours) | mean U along rollouts |", "|---|---|---|---|---|---|"]
+    for env in ENVS:
+        for study, h, c in plan:
+            extra = ("--penalty", args.penalty, "--penalty-coef", str(c))
+            cell = Cell(env, "alg2", "w", 3, seeds, horizon=h, extra=extra)
+            wanted = env in args.envs and (study == "penalty" or h in args.horizons)
+            done = os.path.exists(os.path.join(args.runs_root, cell.name, "summary.json"))
+            summary = run_cell(cell, args.runs_root, args.preset) if (wanted and not args.plan_only) or done else None
+            r = row(summary) if summary else not_run(cell, "failed" if wanted and not args.plan_only else "not selected in this invocation")
+            r["study"] = study
+            partial |= summary is None
+            rows.append(r)
+            u = r.get("uncertainty_mean")
+            u_txt = "not run" if u is None else f"{np.mean(u):.3f}"
+            md.append(f"| {env} | {study} | {h} | {c:g} | {fmt(r['mean'], r['std'])} | {u_txt} |")
+    # H = 10 at the default lambda is one cell of both studies: listed once, under 'horizon'
+    write_results("horizon", rows, "\n".join(md) + "\n", partial)
+
+
+if __name__ == "__main__":
+    main()
