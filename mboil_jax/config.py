@@ -67,9 +67,10 @@ class TrainConfig:
     bc_steps: int = 20000
     """BC budget (steps at batch 256): chosen by validation NLL with `python -m mboil_jax.bc_budget`
     (hopper, 3 trajectories: still improving at 20k, experiments/results/bc_budget_hopper_3traj.json)"""
-    policy_std: float = 0.6
-    """the actor's fixed Gaussian std during training (the paper's public code: 0.6);
-    evaluation uses the mean action"""
+    policy_std: float = 0.3
+    """the actor's fixed Gaussian std during training; evaluation uses the mean action.
+    0.3, not the paper's public 0.6: on tuning seeds 10-12 (hopper, 3 trajectories) 0.3
+    scored 0.65 vs 0.30 (experiments/results/tune_alg2_hopper_std_gpu.json)"""
     policy_init: Literal["bc", "scratch"] = "bc"
     """model-based algorithms: start the actor from the BC policy (trained with --bc-steps on
     the same expert data) or from a random initialisation"""

@@ -2,9 +2,10 @@
 
 Actor: ``mean = MLP(obs)`` (tanh hidden layers), unsquashed Gaussian; actions are
 clipped to [-1, 1] only where they are applied (env / model), log-probabilities are of
-the unclipped sample (standard PPO practice). Std: ``fixed`` (default, sigma = 0.6 as in
-the paper's public code) or ``learned`` (state-independent log-std, floored at
-``std_min`` so a strong BC term cannot collapse exploration).
+the unclipped sample (standard PPO practice). Std: ``fixed`` (``std_init``; the
+trainer's ``--policy-std`` default is 0.3, the paper's public code used 0.6) or
+``learned`` (state-independent log-std, floored at ``std_min`` so a strong BC term
+cannot collapse exploration).
 """
 
 from __future__ import annotations
