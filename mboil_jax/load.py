@@ -68,7 +68,8 @@ def load_policy(run_dir: str, seed_index: int = 0, which: str | None = None, det
     cfg = run_config(run_dir)
     get_task(cfg["env"])
     d, a, _, _ = _env_dims(cfg["env"])
-    ac = ActorCritic(d, a, PolicyConfig(std_init=cfg.get("policy_std", 0.6)  # runs from before --policy-std used 0.6))
+    # runs from before --policy-std existed used 0.6
+    ac = ActorCritic(d, a, PolicyConfig(std_init=cfg.get("policy_std", 0.6)))
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[seed_index], policy_params(run_dir, which))
 
     def act(obs, key=None):

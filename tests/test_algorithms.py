@@ -72,3 +72,28 @@ def test_chunk_compiles_once(setup):
         run(jax.vmap(algo.init)(jax.vmap(jax.random.PRNGKey)(jnp.arange(3))), data_for(3),
             epoch_keys(jax.vmap(jax.random.PRNGKey)(jnp.arange(3)), 0, 2))
     assert all(np.all(np.isfinite(np.asarray(v))) for v in m.values())
+
+
+def test_traced_coefficients_match_static_config_and_sweep_in_one_compile(setup):
+    """lambda and the BC weight given per seed in EpochData give exactly the epoch of the
+    static config with those values; a grid of them is one vmap axis (one compile)."""
+    import dataclasses
+
+    algo, data_for = setup
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.zeros(2, jnp.int32))  # the same seed twice
+    with jax.default_matmul_precision("highest"):
+        chex.clear_trace_counter()
+        grid = data_for(2).replace(penalty_coef=jnp.asarray([0.0, 5.0]), bc_coef=jnp.asarray([2.0, 0.0]))
+        st_g, m_g = make_chunk_fn(algo)(jax.vmap(algo.init)(keys), grid, epoch_keys(keys, 0, 2))
+        for i, (lam, bc) in enumerate([(0.0, 2.0), (5.0, 0.0)]):
+            static = Algorithm2(D, A, algo.dyn, algo.ac, dataclasses.replace(algo.cfg, penalty_coef=lam),
+                                dataclasses.replace(algo.ppo_cfg, bc_coef=bc), algo.disc_cfg)
+            chex.clear_trace_counter()
+            st_s, m_s = make_chunk_fn(static)(jax.vmap(static.init)(keys[:1]), data_for(1), epoch_keys(keys[:1], 0, 2))
+            np.testing.assert_allclose(m_g["reward_mean"][i], m_s["reward_mean"][0], atol=1e-5)
+            for a, b in zip(jax.tree_util.tree_leaves(st_g.policy), jax.tree_util.tree_leaves(st_s.policy)):
+                np.testing.assert_allclose(np.asarray(a[i]), np.asarray(b[0]), atol=1e-5, rtol=1e-5)
+    # the two grid points really differ (penalty lowers the reward; parameters diverge)
+    assert m_g["reward_mean"][1, 0] < m_g["reward_mean"][0, 0]
+    assert not np.allclose(np.asarray(st_g.policy.actor["params"]["Dense_0"]["kernel"][0]),
+                           np.asarray(st_g.policy.actor["params"]["Dense_0"]["kernel"][1]))

@@ -167,6 +167,21 @@ def test_load_policy_reproduces_the_evaluated_policy(uninterrupted):
     assert np.asarray(policy_params(run_dir).log_std).shape == (2, 3)
 
 
+def test_alg2_starts_from_the_bc_policy(uninterrupted):
+    """--policy-init bc (default): after a few epochs each seed's actor is still near that
+    seed's BC actor, much nearer than two independently initialised BC actors are."""
+    import jax
+
+    from mboil_jax.load import policy_params
+
+    run_dir, _, _ = uninterrupted
+    flat = lambda p, i: np.concatenate([np.ravel(np.asarray(x)[i]) for x in jax.tree_util.tree_leaves(p.actor)])  # noqa: E731
+    alg2, bc = policy_params(run_dir), policy_params(run_dir, "bc")
+    spread = np.linalg.norm(flat(bc, 0) - flat(bc, 1))
+    for i in (0, 1):
+        assert np.linalg.norm(flat(alg2, i) - flat(bc, i)) < 0.5 * spread
+
+
 def test_diagnose_writes_json_and_png(assets, uninterrupted):
     run_dir, _, tmp = uninterrupted
     p = subprocess.run([sys.executable, "-m", "mboil_jax.diagnose", "--run-dir", run_dir, "--n", "16", "--horizon", "4"],
