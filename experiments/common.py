@@ -19,6 +19,11 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RESULTS = os.path.join(HERE, "results")
+RUNS = os.path.join(os.path.dirname(HERE), "runs")
+"""run directories of the experiment cells (git-ignored), one folder per script"""
+CELLS = os.path.join(RESULTS, "cells")
+"""the committed ``summary.json`` of every finished cell, ``<cell name>.json``: the record
+a table is built from (runs made elsewhere, e.g. on the GPU device, are copied here)"""
 ROW_KEYS = ("env", "algo", "behaviour", "expert_trajs", "start_states", "horizon", "penalty", "penalty_coef", "seeds",
             "scores", "mean", "std", "command", "commit", "device", "wall_s", "expert_sha256", "behaviour_sha256")
 
@@ -51,8 +56,24 @@ class Cell:
                 "--run-dir", os.path.join(runs_root, self.name), "--no-progress", *self.extra]
 
 
+def recorded(cell: Cell) -> dict | None:
+    path = os.path.join(CELLS, f"{cell.name}.json")
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def is_done(cell: Cell, runs_root: str) -> bool:
+    return recorded(cell) is not None or os.path.exists(os.path.join(runs_root, cell.name, "summary.json"))
+
+
 def run_cell(cell: Cell, runs_root: str, preset: str) -> dict | None:
-    """Runs the cell unless its summary exists (resumes an interrupted one). Returns the summary."""
+    """Runs the cell unless it is recorded or its summary exists (resumes an interrupted
+    one). Returns the summary and records it under ``results/cells/``."""
+    rec = recorded(cell)
+    if rec is not None:
+        return rec
     summary = os.path.join(runs_root, cell.name, "summary.json")
     if not os.path.exists(summary):
         args = cell.argv(runs_root, preset)
@@ -64,7 +85,12 @@ def run_cell(cell: Cell, runs_root: str, preset: str) -> dict | None:
             print(f"cell {cell.name} failed (exit {p.returncode})", flush=True)
             return None
     with open(summary) as f:
-        return json.load(f)
+        out = json.load(f)
+    from mboil_jax.io import atomic_write_json
+
+    os.makedirs(CELLS, exist_ok=True)
+    atomic_write_json(os.path.join(CELLS, f"{cell.name}.json"), out)
+    return out
 
 
 def row(summary: dict) -> dict:
@@ -92,7 +118,13 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
     os.makedirs(RESULTS, exist_ok=True)
     atomic_write_json(os.path.join(RESULTS, f"{name}.json"), rows)
     head = f"# {name}\n\n" + ("**Partial**: cells marked 'not run' are pending.\n\n" if partial else "")
-    atomic_write_text(os.path.join(RESULTS, f"{name}.md"), head + table_md)
+    runs = ["", "Runs (seeds, device, commit, wall time, command):", ""]
+    for r in rows:
+        if r.get("command"):
+            runs.append(f"* {r['env']} {r.get('column', r['algo'])} e{r['expert_trajs']} {r['start_states']} H{r['horizon']}: "
+                        f"seeds {r['seeds']}, {r['device']}, commit {str(r['commit'])[:12]}, {r['wall_s']} s, "
+                        f"`{r['command']}`")
+    atomic_write_text(os.path.join(RESULTS, f"{name}.md"), head + table_md + ("\n".join(runs) + "\n" if len(runs) > 3 else ""))
 
 
 def seeds_mean_std(scores) -> tuple[float, float]:

@@ -13,7 +13,7 @@ import argparse
 import os
 
 import numpy as np
-from common import Cell, fmt, not_run, row, run_cell, write_results
+from common import RUNS, is_done, Cell, fmt, not_run, row, run_cell, write_results
 
 from mboil_jax.config import DEFAULT_PENALTY_COEF
 
@@ -28,7 +28,7 @@ def main():
     ap.add_argument("--penalty", default="aleatoric")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--preset", default="paper")
-    ap.add_argument("--runs-root", default="runs/horizon")
+    ap.add_argument("--runs-root", default=os.path.join(RUNS, "horizon"))
     ap.add_argument("--plan-only", action="store_true", help="write the table from finished cells only")
     args = ap.parse_args()
     lam = DEFAULT_PENALTY_COEF[args.penalty]
@@ -41,7 +41,7 @@ def main():
             extra = ("--penalty", args.penalty, "--penalty-coef", str(c))
             cell = Cell(env, "alg2", "w", 3, seeds, horizon=h, extra=extra)
             wanted = env in args.envs and (study == "penalty" or h in args.horizons)
-            done = os.path.exists(os.path.join(args.runs_root, cell.name, "summary.json"))
+            done = is_done(cell, args.runs_root)
             summary = run_cell(cell, args.runs_root, args.preset) if (wanted and not args.plan_only) or done else None
             r = row(summary) if summary else not_run(cell, "failed" if wanted and not args.plan_only else "not selected in this invocation")
             r["study"] = study

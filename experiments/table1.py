@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from common import Cell, fmt, not_run, paper_reference, row, run_cell, write_results
+from common import RUNS, is_done, Cell, fmt, not_run, paper_reference, row, run_cell, write_results
 
 COLUMNS = {"bc": ("bc", "w"), "advil": ("advil", "w"), "alg2_w": ("alg2", "w"), "alg2_n": ("alg2", "n")}
 
@@ -25,7 +25,7 @@ def main():
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--bc-seeds", type=int, default=20)
     ap.add_argument("--preset", default="paper")
-    ap.add_argument("--runs-root", default="runs/table1")
+    ap.add_argument("--runs-root", default=os.path.join(RUNS, "table1"))
     ap.add_argument("--plan-only", action="store_true", help="write the table from finished cells only")
     args = ap.parse_args()
     ref = paper_reference()["table1"]
@@ -42,7 +42,7 @@ def main():
                 summary = None
                 if wanted and not args.plan_only:
                     summary = run_cell(cell, args.runs_root, args.preset)
-                elif os.path.exists(os.path.join(args.runs_root, cell.name, "summary.json")):
+                elif is_done(cell, args.runs_root):
                     summary = run_cell(cell, args.runs_root, args.preset)
                 r = row(summary) if summary else not_run(cell, "not selected in this invocation" if not wanted else "failed")
                 r["column"] = col

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from common import Cell, fmt, not_run, paper_reference, row, run_cell, write_results
+from common import RUNS, is_done, Cell, fmt, not_run, paper_reference, row, run_cell, write_results
 
 STARTS = ["initial", "expert", "behaviour", "arbitrary"]
 ENVS = ["hopper", "halfcheetah", "walker2d"]
@@ -23,7 +23,7 @@ def main():
     ap.add_argument("--starts", nargs="*", default=STARTS)
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--preset", default="paper")
-    ap.add_argument("--runs-root", default="runs/table2")
+    ap.add_argument("--runs-root", default=os.path.join(RUNS, "table2"))
     ap.add_argument("--plan-only", action="store_true", help="write the table from finished cells only")
     args = ap.parse_args()
     ref = paper_reference()["table2_start_states_alg2_w_3traj"]
@@ -34,7 +34,7 @@ def main():
         for start in STARTS:
             cell = Cell(env, "alg2", "w", 3, tuple(range(args.seeds)), start_states=start)
             wanted = env in args.envs and start in args.starts
-            done = os.path.exists(os.path.join(args.runs_root, cell.name, "summary.json"))
+            done = is_done(cell, args.runs_root)
             summary = run_cell(cell, args.runs_root, args.preset) if (wanted and not args.plan_only) or done else None
             r = row(summary) if summary else not_run(cell, "failed" if wanted and not args.plan_only else "not selected in this invocation")
             partial |= summary is None

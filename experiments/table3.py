@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from common import Cell, fmt, not_run, paper_reference, row, run_cell, write_results
+from common import RUNS, is_done, Cell, fmt, not_run, paper_reference, row, run_cell, write_results
 
 COLUMNS = {"bc": ("bc", "w"), "alg2_expert": ("alg2_expert", "none"), "alg2_w": ("alg2", "w")}
 ENVS = ["hopper", "halfcheetah", "walker2d"]
@@ -25,7 +25,7 @@ def main():
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--bc-seeds", type=int, default=20)
     ap.add_argument("--preset", default="paper")
-    ap.add_argument("--runs-root", default="runs/table1")
+    ap.add_argument("--runs-root", default=os.path.join(RUNS, "table1"))
     ap.add_argument("--plan-only", action="store_true", help="write the table from finished cells only")
     args = ap.parse_args()
     ref = paper_reference()["table3_expert_only_3traj"]
@@ -37,7 +37,7 @@ def main():
             seeds = tuple(range(args.bc_seeds if algo == "bc" else args.seeds))
             cell = Cell(env, algo, beh, 3, seeds, start_states="expert" if algo == "alg2_expert" else "behaviour")
             wanted = env in args.envs and col in args.algos
-            done = os.path.exists(os.path.join(args.runs_root, cell.name, "summary.json"))
+            done = is_done(cell, args.runs_root)
             summary = run_cell(cell, args.runs_root, args.preset) if (wanted and not args.plan_only) or done else None
             r = row(summary) if summary else not_run(cell, "failed" if wanted and not args.plan_only else "not selected in this invocation")
             r["column"] = col
