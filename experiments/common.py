@@ -93,6 +93,32 @@ def run_cell(cell: Cell, runs_root: str, preset: str) -> dict | None:
     return out
 
 
+def parser(doc: str, runs: str, envs: list[str], seeds: int = 3, bc_seeds: bool = False):
+    """The flags every experiment script shares."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc)
+    ap.add_argument("--envs", nargs="*", default=envs)
+    ap.add_argument("--seeds", type=int, default=seeds)
+    if bc_seeds:
+        ap.add_argument("--bc-seeds", type=int, default=20)
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--runs-root", default=os.path.join(RUNS, runs))
+    ap.add_argument("--plan-only", action="store_true", help="write the table from recorded cells only")
+    return ap
+
+
+def cell_result(cell: Cell, args, wanted: bool) -> tuple[dict, bool]:
+    """(result row, finished?) of a cell: run when wanted (unless --plan-only), else read
+    from its record; an unfinished cell's row says why it has no numbers."""
+    summary = None
+    if (wanted and not args.plan_only) or is_done(cell, args.runs_root):
+        summary = run_cell(cell, args.runs_root, args.preset)
+    if summary:
+        return row(summary), True
+    return not_run(cell, "failed" if wanted and not args.plan_only else "not selected in this invocation"), False
+
+
 def row(summary: dict) -> dict:
     r = {k: summary.get(k) for k in ROW_KEYS}
     u = summary.get("results", {}).get(summary.get("algo"), {}).get("uncertainty_mean")

@@ -9,11 +9,9 @@ Writes experiments/results/horizon.{json,md}. Finished cells are skipped.
 
 from __future__ import annotations
 
-import argparse
-import os
 
 import numpy as np
-from common import RUNS, is_done, Cell, fmt, not_run, row, run_cell, write_results
+from common import Cell, cell_result, fmt, parser, write_results
 
 from mboil_jax.config import DEFAULT_PENALTY_COEF
 
@@ -22,14 +20,9 @@ ENVS = ["hopper", "halfcheetah", "walker2d"]
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--envs", nargs="*", default=["hopper"])
+    ap = parser(__doc__, "horizon", ["hopper"])
     ap.add_argument("--horizons", nargs="*", type=int, default=HORIZONS)
     ap.add_argument("--penalty", default="aleatoric")
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--preset", default="paper")
-    ap.add_argument("--runs-root", default=os.path.join(RUNS, "horizon"))
-    ap.add_argument("--plan-only", action="store_true", help="write the table from finished cells only")
     args = ap.parse_args()
     lam = DEFAULT_PENALTY_COEF[args.penalty]
     seeds = tuple(range(args.seeds))
@@ -40,12 +33,9 @@ def main():
         for study, h, c in plan:
             extra = ("--penalty", args.penalty, "--penalty-coef", str(c))
             cell = Cell(env, "alg2", "w", 3, seeds, horizon=h, extra=extra)
-            wanted = env in args.envs and (study == "penalty" or h in args.horizons)
-            done = is_done(cell, args.runs_root)
-            summary = run_cell(cell, args.runs_root, args.preset) if (wanted and not args.plan_only) or done else None
-            r = row(summary) if summary else not_run(cell, "failed" if wanted and not args.plan_only else "not selected in this invocation")
+            r, ok = cell_result(cell, args, env in args.envs and (study == "penalty" or h in args.horizons))
             r["study"] = study
-            partial |= summary is None
+            partial |= not ok
             rows.append(r)
             u = r.get("uncertainty_mean")
             u_txt = "not run" if u is None else f"{np.mean(u):.3f}"

@@ -9,24 +9,17 @@ table1.png (score vs expert trajectories per task). Finished cells are skipped.
 
 from __future__ import annotations
 
-import argparse
 import os
 
-from common import RUNS, is_done, Cell, fmt, not_run, paper_reference, row, run_cell, write_results
+from common import Cell, cell_result, fmt, paper_reference, parser, write_results
 
 COLUMNS = {"bc": ("bc", "w"), "advil": ("advil", "w"), "alg2_w": ("alg2", "w"), "alg2_n": ("alg2", "n")}
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--envs", nargs="*", default=["hopper", "halfcheetah", "walker2d"])
+    ap = parser(__doc__, "table1", ["hopper", "halfcheetah", "walker2d"], bc_seeds=True)
     ap.add_argument("--trajs", nargs="*", type=int, default=[1, 3, 10, 30])
     ap.add_argument("--algos", nargs="*", default=list(COLUMNS))
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--bc-seeds", type=int, default=20)
-    ap.add_argument("--preset", default="paper")
-    ap.add_argument("--runs-root", default=os.path.join(RUNS, "table1"))
-    ap.add_argument("--plan-only", action="store_true", help="write the table from finished cells only")
     args = ap.parse_args()
     ref = paper_reference()["table1"]
     rows, md = [], ["| env | expert trajs | " + " | ".join(f"{c} (ours)" + f" | {c} (paper)" for c in COLUMNS) + " |",
@@ -38,15 +31,9 @@ def main():
             for col, (algo, beh) in COLUMNS.items():
                 seeds = tuple(range(args.bc_seeds if algo == "bc" else args.seeds))
                 cell = Cell(env, algo, beh, n, seeds)
-                wanted = env in args.envs and n in args.trajs and col in args.algos
-                summary = None
-                if wanted and not args.plan_only:
-                    summary = run_cell(cell, args.runs_root, args.preset)
-                elif is_done(cell, args.runs_root):
-                    summary = run_cell(cell, args.runs_root, args.preset)
-                r = row(summary) if summary else not_run(cell, "not selected in this invocation" if not wanted else "failed")
+                r, ok = cell_result(cell, args, env in args.envs and n in args.trajs and col in args.algos)
                 r["column"] = col
-                partial |= summary is None
+                partial |= not ok
                 rows.append(r)
                 p = ref[env][str(n)][col]
                 cells.append(f"{fmt(r['mean'], r['std'])} | {p[0]:.2f} ± {p[1]:.2f}")
