@@ -79,10 +79,13 @@ def test_numerical_fault_stops_with_quantity_and_epoch(assets, tmp_path):
 
 def test_sigint_saves_checkpoint_and_exits_cleanly(assets, tmp_path):
     run_dir = str(tmp_path / "run")
-    proc = subprocess.Popen(train_cmd(assets, run_dir, "--epochs", "200"), env=cli_env(assets, str(tmp_path)),
+    # far more epochs than can finish before the signal: the run is interrupted, never done
+    proc = subprocess.Popen(train_cmd(assets, run_dir, "--epochs", "1000000"), env=cli_env(assets, str(tmp_path)),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ck = os.path.join(run_dir, "checkpoints")
     deadline = time.time() + 600
-    while not os.path.isdir(os.path.join(run_dir, "checkpoints", "2")) and time.time() < deadline:
+    while not (os.path.isdir(ck) and any(d.isdigit() for d in os.listdir(ck))) and time.time() < deadline:
+        assert proc.poll() is None, proc.communicate()[1][-2000:]
         time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=300)
