@@ -37,9 +37,10 @@ def test_cpu_path_matches_gymnasium_200_steps(reference):
 
 
 # MJX (float32) agrees with Gymnasium to the 1e-4 bar for Hopper. For Walker2d and
-# HalfCheetah it does not, measured and documented in the README (MJX contact solutions
-# differ from C MuJoCo: even under float64 MJX HalfCheetah differs by ~2e-3 within 20
-# steps). These two are strict xfails: they fail the suite if the gap ever closes, so the
+# HalfCheetah it does not: float32 rounding is amplified at contact events (their joint
+# velocities reach tens of rad/s). The same code under float64 agrees to ~1e-10
+# (test_mjx_path_in_float64_matches_gymnasium), so the gap is precision, not the model.
+# These two are strict xfails: they fail the suite if the gap ever closes, so the
 # README's claim is kept true.
 MJX_XFAIL = {"walker2d", "halfcheetah"}
 
@@ -100,3 +101,25 @@ def test_termination_from_observations_matches_true_rule():
     pred = envs.termination_obs(envs.get_task(name), ref["obs"])
     np.testing.assert_array_equal(pred, ref["terminated"])
     assert not envs.termination_obs(envs.get_task("halfcheetah"), np.zeros((3, 17))).any()
+
+
+def test_mjx_path_in_float64_matches_gymnasium():
+    """Under jax_enable_x64 our MJX envs reproduce Gymnasium's C-MuJoCo rollouts (10
+    states x 20 steps) to 1e-8: the MJX implementation is exact up to precision."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = ("import json; from mboil_jax.envs import conformance as c\n"
+            "out = {}\n"
+            "for n in ('hopper', 'halfcheetah', 'walker2d'):\n"
+            "    ref = c.reference_rollouts(n, num_states=10, num_steps=20)\n"
+            "    out[n] = c.max_errors(c.mjx_rollouts(n, ref), ref)\n"
+            "print(json.dumps(out))")
+    env = dict(os.environ, JAX_ENABLE_X64="1", JAX_PLATFORMS="cpu")
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-2000:]
+    errs = json.loads(p.stdout.strip().splitlines()[-1])
+    for name, err in errs.items():
+        assert err["obs"] <= 1e-8 and err["reward"] <= 1e-8 and err["termination_mismatches"] == 0, (name, err)

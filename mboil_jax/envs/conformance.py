@@ -87,7 +87,8 @@ def mjx_rollouts(name: str, ref: dict):
         _, (o, r, d) = jax.lax.scan(body, state, jnp.swapaxes(actions, 0, 1))
         return o, r, d
 
-    o, r, d = run(ref["qpos0"], ref["qvel0"], jnp.asarray(ref["actions"], jnp.float32))
+    o, r, d = run(jnp.asarray(ref["qpos0"], env.dtype), jnp.asarray(ref["qvel0"], env.dtype),
+                  jnp.asarray(ref["actions"], env.dtype))  # float32, or float64 under jax_enable_x64
     return {
         "obs": np.swapaxes(np.asarray(o), 0, 1),
         "reward": np.swapaxes(np.asarray(r), 0, 1),
