@@ -11,9 +11,11 @@ from typing import Literal
 
 PRESETS: dict[str, dict] = {
     # A fresh 2-core CPU finishes this in well under 30 minutes, data and model fit included.
-    "quick": dict(seeds=(0,), epochs=200, model_max_epochs=20, model_steps_per_epoch=250, chunk_epochs=25),
+    "quick": dict(seeds=(0,), epochs=200, model_max_epochs=20, model_steps_per_epoch=250, chunk_epochs=25,
+                  model_finetune_epochs=4),
     # The full-length run (GPU, or a long background CPU run).
-    "paper": dict(seeds=(0, 1, 2), epochs=1000, model_max_epochs=200, model_steps_per_epoch=None, chunk_epochs=50),
+    "paper": dict(seeds=(0, 1, 2), epochs=1000, model_max_epochs=200, model_steps_per_epoch=None, chunk_epochs=50,
+                  model_finetune_epochs=10),
 }
 
 # U is in state units, so lambda belongs to the estimator (the paper's public grid
@@ -63,6 +65,11 @@ class TrainConfig:
     eval_episodes: int = 10
     final_eval_episodes: int = 50
     model_max_epochs: int | None = None
+    model_fit: Literal["finetune", "per_subset"] = "finetune"
+    """with behaviour data: 'finetune' fits T_l once on the behaviour data (cached, shared by
+    every run and seed on that data) and fine-tunes it per expert subset on behaviour +
+    subset; 'per_subset' fits every subset's model from scratch"""
+    model_finetune_epochs: int | None = None
     model_steps_per_epoch: int | None = None
     bc_steps: int = 20000
     """BC budget (steps at batch 256): chosen by validation NLL with `python -m mboil_jax.bc_budget`

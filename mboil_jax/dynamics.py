@@ -202,10 +202,14 @@ class Dynamics:
         return mse, nll
 
     # ----------------------------------------------------------------- fitting
-    def fit(self, data: Transitions, key, progress: bool = True, log: Callable[[dict], None] | None = None):
+    def fit(self, data: Transitions, key, progress: bool = True, log: Callable[[dict], None] | None = None,
+            init: EnsembleModel | None = None, max_epochs: int | None = None):
         """Fits the ensemble; returns ``(EnsembleModel, info)``.
 
-        ``info`` holds per-epoch holdout MSE/NLL, the epochs run and the stop reason.
+        ``init``: start from this fitted model (its parameters and normaliser) instead of
+        a fresh initialisation: fine-tuning a shared fit on a superset of its data.
+        ``max_epochs`` overrides the config's. ``info`` holds per-epoch holdout MSE/NLL,
+        the epochs run and the stop reason.
         """
         from tqdm import tqdm
 
@@ -220,14 +224,19 @@ class Dynamics:
         perm = np.asarray(jax.random.permutation(k_split, n))
         n_hold = int(min(cfg.max_holdout, max(1, round(cfg.holdout_ratio * n))))
         hold, train = perm[:n_hold], perm[n_hold:]
-        in_mean, in_std = x_all[train].mean(0), x_all[train].std(0) + 1e-6
-        out_mean, out_std = y_all[train].mean(0), y_all[train].std(0) + 1e-6
-        norm = Normaliser(*(jnp.asarray(v) for v in (in_mean, in_std, out_mean, out_std)))
+        if init is None:
+            in_mean, in_std = x_all[train].mean(0), x_all[train].std(0) + 1e-6
+            out_mean, out_std = y_all[train].mean(0), y_all[train].std(0) + 1e-6
+            norm = Normaliser(*(jnp.asarray(v) for v in (in_mean, in_std, out_mean, out_std)))
+        else:  # the parameters were fitted in the initial model's normalised units
+            norm = init.norm
+            in_mean, in_std, out_mean, out_std = (np.asarray(v) for v in (norm.in_mean, norm.in_std, norm.out_mean,
+                                                                          norm.out_std))
         xn = jnp.asarray((x_all - in_mean) / in_std)
         yn = jnp.asarray((y_all - out_mean) / out_std)
         x_tr, y_tr, x_ho, y_ho = xn[train], yn[train], xn[hold], yn[hold]
 
-        params = self.init_params(k_init)
+        params = self.init_params(k_init) if init is None else init.params
         state = FitState(params, self._optimizer().init(params))
         batch = min(cfg.batch_size, len(train))
         steps = cfg.steps_per_epoch or max(1, len(train) // batch)
@@ -238,7 +247,8 @@ class Dynamics:
         best_mse = np.asarray(best_mse)
         best_params = params
         history, since, stop = [], 0, "max_epochs"
-        bar = tqdm(range(cfg.max_epochs), desc="dynamics fit", disable=not progress, mininterval=2)
+        bar = tqdm(range(cfg.max_epochs if max_epochs is None else max_epochs), desc="dynamics fit",
+                   disable=not progress, mininterval=2)
         for epoch in bar:
             key, sub = jax.random.split(key)
             state, train_nll = epoch_fn(state, x_tr, y_tr, sub, steps=steps, batch=batch)

@@ -35,7 +35,8 @@ def validate(cfg: TrainConfig) -> None:
         raise UserError(f"--expert-trajs must be >= 1, got {cfg.expert_trajs}")
     if not cfg.policy_std > 0:
         raise UserError(f"--policy-std must be > 0, got {cfg.policy_std}")
-    for name in ("epochs", "horizon", "rollouts", "chunk_epochs", "eval_episodes", "final_eval_episodes", "bc_steps"):
+    for name in ("epochs", "horizon", "rollouts", "chunk_epochs", "eval_episodes", "final_eval_episodes", "bc_steps",
+                 "model_max_epochs", "model_finetune_epochs"):
         v = getattr(cfg, name)
         if v is not None and v < 1:
             raise UserError(f"--{name.replace('_', '-')} must be >= 1, got {v}")
@@ -100,8 +101,11 @@ def load_data(cfg: TrainConfig):
 
 
 # --------------------------------------------------------------------------- model
-def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: bool, log=print):
-    """Fits T_l on ``data_ds`` or loads the cached fit (keyed by data checksum + config)."""
+def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: bool, log=print, init=None,
+                      init_tag: str = "", max_epochs: int | None = None):
+    """Fits T_l on ``data_ds`` or loads the cached fit (keyed by data checksum, config, and
+    for a fine-tune the tag of the model it starts from and its epoch budget). The info
+    dict carries the model's ``tag``."""
     import hashlib
 
     import jax
@@ -110,7 +114,8 @@ def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: boo
     from mboil_jax.dynamics import Transitions
 
     tag = hashlib.sha256((data_ds.checksum() + json.dumps(dataclasses.asdict(dyn.config), sort_keys=True)
-                          + str(key_seed)).encode()).hexdigest()[:20]
+                          + str(key_seed) + (f"|finetune:{init_tag}:{max_epochs}" if init is not None else "")
+                          ).encode()).hexdigest()[:20]
     path = os.path.join(cache_dir, f"model_{tag}")
     info_path = path + ".json"
     trans = Transitions(data_ds.observations, data_ds.actions, data_ds.next_observations)
@@ -120,19 +125,19 @@ def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: boo
         with open(info_path) as f:
             info = json.load(f)
         log(f"loaded cached dynamics model {path}")
-        return model, info
+        return model, dict(info, tag=tag)
     if os.path.exists(path):  # a save interrupted before its info file: fit again
         shutil.rmtree(path)
     t = time.time()
     try:
-        model, info = dyn.fit(trans, jax.random.PRNGKey(key_seed), progress=progress)
+        model, info = dyn.fit(trans, jax.random.PRNGKey(key_seed), progress=progress, init=init, max_epochs=max_epochs)
     except ValueError as e:
         raise UserError(f"dynamics fit: {e}") from None
     info["fit_wall_s"] = round(time.time() - t, 1)
     info["data_sha256"] = data_ds.checksum()
     save_tree(path, model)
     atomic_write_json(info_path, info)  # written last: a model without its info is refitted
-    return model, info
+    return model, dict(info, tag=tag)
 
 
 def _model_template(dyn, trans):
@@ -273,15 +278,30 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
 
     cache = os.path.join(cfg.data_dir or default_data_dir(), "models")
     models, fit_infos, seen = [], [], {}
+    base = None
+    if cfg.algo != "advil" and behaviour is not None and cfg.model_fit == "finetune":
+        # one fit on the behaviour data (shared by every run on it), then per expert subset a
+        # short fine-tune on behaviour + that subset: no model sees trajectories its run lacks
+        base = fit_or_load_model(dyn, behaviour, 0, cache, cfg.progress, log=say)
+        say(f"dynamics: shared fit on the behaviour data: {base[1]['epochs']} epochs, holdout MSE "
+            f"{base[1]['holdout_mse_elites']:.4f}; fine-tuning per expert subset ({cfg.model_finetune_epochs} epochs)")
     for s, sub in zip(seeds, [] if cfg.algo == "advil" else subsets):
         fit_ds = sub if behaviour is None else concat([behaviour, sub])
         key = tuple(sub.meta["selected_episodes"])
         if key not in seen:
-            seen[key] = fit_or_load_model(dyn, fit_ds, 0, cache, cfg.progress, log=say)
+            if base is None:
+                seen[key] = fit_or_load_model(dyn, fit_ds, 0, cache, cfg.progress, log=say)
+            else:
+                seen[key] = fit_or_load_model(dyn, fit_ds, 0, cache, cfg.progress, log=say, init=base[0],
+                                              init_tag=base[1]["tag"], max_epochs=cfg.model_finetune_epochs)
         m, info = seen[key]
         models.append(m)
-        fit_infos.append({k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps") if k in info}
-                         | {"fit_wall_s": info.get("fit_wall_s")})
+        rec = {k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps") if k in info}
+        rec["fit_wall_s"] = info.get("fit_wall_s")
+        if base is not None:
+            rec["shared_fit"] = {k: base[1].get(k) for k in ("tag", "epochs", "stop", "holdout_mse_elites",
+                                                              "grad_steps", "fit_wall_s")}
+        fit_infos.append(rec)
     if models and run_dir is not None:
         from mboil_jax.checkpoint import save_tree
 

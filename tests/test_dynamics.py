@@ -144,3 +144,22 @@ def test_partial_epochs_sample_rows_and_still_learn():
     _, info = Dynamics(OBS, ACT, cfg).fit(data, jax.random.PRNGKey(1), progress=False)
     h = [r["holdout_mse"] for r in info["history"]]
     assert info["grad_steps"] == 120 and h[-1] < h[0]
+
+
+def test_finetune_starts_from_the_given_model_and_improves_on_new_data(fitted):
+    """``fit(init=model)`` keeps the model's normaliser, starts from its parameters (so its
+    holdout loss can only go down from the initial model's) and adapts to data outside the
+    initial fit's support."""
+    dyn, model, _, _ = fitted
+    far, _ = linear_system(20000, 5, scale=3.0)  # states the initial fit has barely seen
+    tuned, info = dyn.fit(far, jax.random.PRNGKey(1), progress=False, init=model, max_epochs=5)
+    assert info["epochs"] <= 5
+    for a, b in zip(jax.tree_util.tree_leaves(tuned.norm), jax.tree_util.tree_leaves(model.norm)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    test, _ = linear_system(4000, 6, scale=3.0)
+
+    def mse(m):
+        pred = dyn.predict(m, jnp.asarray(test.obs), jnp.asarray(test.actions))
+        return float(np.mean((test.obs + np.asarray(pred.mean).mean(0) - test.next_obs) ** 2))
+
+    assert mse(tuned) < mse(model)

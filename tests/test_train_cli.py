@@ -67,6 +67,10 @@ def test_cli_smoke_run_writes_summary_logs_and_table(uninterrupted):
     assert len(rows) == 1 + 6 * 2  # header + epochs x seeds
     assert any(f.startswith("events") for f in os.listdir(os.path.join(run_dir, "tb")))
     assert sorted(os.listdir(os.path.join(run_dir, "checkpoints"))) == ["4", "6"]
+    # T_l: one shared fit on the behaviour data, fine-tuned per seed's expert subset
+    fits = s["results"]["alg2"]["model_fits"]
+    assert len(fits) == 2 and fits[0]["shared_fit"]["tag"] == fits[1]["shared_fit"]["tag"]
+    assert "shared fit on the behaviour data" in out
 
 
 def _final_params(run_dir):
