@@ -6,7 +6,8 @@ unfitted (randomly initialised) ensemble: the cost does not depend on the values
 
 Reports ``epoch_s`` (1 seed, a chunk of epochs / epochs), ``epoch_s_4_seeds``, the split
 ``rollout_s`` / ``discriminator_s`` / ``ppo_s`` (each part jitted alone), the FLOP count
-per epoch (matmuls only), and ``epoch_s_reference_sizes``: ensemble 4x256, actor 2x256,
+per epoch (matmuls only), and ``epoch_s_1_seed_no_vmap`` (the same epoch without the seed vmap) and
+``epoch_s_reference_sizes``: ensemble 4x256, actor 2x256,
 critic 2x64, 5 full-batch PPO epochs over the 50k samples.
 
     python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest]
@@ -90,6 +91,25 @@ def time_epochs(algo, data, keys, epochs=3, reps=2):
     return float(np.median(ts)), compile_s
 
 
+def time_epochs_unbatched(algo, data, keys, epochs=3, reps=2):
+    """1 seed without the seed vmap: ``jit(scan over epochs)`` of the plain epoch. Its gap
+    to ``epoch_s`` is what vmapping a single seed costs (batched gathers, sorts)."""
+    d1 = jax.tree_util.tree_map(lambda x: None if x is None else x[0], data, is_leaf=lambda x: x is None)
+    d1 = d1.replace(start_shared=data.start_shared)
+    run = jax.jit(lambda s, d, ks: jax.lax.scan(lambda c, k: algo.epoch(c, d, k), s, ks))
+    state = algo.init(keys[0])
+    ks = epoch_keys(keys[:1], 0, epochs)[0]
+    state, _ = run(state, d1, ks)
+    jax.block_until_ready(state)
+    ts = []
+    for r in range(reps):
+        t = time.perf_counter()
+        state, _ = run(state, d1, epoch_keys(keys[:1], (r + 1) * epochs, epochs)[0])
+        jax.block_until_ready(state)
+        ts.append((time.perf_counter() - t) / epochs)
+    return float(np.median(ts))
+
+
 def time_parts(algo, data, keys):
     """Each stage of one epoch jitted alone (1 seed)."""
     d1 = jax.tree_util.tree_map(lambda x: None if x is None else x[0], data, is_leaf=lambda x: x is None)
@@ -135,6 +155,7 @@ def main():
             out["epoch_s" if s == 1 else f"epoch_s_{s}_seeds"] = round(e, 4)
             out[f"compile_s_{s}_seeds"] = round(c, 1)
             if s == 1:
+                out["epoch_s_1_seed_no_vmap"] = round(time_epochs_unbatched(algo, data, keys), 4)
                 r, d, p = time_parts(algo, data, keys)
                 out.update(rollout_s=round(r, 4), discriminator_s=round(d, 4), ppo_s=round(p, 4))
             print(s, "seeds:", e, flush=True)
