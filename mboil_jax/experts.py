@@ -268,7 +268,8 @@ class ShipArgs:
     curve_episodes: int = 10
     max_curve: int = 15
     curve_max_score: float = 0.6
-    """learning-curve snapshots kept: normalised score at most this, training order"""
+    """learning-curve snapshots kept: normalised score at most this, with the mean action and
+    with sampled actions (the mode the `w` data uses), training order"""
     out_dir: str | None = None
     """default: mboil_jax/assets/policies/ENV"""
 
@@ -293,26 +294,31 @@ def ship(args: ShipArgs) -> dict:
 
     # Candidates: every snapshot (but the expert) whose training-time evaluation is near or
     # below the cap, in training order (a dip after the peak is a learning-curve policy too).
-    # Each is re-measured and kept only if its re-measured score is at most the cap; if too
-    # many remain, they are spread evenly over training and the strongest is always kept.
+    # Each is re-measured, with its mean action and with sampled actions (the `w` data is
+    # generated with sampled actions), and kept only if both scores are at most the cap; if
+    # too many remain, they are spread evenly over training and the strongest is kept.
     candidates = [s for s in snaps if norm(s["return_mean"]) <= args.curve_max_score + 0.1 and s is not best]
     measured = []
     for s in candidates:
         p = NumpyPolicy.load(os.path.join(work, "snapshots", s["file"]))
         rets, _ = evaluate_policy(args.env, p, args.curve_episodes, seed=900 + s["env_steps"] // 1000)
-        if norm(float(rets.mean())) <= args.curve_max_score:
-            measured.append((s, p, rets))
+        sampled, _ = evaluate_policy(args.env, p, args.curve_episodes, seed=901 + s["env_steps"] // 1000,
+                                     deterministic=False)
+        if max(norm(float(rets.mean())), norm(float(sampled.mean()))) <= args.curve_max_score:
+            measured.append((s, p, rets, sampled))
     if len(measured) > args.max_curve:
-        top = max(range(len(measured)), key=lambda i: measured[i][2].mean())
+        top = max(range(len(measured)), key=lambda i: measured[i][2].mean())  # by the mean-action score
         idx = set(np.round(np.linspace(0, len(measured) - 1, args.max_curve - 1)).astype(int).tolist()) | {top}
         measured = [measured[i] for i in sorted(idx)]
     curve_entries = []
-    for s, p, rets in measured:
+    for s, p, rets, sampled in measured:
         name = f"curve_{s['env_steps']:08d}.npz"
         p.save(os.path.join(out, name))
         curve_entries.append({"file": name, "env_steps": s["env_steps"], "return_mean": float(rets.mean()),
                               "return_std": float(rets.std()), "episodes": args.curve_episodes,
-                              "normalised_score": norm(float(rets.mean()))})
+                              "normalised_score": norm(float(rets.mean())),
+                              "return_mean_sampled": float(sampled.mean()),
+                              "normalised_score_sampled": norm(float(sampled.mean()))})
     expert.save(os.path.join(out, "expert.npz"))
     manifest = {
         "env": args.env,
