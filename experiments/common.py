@@ -138,6 +138,11 @@ def fmt(mean, std) -> str:
     return "not run" if mean is None else f"{mean:.2f} ± {std:.2f}"
 
 
+def ours_vs_paper(r: dict, paper) -> str:
+    """Two table cells: our mean ± std (or 'not run') | the paper's [mean, std]."""
+    return f"{fmt(r['mean'], r['std'])} | {paper[0]:.2f} ± {paper[1]:.2f}"
+
+
 def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> None:
     from mboil_jax.io import atomic_write_json, atomic_write_text
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 
-from common import Cell, cell_result, fmt, paper_reference, parser, write_results
+from common import Cell, cell_result, ours_vs_paper, paper_reference, parser, write_results
 
 COLUMNS = {"bc": ("bc", "w"), "advil": ("advil", "w"), "alg2_w": ("alg2", "w"), "alg2_n": ("alg2", "n")}
 
@@ -35,8 +35,7 @@ def main():
                 r["column"] = col
                 partial |= not ok
                 rows.append(r)
-                p = ref[env][str(n)][col]
-                cells.append(f"{fmt(r['mean'], r['std'])} | {p[0]:.2f} ± {p[1]:.2f}")
+                cells.append(ours_vs_paper(r, ref[env][str(n)][col]))
             md.append(f"| {env} | {n} | " + " | ".join(cells) + " |")
     write_results("table1", rows, "\n".join(md) + "\n", partial)
     _plot(rows)

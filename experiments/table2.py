@@ -9,7 +9,7 @@ Writes experiments/results/table2.{json,md}. Finished cells are skipped.
 from __future__ import annotations
 
 
-from common import Cell, cell_result, fmt, paper_reference, parser, write_results
+from common import Cell, cell_result, ours_vs_paper, paper_reference, parser, write_results
 
 STARTS = ["initial", "expert", "behaviour", "arbitrary"]
 ENVS = ["hopper", "halfcheetah", "walker2d"]
@@ -29,8 +29,7 @@ def main():
             r, ok = cell_result(cell, args, env in args.envs and start in args.starts)
             partial |= not ok
             rows.append(r)
-            p = ref[env][start]
-            cells.append(f"{fmt(r['mean'], r['std'])} | {p[0]:.2f} ± {p[1]:.2f}")
+            cells.append(ours_vs_paper(r, ref[env][start]))
         md.append(f"| {env} | " + " | ".join(cells) + " |")
     write_results("table2", rows, "\n".join(md) + "\n", partial)
 

@@ -10,7 +10,7 @@ with Table 1 are read from its run directories when --runs-root is the same).
 from __future__ import annotations
 
 
-from common import Cell, cell_result, fmt, paper_reference, parser, write_results
+from common import Cell, cell_result, ours_vs_paper, paper_reference, parser, write_results
 
 COLUMNS = {"bc": ("bc", "w"), "alg2_expert": ("alg2_expert", "none"), "alg2_w": ("alg2", "w")}
 ENVS = ["hopper", "halfcheetah", "walker2d"]
@@ -32,8 +32,7 @@ def main():
             r["column"] = col
             partial |= not ok
             rows.append(r)
-            p = ref[env][col]
-            cells.append(f"{fmt(r['mean'], r['std'])} | {p[0]:.2f} ± {p[1]:.2f}")
+            cells.append(ours_vs_paper(r, ref[env][col]))
         md.append(f"| {env} | " + " | ".join(cells) + " |")
     write_results("table3", rows, "\n".join(md) + "\n", partial)
 
