@@ -411,6 +411,19 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
 
     bar = tqdm(total=cfg.epochs, initial=epoch, desc=f"{cfg.algo} {cfg.env}", disable=not cfg.progress, file=sys.stdout)
     t_loop = time.time()
+    # Ctrl-C stops after the chunk in progress, once its checkpoint is written (a second
+    # Ctrl-C interrupts at once): an interrupt never lands inside a checkpoint save.
+    stop = {"requested": False}
+
+    def on_sigint(signum, frame):
+        if stop["requested"]:
+            raise KeyboardInterrupt
+        stop["requested"] = True
+        print("\ninterrupt: stopping after this chunk (Ctrl-C again to stop now)", flush=True)
+
+    import signal
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         while epoch < cfg.epochs:
             n = min(cfg.chunk_epochs, cfg.epochs - epoch)
@@ -435,12 +448,16 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
             atomic_write_json(evals_path, evals)
             bar.update(n)
             bar.set_postfix(score=f"{scores.mean():.3f}+-{scores.std():.3f}", U=f"{metrics['uncertainty_mean'][:, -1].mean():.3f}")
+            if stop["requested"] and epoch < cfg.epochs:
+                raise KeyboardInterrupt
     except KeyboardInterrupt:
         bar.close()
         logger.close()
         say(f"interrupted: the checkpoint at epoch {ckpt.latest_step()} is kept; continue with --resume")
         ckpt.close()
+        signal.signal(signal.SIGINT, previous)
         raise SystemExit(130)
+    signal.signal(signal.SIGINT, previous)
     bar.close()
     logger.close()
     ckpt.close()

@@ -203,8 +203,11 @@ def test_seeds_sharded_over_4_host_devices_match_one_device(assets, tmp_path):
         env["XLA_FLAGS"] += f" --xla_force_host_platform_device_count={n_dev}"
         env["JAX_DEFAULT_MATMUL_PRECISION"] = "highest"
         run_dir = str(tmp_path / f"run{n_dev}")
+        # the sharded part is the training loop: start it from the same place on both (the
+        # unsharded BC warm start and shared model fit are left out of the comparison)
         p = subprocess.run(train_cmd(assets, run_dir, "--seeds", "0", "1", "2", "3", "--epochs", "2",
-                                     "--no-compare-bc"), env=env, capture_output=True, text=True, timeout=900)
+                                     "--no-compare-bc", "--policy-init", "scratch", "--model-fit", "per_subset"),
+                           env=env, capture_output=True, text=True, timeout=900)
         assert p.returncode == 0, p.stderr[-3000:]
         assert ("sharded over 4 devices" in p.stdout) == (n_dev == 4)
         runs[n_dev] = run_dir
