@@ -58,7 +58,6 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a) -> dict:
 
     from mboil_jax import train
     from mboil_jax.algorithms import epoch_keys, make_chunk_fn
-    from mboil_jax.bc import BCConfig, train_bc
     from mboil_jax.envs import get_task
     from mboil_jax.evaluate import evaluate_seeds, normalise, reference_returns
     from mboil_jax.ppo import ActorCritic, PolicyConfig
@@ -80,11 +79,7 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a) -> dict:
 
     ref = reference_returns(cfg.env)
     act_fn = jax.jit(jax.vmap(ac.act_deterministic))
-    eo, cnt = train.pad_stack([s.observations for s in subsets])
-    ea, _ = train.pad_stack([s.actions for s in subsets])
-    bc_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(cfg.seeds) + 10_000)  # as the trainer does
-    bc_params, _ = jax.jit(jax.vmap(lambda k, o, x, c: train_bc(ac, BCConfig(steps=tc.bc_steps), k, o, x, c)))(
-        bc_keys, eo, ea, cnt)
+    bc_params, _ = train.train_bc_seeds(ac, subsets, cfg.seeds, tc.bc_steps)  # as the trainer does
     bc_scores = normalise(evaluate_seeds(cfg.env, act_fn, bc_params, S, 50, seed=123).mean(1), ref)
     print(f"bc (tuning seeds {list(cfg.seeds)}): {np.round(bc_scores, 3).tolist()}", flush=True)
 

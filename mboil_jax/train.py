@@ -170,7 +170,6 @@ def run(cfg: TrainConfig) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from mboil_jax.bc import BCConfig, train_bc
     from mboil_jax.checkpoint import load_tree, save_tree
     from mboil_jax.data import select_trajectories
     from mboil_jax.envs import get_task
@@ -212,12 +211,8 @@ def run(cfg: TrainConfig) -> dict:
             like = jax.vmap(ac.init)(jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds)))
             bc_params = load_tree(bc_dir, {"policy": like})["policy"]
         else:
-            bc_cfg = BCConfig(steps=cfg.bc_steps)
-            eo, cnt = pad_stack([s.observations for s in subsets])
-            ea, _ = pad_stack([s.actions for s in subsets])
-            keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds) + 10_000)
             t = time.time()
-            bc_params, bc_m = jax.jit(jax.vmap(lambda k, o, x, c: train_bc(ac, bc_cfg, k, o, x, c)))(keys, eo, ea, cnt)
+            bc_params, bc_m = train_bc_seeds(ac, subsets, seeds, cfg.bc_steps)
             rets = evaluate_seeds(cfg.env, act_fn, bc_params, S, cfg.final_eval_episodes, seed=123)
             scores = normalise(rets.mean(1), ref)
             results["bc"] = {"scores": scores.tolist(), "returns": rets.mean(1).tolist(),
@@ -467,6 +462,20 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     return {"scores": scores.tolist(), "returns": rets.mean(1).tolist(), "eval_episodes": cfg.final_eval_episodes,
             "model_fits": fit_infos, "train_loop_wall_s": round(loop_wall, 1), "evals": evals[-5:],
             "uncertainty_mean": None if last_u is None else last_u.tolist()}
+
+
+def train_bc_seeds(ac, subsets, seeds, steps: int):
+    """BC for every seed on its expert subset, vmapped: (stacked params, metrics). Seed s
+    trains with key ``PRNGKey(s + 10000)``."""
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.bc import BCConfig, train_bc
+
+    eo, cnt = pad_stack([s.observations for s in subsets])
+    ea, _ = pad_stack([s.actions for s in subsets])
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(list(seeds)) + 10_000)
+    return jax.jit(jax.vmap(lambda k, o, x, c: train_bc(ac, BCConfig(steps=steps), k, o, x, c)))(keys, eo, ea, cnt)
 
 
 def pad_stack(arrays):
