@@ -3,7 +3,9 @@ aggregate ``summary.json`` files into result rows, write ``results/<name>.{json,
 
 A *cell* is one (env, algo, behaviour, expert_trajs, start_states, horizon, ...) setting
 with its seeds; it runs as one ``python -m mboil_jax.train`` invocation (seeds vmapped)
-in its own run directory, so re-running a script skips every finished cell.
+in its own run directory, or, with the cells that differ from it only in expert_trajs, as
+one ``python -m mboil_jax.batch`` invocation; re-running a script skips every finished
+cell.
 """
 
 from __future__ import annotations
@@ -68,17 +70,20 @@ def is_done(cell: Cell, runs_root: str) -> bool:
     return recorded(cell) is not None or os.path.exists(os.path.join(runs_root, cell.name, "summary.json"))
 
 
-def run_cell(cell: Cell, runs_root: str, preset: str) -> dict | None:
+def run_cell(cell: Cell, runs_root: str, preset: str, run_missing: bool = True, train_args: list[str] = ()) -> dict | None:
     """Runs the cell unless it is recorded or its summary exists (resumes an interrupted
-    one). Returns the summary and records it under ``results/cells/``."""
+    one; with ``run_missing=False`` only reads). Returns the summary and records it under
+    ``results/cells/``."""
     rec = recorded(cell)
     if rec is not None:
         return rec
     summary = os.path.join(runs_root, cell.name, "summary.json")
+    if not os.path.exists(summary) and not run_missing:
+        return None
     if not os.path.exists(summary):
         args = cell.argv(runs_root, preset)
         resume = ["--resume"] if os.path.exists(os.path.join(runs_root, cell.name, "config.json")) else []
-        cmd = [sys.executable, "-m", "mboil_jax.train", *args, *resume]
+        cmd = [sys.executable, "-m", "mboil_jax.train", *args, *train_args, *resume]
         print("+", " ".join(shlex.quote(c) for c in cmd), flush=True)
         p = subprocess.run(cmd)
         if p.returncode != 0 or not os.path.exists(summary):
@@ -105,15 +110,60 @@ def parser(doc: str, runs: str, envs: list[str], seeds: int = 3, bc_seeds: bool 
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--runs-root", default=os.path.join(RUNS, runs))
     ap.add_argument("--plan-only", action="store_true", help="write the table from recorded cells only")
+    ap.add_argument("--train-args", default="", help="extra flags for every cell's command, e.g. "
+                    "'--model-max-epochs 30' (recorded in the cells' commands, not in their names)")
     return ap
 
 
+def execute(cells: list[Cell], args) -> None:
+    """Runs the given cells that are not finished yet (nothing with --plan-only). Cells
+    that differ only in the number of expert trajectories run together as one
+    ``python -m mboil_jax.batch`` invocation (their seeds become lanes of one vmapped
+    computation: one compile, one training loop); the others one by one."""
+    if args.plan_only:
+        return
+    groups: dict[tuple, list[Cell]] = {}
+    for c in cells:
+        if not is_done(c, args.runs_root):
+            key = (c.env, c.algo, c.behaviour, c.seeds, c.start_states, c.horizon, c.extra)
+            groups.setdefault(key, []).append(c)
+    for group in groups.values():
+        if len(group) == 1:
+            run_cell(group[0], args.runs_root, args.preset, train_args=train_args(args))
+        else:
+            run_batch(group, args.runs_root, args.preset, train_args(args))
+
+
+def train_args(args) -> list[str]:
+    """Extra flags for every cell's command (``--train-args``): recorded in each cell's
+    command, not in its name."""
+    return shlex.split(args.train_args or "")
+
+
+def run_batch(cells: list[Cell], runs_root: str, preset: str, extra: list[str] = ()) -> None:
+    """One ``mboil_jax.batch`` invocation for cells that differ only in expert_trajs
+    (resumed if its batch directory exists); records every finished cell."""
+    c0 = cells[0]
+    name = c0.name.replace(f"-e{c0.expert_trajs}-", "-batch-" + "-".join(f"e{c.expert_trajs}" for c in cells) + "-")
+    batch_dir = os.path.join(runs_root, name)
+    args = c0.argv(runs_root, preset)
+    i = args.index("--expert-trajs")
+    args[i:i + 2] = ["--expert-trajs", *(str(c.expert_trajs) for c in cells)]
+    i = args.index("--run-dir")
+    args[i:i + 2] = ["--run-dirs", *(os.path.join(runs_root, c.name) for c in cells), "--batch-dir", batch_dir]
+    resume = ["--resume"] if os.path.exists(os.path.join(batch_dir, "batch.json")) else []
+    cmd = [sys.executable, "-m", "mboil_jax.batch", *args, *extra, *resume]
+    print("+", " ".join(shlex.quote(c) for c in cmd), flush=True)
+    p = subprocess.run(cmd)
+    for c in cells:
+        if run_cell(c, runs_root, preset, run_missing=False) is None:
+            print(f"cell {c.name} failed (batch exit {p.returncode})", flush=True)
+
+
 def cell_result(cell: Cell, args, wanted: bool) -> tuple[dict, bool]:
-    """(result row, finished?) of a cell: run when wanted (unless --plan-only), else read
-    from its record; an unfinished cell's row says why it has no numbers."""
-    summary = None
-    if (wanted and not args.plan_only) or is_done(cell, args.runs_root):
-        summary = run_cell(cell, args.runs_root, args.preset)
+    """(result row, finished?) of a cell from its record (``execute`` runs cells); an
+    unfinished cell's row says why it has no numbers."""
+    summary = run_cell(cell, args.runs_root, args.preset, run_missing=False)
     if summary:
         return row(summary), True
     return not_run(cell, "failed" if wanted and not args.plan_only else "not selected in this invocation"), False

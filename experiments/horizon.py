@@ -11,7 +11,7 @@ from __future__ import annotations
 
 
 import numpy as np
-from common import Cell, cell_result, fmt, parser, write_results
+from common import Cell, cell_result, execute, fmt, parser, write_results
 
 from mboil_jax.config import DEFAULT_PENALTY_COEF
 
@@ -29,10 +29,14 @@ def main():
     plan = [("horizon", h, lam) for h in HORIZONS] + [("penalty", 10, c) for c in (0.0, 4 * lam)]
     rows, partial = [], False
     md = [f"| env | study | H | lambda ({args.penalty}) | score (ours) | mean U along rollouts |", "|---|---|---|---|---|---|"]
+    def cell_of(env, h, c):
+        return Cell(env, "alg2", "w", 3, seeds, horizon=h, extra=("--penalty", args.penalty, "--penalty-coef", str(c)))
+
+    execute([cell_of(e, h, c) for e in args.envs for study, h, c in plan if study == "penalty" or h in args.horizons],
+            args)
     for env in ENVS:
         for study, h, c in plan:
-            extra = ("--penalty", args.penalty, "--penalty-coef", str(c))
-            cell = Cell(env, "alg2", "w", 3, seeds, horizon=h, extra=extra)
+            cell = cell_of(env, h, c)
             r, ok = cell_result(cell, args, env in args.envs and (study == "penalty" or h in args.horizons))
             r["study"] = study
             partial |= not ok

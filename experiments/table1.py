@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 
-from common import Cell, cell_result, ours_vs_paper, paper_reference, parser, write_results
+from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, write_results
 
 COLUMNS = {"bc": ("bc", "w"), "advil": ("advil", "w"), "alg2_w": ("alg2", "w"), "alg2_n": ("alg2", "n")}
 
@@ -25,12 +25,17 @@ def main():
     rows, md = [], ["| env | expert trajs | " + " | ".join(f"{c} (ours)" + f" | {c} (paper)" for c in COLUMNS) + " |",
                     "|" + "---|" * (2 + 2 * len(COLUMNS))]
     partial = False
+
+    def cell_of(env, n, col):
+        algo, beh = COLUMNS[col]
+        return Cell(env, algo, beh, n, tuple(range(args.bc_seeds if algo == "bc" else args.seeds)))
+
+    execute([cell_of(e, n, c) for e in args.envs for n in args.trajs for c in args.algos], args)
     for env in ["hopper", "halfcheetah", "walker2d"]:
         for n in [1, 3, 10, 30]:
             cells = []
-            for col, (algo, beh) in COLUMNS.items():
-                seeds = tuple(range(args.bc_seeds if algo == "bc" else args.seeds))
-                cell = Cell(env, algo, beh, n, seeds)
+            for col in COLUMNS:
+                cell = cell_of(env, n, col)
                 r, ok = cell_result(cell, args, env in args.envs and n in args.trajs and col in args.algos)
                 r["column"] = col
                 partial |= not ok

@@ -9,7 +9,7 @@ Writes experiments/results/table2.{json,md}. Finished cells are skipped.
 from __future__ import annotations
 
 
-from common import Cell, cell_result, ours_vs_paper, paper_reference, parser, write_results
+from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, write_results
 
 STARTS = ["initial", "expert", "behaviour", "arbitrary"]
 ENVS = ["hopper", "halfcheetah", "walker2d"]
@@ -22,6 +22,8 @@ def main():
     ref = paper_reference()["table2_start_states_alg2_w_3traj"]
     md = ["| env | " + " | ".join(f"{s} (ours) | {s} (paper)" for s in STARTS) + " |", "|" + "---|" * (1 + 2 * len(STARTS))]
     rows, partial = [], False
+    execute([Cell(e, "alg2", "w", 3, tuple(range(args.seeds)), start_states=s) for e in args.envs for s in args.starts],
+            args)
     for env in ENVS:
         cells = []
         for start in STARTS:

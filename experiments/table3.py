@@ -10,7 +10,7 @@ with Table 1 are read from its run directories when --runs-root is the same).
 from __future__ import annotations
 
 
-from common import Cell, cell_result, ours_vs_paper, paper_reference, parser, write_results
+from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, write_results
 
 COLUMNS = {"bc": ("bc", "w"), "alg2_expert": ("alg2_expert", "none"), "alg2_w": ("alg2", "w")}
 ENVS = ["hopper", "halfcheetah", "walker2d"]
@@ -23,11 +23,17 @@ def main():
     ref = paper_reference()["table3_expert_only_3traj"]
     md = ["| env | " + " | ".join(f"{c} (ours) | {c} (paper)" for c in COLUMNS) + " |", "|" + "---|" * (1 + 2 * len(COLUMNS))]
     rows, partial = [], False
+
+    def cell_of(env, col):
+        algo, beh = COLUMNS[col]
+        seeds = tuple(range(args.bc_seeds if algo == "bc" else args.seeds))
+        return Cell(env, algo, beh, 3, seeds, start_states="expert" if algo == "alg2_expert" else "behaviour")
+
+    execute([cell_of(e, c) for e in args.envs for c in args.algos], args)
     for env in ENVS:
         cells = []
-        for col, (algo, beh) in COLUMNS.items():
-            seeds = tuple(range(args.bc_seeds if algo == "bc" else args.seeds))
-            cell = Cell(env, algo, beh, 3, seeds, start_states="expert" if algo == "alg2_expert" else "behaviour")
+        for col in COLUMNS:
+            cell = cell_of(env, col)
             r, ok = cell_result(cell, args, env in args.envs and col in args.algos)
             r["column"] = col
             partial |= not ok

@@ -13,12 +13,15 @@ def evaluate_seeds(env_name: str, act_fn, params, num_seeds: int, episodes: int,
     """Returns ``[S, episodes]`` of full episodes with deterministic actions.
 
     ``act_fn(params [S, ...], obs [S, episodes, d]) -> [S, episodes, a]`` (jitted, vmapped).
+    Every seed (lane) plays the same ``episodes`` start states, drawn from the task's
+    reset distribution with ``seed``: seeds are compared on common episodes, and a lane's
+    score does not depend on how many lanes are evaluated beside it.
     """
     from mboil_jax.envs import make_cpu
 
     env = make_cpu(env_name, num_envs=num_seeds * episodes)
-    rng = np.random.default_rng(seed)
-    obs = env.reset(rng)
+    qpos, qvel = env.sample_initial_state(np.random.default_rng(seed), episodes)
+    obs = env.reset_to(np.tile(qpos, (num_seeds, 1)), np.tile(qvel, (num_seeds, 1)))
     ret = np.zeros(num_seeds * episodes)
     alive = np.ones(num_seeds * episodes, bool)
     for _ in range(env.spec.max_episode_steps):

@@ -43,13 +43,16 @@ def run_config(run_dir: str) -> dict:
 
 def policy_params(run_dir: str, which: str | None = None):
     """Stacked per-seed ``PolicyParams`` of the run's algorithm (``which='bc'`` for the BC
-    policy trained beside it). Raw pytrees restored from the latest checkpoint."""
+    policy trained beside it). Raw pytrees restored from the latest checkpoint (or, for a
+    cell of a batch run, from its ``final_policy``)."""
     from mboil_jax.ppo import PolicyParams
 
     cfg = run_config(run_dir)
     algo = which or cfg["algo"]
     if algo == "bc":
         raw = _restore_raw(os.path.join(run_dir, "bc_policy"))["policy"]
+    elif os.path.isdir(os.path.join(run_dir, "final_policy")):  # a cell of a batch run (mboil_jax.batch)
+        raw = _restore_raw(os.path.join(run_dir, "final_policy"))["policy"]
     else:
         ck_dir = os.path.join(run_dir, "checkpoints")
         steps = sorted(int(s) for s in os.listdir(ck_dir) if s.isdigit()) if os.path.isdir(ck_dir) else []

@@ -53,22 +53,31 @@ def validate(cfg: TrainConfig) -> None:
 
 def prepare_run_dir(cfg: TrainConfig) -> str:
     run_dir = cfg.run_dir or cfg.default_run_dir
-    cfg_path = os.path.join(run_dir, "config.json")
+    _prepare_dir(run_dir, "config.json", cfg.identity(), cfg.resume, cfg.overwrite)
+    return run_dir
+
+
+def _prepare_dir(run_dir: str, name: str, identity, resume: bool, overwrite: bool) -> None:
+    """Refuses a directory holding another run (or this one without --resume)."""
+    cfg_path = os.path.join(run_dir, name)
     if os.path.exists(cfg_path):
         with open(cfg_path) as f:
             old = json.load(f)
-        if cfg.overwrite:
+        if overwrite:
             shutil.rmtree(run_dir)
-        elif old != cfg.identity():
-            diff = sorted(k for k in set(old) | set(cfg.identity()) if old.get(k) != cfg.identity().get(k))
-            raise UserError(f"run directory {run_dir} holds a different config (fields {diff}); "
+        elif old != identity:
+            if isinstance(old, dict) and isinstance(identity, dict):
+                diff = sorted(k for k in set(old) | set(identity) if old.get(k) != identity.get(k))
+                what = f"a different config (fields {diff})"
+            else:
+                what = "a different set of cells"
+            raise UserError(f"run directory {run_dir} holds {what}; "
                             "pass --overwrite to replace it or choose another --run-dir")
-        elif not cfg.resume:
+        elif not resume:
             raise UserError(f"run directory {run_dir} already holds this run; pass --resume to continue it "
                             "or --overwrite to start again")
-    elif cfg.resume and os.path.exists(run_dir) and os.listdir(run_dir):
-        raise UserError(f"--resume: {run_dir} has no config.json")
-    return run_dir
+    elif resume and os.path.exists(run_dir) and os.listdir(run_dir):
+        raise UserError(f"--resume: {run_dir} has no {name}")
 
 
 def load_data(cfg: TrainConfig):
@@ -161,11 +170,49 @@ def device_name() -> str:
 
 
 def run(cfg: TrainConfig) -> dict:
-    cfg = cfg.resolved()
-    validate(cfg)
-    run_dir = prepare_run_dir(cfg)
+    """One run (a cell: one algorithm, data setting and expert-trajectory count, its seeds
+    vmapped). Returns its summary."""
+    return run_batch([cfg])[0]
+
+
+# identity fields that may differ between the cells of one batch
+BATCH_FREE = ("expert_trajs", "seeds")
+
+
+def run_batch(cfgs: list[TrainConfig], batch_dir: str | None = None) -> list[dict]:
+    """Runs several cells that differ only in ``expert_trajs`` and ``seeds`` as one
+    computation: every (cell, seed) pair is a *lane* of the same vmapped training step
+    (expert data zero-padded per lane), so the cells share one compile, one training loop
+    and one evaluation per chunk. Lane (cell, seed s) computes exactly what the cell run
+    alone computes for seed s (same keys, same data). Each cell's run directory gets its
+    ``config.json``, ``summary.json``, ``bc_policy``, ``final_policy`` and ``models``;
+    checkpoints, logs and evaluations of the batch live in ``batch_dir``."""
+    cfgs = [c.resolved() for c in cfgs]
+    for c in cfgs:
+        validate(c)
+    base = cfgs[0]
+    multi = len(cfgs) > 1
+    if multi:
+        ref_id = {k: v for k, v in base.identity().items() if k not in BATCH_FREE}
+        for c in cfgs[1:]:
+            other = {k: v for k, v in c.identity().items() if k not in BATCH_FREE}
+            if other != ref_id:
+                diff = sorted(k for k in ref_id if ref_id[k] != other.get(k))
+                raise UserError(f"the cells of a batch may differ only in {list(BATCH_FREE)}; these differ in {diff}")
+        dirs = [c.run_dir or c.default_run_dir for c in cfgs]
+        if len(set(dirs)) != len(dirs):
+            raise UserError(f"every cell of a batch needs its own run directory, got {dirs}")
+        if batch_dir is None:
+            raise UserError("a batch of several cells needs a batch directory (--batch-dir)")
+        if batch_dir in dirs:
+            raise UserError(f"the batch directory {batch_dir} must not be one of the cells' run directories")
+    run_dirs = [prepare_run_dir(c) for c in cfgs]
+    work_dir = run_dirs[0]
+    if multi:
+        _prepare_dir(batch_dir, "batch.json", [c.identity() for c in cfgs], base.resume, base.overwrite)
+        work_dir = batch_dir
     t_start = time.time()
-    expert, behaviour, expert_path, behaviour_path = load_data(cfg)
+    expert, behaviour, expert_path, behaviour_path = load_data(max(cfgs, key=lambda c: c.expert_trajs))
 
     import jax
     import jax.numpy as jnp
@@ -177,16 +224,23 @@ def run(cfg: TrainConfig) -> dict:
     from mboil_jax.ppo import ActorCritic, PolicyConfig
 
     try:
-        ref = reference_returns(cfg.env)
+        ref = reference_returns(base.env)
     except FileNotFoundError as e:
         raise UserError(str(e)) from None
-    os.makedirs(run_dir, exist_ok=True)
-    atomic_write_json(os.path.join(run_dir, "config.json"), cfg.identity())
-    task = get_task(cfg.env)
+    for c, rd in zip(cfgs, run_dirs):
+        os.makedirs(rd, exist_ok=True)
+        atomic_write_json(os.path.join(rd, "config.json"), c.identity())
+    if multi:
+        os.makedirs(work_dir, exist_ok=True)
+        atomic_write_json(os.path.join(work_dir, "batch.json"), [c.identity() for c in cfgs])
+    task = get_task(base.env)
     d, a = expert.observations.shape[1], expert.actions.shape[1]
-    seeds = list(cfg.seeds)
-    S = len(seeds)
-    subsets = [select_trajectories(expert, cfg.expert_trajs, s) for s in seeds]
+    lanes = [(i, s) for i, c in enumerate(cfgs) for s in c.seeds]  # (cell index, seed)
+    seeds = [s for _, s in lanes]
+    S = len(lanes)
+    labels = seeds if not multi else [f"e{cfgs[i].expert_trajs}s{s}" for i, s in lanes]
+    subsets = [select_trajectories(expert, cfgs[i].expert_trajs, s) for i, s in lanes]
+    cfg = dataclasses.replace(base, seeds=tuple(seeds))  # the batch's lanes (seeds may repeat across cells)
     ac = ActorCritic(d, a, PolicyConfig(std_init=cfg.policy_std))
     act_fn = jax.jit(jax.vmap(ac.act_deterministic))
     log_lines: list[str] = []
@@ -195,13 +249,15 @@ def run(cfg: TrainConfig) -> dict:
         log_lines.append(msg)
         print(msg, flush=True)
 
-    say(f"[mboil_jax] {cfg.algo} on {cfg.env}: {cfg.expert_trajs} expert trajectories, behaviour {cfg.behaviour}"
-        f"{'' if behaviour is None else f' ({len(behaviour)} transitions)'}, seeds {seeds}, device {device_name()}")
+    cells_txt = ", ".join(f"{c.expert_trajs} expert trajectories (seeds {list(c.seeds)})" for c in cfgs)
+    say(f"[mboil_jax] {cfg.algo} on {cfg.env}: {cells_txt}, behaviour {cfg.behaviour}"
+        f"{'' if behaviour is None else f' ({len(behaviour)} transitions)'}, device {device_name()}"
+        + (f"; {len(cfgs)} cells batched as {S} lanes" if multi else ""))
 
     # ---------------------------------------------------------------- BC
     results: dict = {}
-    bc_path = os.path.join(run_dir, "bc.json")
-    bc_dir = os.path.join(run_dir, "bc_policy")
+    bc_path = os.path.join(work_dir, "bc.json")
+    bc_dir = os.path.join(work_dir, "bc_policy")
     warm = cfg.algo in MODEL_BASED and cfg.policy_init == "bc"
     bc_params = None
     if cfg.algo == "bc" or cfg.compare_bc or warm:
@@ -224,28 +280,71 @@ def run(cfg: TrainConfig) -> dict:
             atomic_write_json(bc_path, results["bc"])  # last: bc.json marks the BC result complete
         say(f"bc: normalised score {np.mean(results['bc']['scores']):.3f} +- {np.std(results['bc']['scores']):.3f}")
 
+    final_policy = bc_params
     if cfg.algo in MODEL_BASED:
-        results[cfg.algo] = run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say,
-                                            init_policy=bc_params if warm else None)
+        results[cfg.algo], final_policy = run_model_based(cfg, work_dir, expert, behaviour, subsets, ac, act_fn, ref,
+                                                          task, say, init_policy=bc_params if warm else None,
+                                                          labels=labels)
     if cfg.algo != "bc" and not cfg.compare_bc:
         results.pop("bc", None)
 
     wall = time.time() - t_start
-    main_scores = results[cfg.algo]["scores"]
-    summary = {
-        "algo": cfg.algo, "env": cfg.env, "behaviour": "none" if behaviour is None else cfg.behaviour, "expert_trajs": cfg.expert_trajs,
-        "seeds": seeds, "scores": main_scores, "mean": float(np.mean(main_scores)), "std": float(np.std(main_scores)),
-        "start_states": cfg.start_states, "horizon": cfg.horizon, "penalty": cfg.penalty,
-        "penalty_coef": cfg.penalty_coef, "epochs": cfg.epochs, "wall_s": round(wall, 1), "device": device_name(),
-        "reference_returns": {"random": ref[0], "expert": ref[1]},
-        "expert_data": expert_path, "expert_sha256": expert.checksum(),
-        "behaviour_data": behaviour_path, "behaviour_sha256": None if behaviour is None else behaviour.checksum(),
-        "command": " ".join(sys.argv), "commit": _commit(),
-        "results": results,
-    }
-    atomic_write_json(os.path.join(run_dir, "summary.json"), summary)
-    print_table(summary)
-    return summary
+    summaries = []
+    for ci, (c, rd) in enumerate(zip(cfgs, run_dirs)):
+        idx = [j for j, (i, _) in enumerate(lanes) if i == ci]
+        res = {k: _lanes(v, idx, S) for k, v in results.items()}
+        main_scores = res[c.algo]["scores"]
+        summary = {
+            "algo": c.algo, "env": c.env, "behaviour": "none" if behaviour is None else c.behaviour,
+            "expert_trajs": c.expert_trajs,
+            "seeds": list(c.seeds), "scores": main_scores, "mean": float(np.mean(main_scores)),
+            "std": float(np.std(main_scores)),
+            "start_states": c.start_states, "horizon": c.horizon, "penalty": c.penalty,
+            "penalty_coef": c.penalty_coef, "epochs": c.epochs, "wall_s": round(wall, 1), "device": device_name(),
+            "reference_returns": {"random": ref[0], "expert": ref[1]},
+            "expert_data": expert_path, "expert_sha256": expert.checksum(),
+            "behaviour_data": behaviour_path, "behaviour_sha256": None if behaviour is None else behaviour.checksum(),
+            "command": " ".join(sys.argv), "commit": _commit(),
+            "results": res,
+        }
+        if multi:
+            summary["batch"] = {"dir": batch_dir, "cells": run_dirs, "lanes": S,
+                                "note": "wall_s is the whole batch's (all its cells ran as lanes of one computation)"}
+            take = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x)[jnp.asarray(idx)], tree)  # noqa: E731
+            for name, tree in (("bc_policy", bc_params), ("final_policy", None if c.algo == "bc" else final_policy)):
+                if tree is not None:
+                    if os.path.exists(os.path.join(rd, name)):
+                        shutil.rmtree(os.path.join(rd, name))
+                    save_tree(os.path.join(rd, name), {"policy": take(tree)})
+            if os.path.exists(os.path.join(work_dir, "models")):
+                from mboil_jax.load import _restore_raw
+
+                models = _restore_raw(os.path.join(work_dir, "models"))["models"]
+                if os.path.exists(os.path.join(rd, "models")):
+                    shutil.rmtree(os.path.join(rd, "models"))
+                save_tree(os.path.join(rd, "models"), {"models": take(models)})
+        atomic_write_json(os.path.join(rd, "summary.json"), summary)
+        print_table(summary)
+        summaries.append(summary)
+    return summaries
+
+
+PER_LANE_KEYS = ("scores", "returns", "final_train_loss", "model_fits", "uncertainty_mean")
+
+
+def _lanes(res, idx: list[int], S: int):
+    """A result dict restricted to lanes ``idx``: the per-lane lists (``PER_LANE_KEYS``,
+    also inside each entry of ``evals``) are sliced; everything else is kept."""
+    out = {}
+    for k, v in res.items():
+        if k in PER_LANE_KEYS and isinstance(v, list):
+            assert len(v) == S, (k, len(v), S)
+            out[k] = [v[j] for j in idx]
+        elif k == "evals":
+            out[k] = [_lanes(e, idx, S) for e in v]
+        else:
+            out[k] = v
+    return out
 
 
 MODEL_BASED = ("alg2", "advil", "alg1", "alg2_expert", "offline_rl")
@@ -364,9 +463,12 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
     return algo, data, fit_infos
 
 
-def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say, init_policy=None):
+def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say, init_policy=None,
+                    labels=None):
     """Algorithm 2 and its model-based variants: one code path, chosen by ``cfg.algo``.
-    ``init_policy``: stacked per-seed policy parameters to start from (``--policy-init bc``)."""
+    ``cfg.seeds`` holds one seed per lane (``subsets``); ``labels`` name the lanes in the
+    logs (default: the seeds). ``init_policy``: stacked per-lane policy parameters to
+    start from (``--policy-init bc``). Returns (result dict, final stacked policy)."""
     import jax
     import jax.numpy as jnp
 
@@ -401,7 +503,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
             with open(evals_path) as f:
                 evals = [e for e in json.load(f) if e["epoch"] <= epoch]
         say(f"resumed from {ckpt.dir} at epoch {epoch}")
-    logger = RunLogger(run_dir, seeds, resume_epoch=epoch)
+    logger = RunLogger(run_dir, labels or seeds, resume_epoch=epoch)
     from tqdm import tqdm
 
     bar = tqdm(total=cfg.epochs, initial=epoch, desc=f"{cfg.algo} {cfg.env}", disable=not cfg.progress, file=sys.stdout)
@@ -442,6 +544,9 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
             ckpt.save(epoch, {"states": states, "epoch": jnp.asarray(epoch, jnp.int32)})
             atomic_write_json(evals_path, evals)
             bar.update(n)
+            if not cfg.progress:  # one line per chunk instead of the bar
+                print(f"{cfg.algo} {cfg.env}: epoch {epoch}/{cfg.epochs}, score {scores.mean():.3f} +- {scores.std():.3f}"
+                      f", U {metrics['uncertainty_mean'][:, -1].mean():.3f}, {time.time() - t_loop:.0f} s", flush=True)
             bar.set_postfix(score=f"{scores.mean():.3f}+-{scores.std():.3f}", U=f"{metrics['uncertainty_mean'][:, -1].mean():.3f}")
             if stop["requested"] and epoch < cfg.epochs:
                 raise KeyboardInterrupt
@@ -461,7 +566,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     scores = normalise(rets.mean(1), ref)
     return {"scores": scores.tolist(), "returns": rets.mean(1).tolist(), "eval_episodes": cfg.final_eval_episodes,
             "model_fits": fit_infos, "train_loop_wall_s": round(loop_wall, 1), "evals": evals[-5:],
-            "uncertainty_mean": None if last_u is None else last_u.tolist()}
+            "uncertainty_mean": None if last_u is None else last_u.tolist()}, states.policy
 
 
 def train_bc_seeds(ac, subsets, seeds, steps: int):

@@ -114,6 +114,45 @@ def test_sigkill_then_resume_matches_uninterrupted_run(assets, uninterrupted, tm
     assert open(os.path.join(run_a, "metrics.csv")).read() == open(os.path.join(run_b, "metrics.csv")).read()
 
 
+def test_batch_of_cells_matches_each_cell_run_alone(assets, uninterrupted, tmp_path):
+    """mboil_jax.batch runs the cells (2 and 3 expert trajectories, seeds 0 1) as 4 lanes of
+    one computation; the 2-trajectory cell (its expert data zero-padded to the 3-trajectory
+    lanes' length) must reproduce the cell run alone by mboil_jax.train."""
+    import jax
+
+    from mboil_jax.load import policy_params
+
+    run_a, _, _ = uninterrupted
+    tmp = str(tmp_path)
+    dirs = [os.path.join(tmp, "e2"), os.path.join(tmp, "e3")]
+    cmd = train_cmd(assets, dirs[0])
+    cmd[cmd.index("mboil_jax.train")] = "mboil_jax.batch"
+    i = cmd.index("--run-dir")
+    cmd[i:i + 2] = ["--run-dirs", *dirs, "--batch-dir", os.path.join(tmp, "batch")]
+    i = cmd.index("--expert-trajs")
+    cmd[i:i + 2] = ["--expert-trajs", "2", "3"]
+    p = subprocess.run(cmd, env=cli_env(assets, tmp), capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "2 cells batched as 4 lanes" in p.stdout
+    sa = json.load(open(os.path.join(run_a, "summary.json")))
+    s2, s3 = (json.load(open(os.path.join(d, "summary.json"))) for d in dirs)
+    assert (s2["expert_trajs"], s3["expert_trajs"]) == (2, 3) and s2["seeds"] == s3["seeds"] == [0, 1]
+    assert s2["batch"]["lanes"] == 4 and len(s3["scores"]) == 2 and len(s3["results"]["alg2"]["model_fits"]) == 2
+    assert s3["results"]["alg2"]["model_fits"][0]["stop"] is not None
+    # the same BC and the same final policy as the cell run alone
+    np.testing.assert_allclose(s2["results"]["bc"]["final_train_loss"], sa["results"]["bc"]["final_train_loss"],
+                               rtol=1e-5)
+    for x, y in zip(jax.tree_util.tree_leaves(policy_params(dirs[0])), jax.tree_util.tree_leaves(policy_params(run_a))):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=2e-5)
+    np.testing.assert_allclose(s2["scores"], sa["scores"], atol=1e-3)
+    # the 3-trajectory lanes really trained on other data
+    p3 = jax.tree_util.tree_leaves(policy_params(dirs[1]))[0]
+    assert not np.allclose(np.asarray(p3), np.asarray(jax.tree_util.tree_leaves(policy_params(run_a))[0]), atol=1e-3)
+    assert sorted(os.listdir(os.path.join(tmp, "batch", "checkpoints"))) == ["4", "6"]
+    rows = open(os.path.join(tmp, "batch", "metrics.csv")).read().splitlines()
+    assert len(rows) == 1 + 6 * 4 and rows[1].split(",")[1] == "e2s0"
+
+
 def test_existing_run_dir_needs_resume_or_overwrite(assets, uninterrupted):
     run_a, _, tmp = uninterrupted
     env = cli_env(assets, tmp)
