@@ -337,7 +337,7 @@ def _lanes(res, idx: list[int], S: int):
     also inside each entry of ``evals``) are sliced; everything else is kept."""
     out = {}
     for k, v in res.items():
-        if k in PER_LANE_KEYS and isinstance(v, list):
+        if k in PER_LANE_KEYS and isinstance(v, list) and v:  # (advil fits no model: [])
             assert len(v) == S, (k, len(v), S)
             out[k] = [v[j] for j in idx]
         elif k == "evals":
