@@ -4,7 +4,8 @@
 # walker2d and halfcheetah. Cells of one (env, algo) run as one batch (lanes of one vmapped
 # computation), and the batches run as concurrent processes: one such process leaves the
 # GPU mostly idle (small kernels), so several share it well; wall times are measured under
-# that sharing. Datasets are built first, on the CPU, each as soon as a stream needs it.
+# that sharing. alg2 w runs 5 seeds (Figure 1 is drawn from its 3-trajectory cells), alg2 n
+# and advil 3, bc 20. Datasets are built first, on the CPU, each as soon as a stream needs it.
 # Logs go to $LOG (default /tmp/core); every finished cell is recorded under
 # experiments/results/cells/ (copy those back to the repository).
 #   bash experiments/device_core_set.sh ["extra train flags"]
@@ -20,12 +21,15 @@ t1() { python3 experiments/table1.py --train-args "$TA" "$@"; }
 { data walker2d expert && data walker2d w && touch "$LOG/.walker2d_w"; } &
 { data halfcheetah expert && data halfcheetah w && touch "$LOG/.halfcheetah_w"; } &
 ready() { until [ -f "$LOG/.$1" ]; do sleep 3; done; }
-( ready hopper_w; t1 --envs hopper --algos alg2_w > "$LOG/A_alg2w_hopper.log" 2>&1
+fig1() { python3 experiments/figure1.py --run-dirs "runs/table1/$1-alg2-w-e3-behaviour-h10" > "$LOG/figure1_$1.log" 2>&1; }
+( ready hopper_w; t1 --envs hopper --algos alg2_w --seeds 5 > "$LOG/A_alg2w_hopper.log" 2>&1; fig1 hopper
   ready hopper_n; t1 --envs hopper --algos alg2_n > "$LOG/A_alg2n_hopper.log" 2>&1 ) &
 ( ready hopper_w; t1 --envs hopper --algos bc > "$LOG/B_bc_hopper.log" 2>&1
   t1 --envs hopper --algos advil > "$LOG/B_advil_hopper.log" 2>&1 ) &
-( ready walker2d_w; t1 --envs walker2d --trajs 1 3 10 --algos bc alg2_w > "$LOG/C_walker2d.log" 2>&1 ) &
-( ready halfcheetah_w; t1 --envs halfcheetah --trajs 1 3 10 --algos bc alg2_w > "$LOG/D_halfcheetah.log" 2>&1 ) &
+( ready walker2d_w; t1 --envs walker2d --trajs 1 3 10 --algos bc alg2_w --seeds 5 > "$LOG/C_walker2d.log" 2>&1
+  fig1 walker2d ) &
+( ready halfcheetah_w; t1 --envs halfcheetah --trajs 1 3 10 --algos bc alg2_w --seeds 5 > "$LOG/D_halfcheetah.log" 2>&1
+  fig1 halfcheetah ) &
 wait
 python3 experiments/table1.py --plan-only > "$LOG/table1_plan.log" 2>&1
 echo "all streams done" > "$LOG/.all_done"

@@ -15,7 +15,8 @@ only) per t, then mean +- std over seeds.
 
     python experiments/figure1.py --run-dirs runs/table1/hopper-alg2-w-e3-behaviour-h10 ...
 
-Writes experiments/results/figure1.{json,md,png}.
+Writes experiments/results/figure1_<env>.json per task, and figure1.{json,md,png} from every
+task recorded so far.
 """
 
 from __future__ import annotations
@@ -131,16 +132,27 @@ def main():
     meta = {"command": " ".join(["python experiments/figure1.py"] + sys.argv[1:]), "commit": git_commit(),
             "device": train.device_name(), "wall_s": round(time.time() - t0, 1)}
     os.makedirs(RESULTS, exist_ok=True)
-    atomic_write_json(os.path.join(RESULTS, "figure1.json"), {"runs": res, **meta})
-    md = ["# figure1", "", f"U~ at t = 0, 5, 10, ..., {args.steps - 1} (mean ± std over seeds; expert transitions score 0)", "",
-          "| env | curve | " + " | ".join(f"t={t}" for t in range(0, args.steps, 5)) + " |",
-          "|---|---|" + "---|" * len(range(0, args.steps, 5))]
+    for r in res:  # one record per task, so tasks analysed in separate invocations add up
+        atomic_write_json(os.path.join(RESULTS, f"figure1_{r['env']}.json"), {"runs": [r], **meta})
+    records = []
+    for env in ("hopper", "halfcheetah", "walker2d"):
+        path = os.path.join(RESULTS, f"figure1_{env}.json")
+        if os.path.exists(path):
+            with open(path) as f:
+                records.append(json.load(f))
+    res = [r for rec in records for r in rec["runs"]]
+    steps = min(r["steps"] for r in res)
+    atomic_write_json(os.path.join(RESULTS, "figure1.json"), records)
+    md = ["# figure1", "", f"U~ at t = 0, 5, 10, ... (mean ± std over seeds; expert transitions score 0)", "",
+          "| env | seeds | curve | " + " | ".join(f"t={t}" for t in range(0, steps, 5)) + " |",
+          "|---|---|---|" + "---|" * len(range(0, steps, 5))]
     for r in res:
         for name, c in r["curves"].items():
             arr = np.asarray(c["per_seed"])
-            md.append(f"| {r['env']} | {name} | " + " | ".join(f"{arr[:, t].mean():.2f} ± {arr[:, t].std():.2f}"
-                                                             for t in range(0, args.steps, 5)) + " |")
-    md += ["", f"command: `{meta['command']}`, commit {meta['commit']}, {meta['device']}, {meta['wall_s']} s"]
+            md.append(f"| {r['env']} | {r['seeds']} | {name} | " + " | ".join(
+                f"{arr[:, t].mean():.2f} ± {arr[:, t].std():.2f}" for t in range(0, steps, 5)) + " |")
+    md += [""] + [f"{rec['runs'][0]['env']}: run `{rec['runs'][0]['run_dir']}`, command `{rec['command']}`, commit "
+                  f"{rec['commit']}, {rec['device']}, {rec['wall_s']} s" for rec in records]
     atomic_write_text(os.path.join(RESULTS, "figure1.md"), "\n".join(md) + "\n")
     _plot(res)
 
