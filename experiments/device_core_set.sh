@@ -15,6 +15,7 @@ LOG=${LOG:-/tmp/core}
 mkdir -p "$LOG"
 TA=${1:-}
 BC=${BC-bc}  # BC=  leaves the bc cells out (e.g. run on a CPU instead)
+# ADVIL_ARGS: extra flags for the advil cells only (e.g. --rollouts 1000 where device time is short)
 export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the GPU
 data() { JAX_PLATFORMS=cpu python3 -m mboil_jax.data make --env "$1" --kind "$2" >> "$LOG/data_$1.log" 2>&1; }
 t1() { python3 experiments/table1.py --train-args "$TA" "$@"; }
@@ -25,7 +26,7 @@ ready() { until [ -f "$LOG/.$1" ]; do sleep 3; done; }
 fig1() { python3 experiments/figure1.py --run-dirs "runs/table1/$1-alg2-w-e3-behaviour-h10" > "$LOG/figure1_$1.log" 2>&1; }
 ( ready hopper_w; t1 --envs hopper --algos alg2_w --seeds 5 > "$LOG/A_alg2w_hopper.log" 2>&1; fig1 hopper
   ready hopper_n; t1 --envs hopper --algos alg2_n > "$LOG/A_alg2n_hopper.log" 2>&1 ) &
-( ready hopper_w; t1 --envs hopper --algos advil > "$LOG/B_advil_hopper.log" 2>&1 ) &
+( ready hopper_w; TA="$TA ${ADVIL_ARGS:-}" t1 --envs hopper --algos advil > "$LOG/B_advil_hopper.log" 2>&1 ) &
 ( ready walker2d_w; t1 --envs walker2d --trajs 1 3 10 --algos $BC alg2_w --seeds 5 > "$LOG/C_walker2d.log" 2>&1
   fig1 walker2d ) &
 ( ready halfcheetah_w; t1 --envs halfcheetah --trajs 1 3 10 --algos $BC alg2_w --seeds 5 > "$LOG/D_halfcheetah.log" 2>&1
