@@ -1,0 +1,66 @@
+"""The experiment runner: which commands it launches for which cells (no training)."""
+
+import os
+import sys
+import types
+
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments"))
+import common  # noqa: E402
+
+
+@pytest.fixture
+def launched(monkeypatch, tmp_path):
+    calls = []
+    monkeypatch.setattr(common, "CELLS", str(tmp_path / "cells"))
+    monkeypatch.setattr(common.subprocess, "run", lambda cmd: calls.append(cmd) or types.SimpleNamespace(returncode=1))
+    return calls
+
+
+def args(tmp_path, **kw):
+    return types.SimpleNamespace(plan_only=False, runs_root=str(tmp_path / "runs"), preset="paper", train_args="", **kw)
+
+
+def test_cells_differing_only_in_expert_trajs_run_as_one_batch(launched, tmp_path):
+    a = args(tmp_path)
+    a.train_args = "--model-max-epochs 30"
+    cells = [common.Cell("walker2d", "alg2", "w", n, (0, 1, 2)) for n in (1, 3, 10)]
+    cells += [common.Cell("walker2d", "bc", "w", n, tuple(range(20))) for n in (1, 3)]
+    cells += [common.Cell("walker2d", "alg2", "w", 3, (0, 1, 2), horizon=5)]
+    common.execute(cells, a)
+    mods = [c[c.index("-m") + 1] for c in launched]
+    assert mods == ["mboil_jax.batch", "mboil_jax.batch", "mboil_jax.train"]
+    first = launched[0]
+    i = first.index("--expert-trajs")
+    assert first[i + 1:i + 4] == ["1", "3", "10"] and first[i + 4].startswith("--")
+    i = first.index("--run-dirs")
+    assert first[i + 1:i + 4] == [os.path.join(a.runs_root, c.name) for c in cells[:3]]
+    assert first[first.index("--batch-dir") + 1] == os.path.join(a.runs_root, "walker2d-alg2-w-batch-e1-e3-e10-behaviour-h10")
+    assert "--model-max-epochs" in first and "--resume" not in first
+    assert launched[1][launched[1].index("--seeds") + 1:launched[1].index("--seeds") + 21] == [str(s) for s in range(20)]
+    assert launched[2][launched[2].index("--horizon") + 1] == "5" and "--run-dir" in launched[2]
+
+
+def test_started_batch_resumes_and_finished_cells_are_skipped(launched, tmp_path):
+    a = args(tmp_path)
+    cells = [common.Cell("hopper", "alg2", "w", n, (0,)) for n in (1, 3, 10)]
+    os.makedirs(os.path.join(a.runs_root, cells[1].name))
+    open(os.path.join(a.runs_root, cells[1].name, "config.json"), "w").write("{}")
+    os.makedirs(common.CELLS)
+    open(os.path.join(common.CELLS, cells[0].name + ".json"), "w").write('{"scores": [0.5]}')
+    common.execute(cells, a)
+    assert len(launched) == 1 and "--resume" in launched[0]
+    i = launched[0].index("--expert-trajs")
+    assert launched[0][i + 1:i + 3] == ["3", "10"]
+    r, ok = common.cell_result(cells[0], a, True)
+    assert ok and r["scores"] == [0.5]
+    r, ok = common.cell_result(cells[2], a, True)
+    assert not ok and r["not_run"] == "failed"
+
+
+def test_plan_only_launches_nothing(launched, tmp_path):
+    a = args(tmp_path)
+    a.plan_only = True
+    common.execute([common.Cell("hopper", "bc", "w", 1, (0,))], a)
+    assert launched == []
