@@ -14,7 +14,6 @@ there).
 from __future__ import annotations
 
 import dataclasses
-import sys
 
 from mboil_jax.config import TrainConfig
 
@@ -55,17 +54,10 @@ class BatchConfig(TrainConfig):
 def main(argv=None) -> None:
     import tyro
 
-    from mboil_jax.train import UserError, run_batch
+    from mboil_jax.train import run_batch, run_cli
 
     cfg = tyro.cli(BatchConfig, args=argv)
-    try:
-        run_batch(cfg.cells(), batch_dir=cfg.batch_dir or cfg.default_batch_dir)
-    except UserError as e:
-        print(f"error: {e}", file=sys.stderr)
-        sys.exit(2)
-    except FloatingPointError as e:
-        print(f"error: numerical fault: {e}", file=sys.stderr)
-        sys.exit(3)
+    run_cli(lambda: run_batch(cfg.cells(), batch_dir=cfg.batch_dir or cfg.default_batch_dir))
 
 
 if __name__ == "__main__":

@@ -289,6 +289,11 @@ def run_batch(cfgs: list[TrainConfig], batch_dir: str | None = None) -> list[dic
         results.pop("bc", None)
 
     wall = time.time() - t_start
+    batch_models = None  # the batch's fitted models (all lanes), split per cell below
+    if multi and os.path.exists(os.path.join(work_dir, "models")):
+        from mboil_jax.load import _restore_raw
+
+        batch_models = _restore_raw(os.path.join(work_dir, "models"))["models"]
     summaries = []
     for ci, (c, rd) in enumerate(zip(cfgs, run_dirs)):
         idx = [j for j, (i, _) in enumerate(lanes) if i == ci]
@@ -311,18 +316,13 @@ def run_batch(cfgs: list[TrainConfig], batch_dir: str | None = None) -> list[dic
             summary["batch"] = {"dir": batch_dir, "cells": run_dirs, "lanes": S,
                                 "note": "wall_s is the whole batch's (all its cells ran as lanes of one computation)"}
             take = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x)[jnp.asarray(idx)], tree)  # noqa: E731
-            for name, tree in (("bc_policy", bc_params), ("final_policy", None if c.algo == "bc" else final_policy)):
+            for name, key, tree in (("bc_policy", "policy", bc_params),
+                                    ("final_policy", "policy", None if c.algo == "bc" else final_policy),
+                                    ("models", "models", batch_models)):
                 if tree is not None:
                     if os.path.exists(os.path.join(rd, name)):
                         shutil.rmtree(os.path.join(rd, name))
-                    save_tree(os.path.join(rd, name), {"policy": take(tree)})
-            if os.path.exists(os.path.join(work_dir, "models")):
-                from mboil_jax.load import _restore_raw
-
-                models = _restore_raw(os.path.join(work_dir, "models"))["models"]
-                if os.path.exists(os.path.join(rd, "models")):
-                    shutil.rmtree(os.path.join(rd, "models"))
-                save_tree(os.path.join(rd, "models"), {"models": take(models)})
+                    save_tree(os.path.join(rd, name), {key: take(tree)})
         atomic_write_json(os.path.join(rd, "summary.json"), summary)
         print_table(summary)
         summaries.append(summary)
@@ -613,8 +613,14 @@ def main(argv=None) -> None:
     import tyro
 
     cfg = tyro.cli(TrainConfig, args=argv)
+    run_cli(lambda: run(cfg))
+
+
+def run_cli(fn) -> None:
+    """Runs ``fn()`` for a command line: bad input exits 2, a numerical fault 3, each
+    with a one-line message and no traceback."""
     try:
-        run(cfg)
+        fn()
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
