@@ -24,9 +24,11 @@ t1() { python3 experiments/table1.py --train-args "$TA" "$@"; }
 { data halfcheetah expert && data halfcheetah w && touch "$LOG/.halfcheetah_w"; } &
 ready() { until [ -f "$LOG/.$1" ]; do sleep 3; done; }
 fig1() { python3 experiments/figure1.py --run-dirs "runs/table1/$1-alg2-w-e3-behaviour-h10" > "$LOG/figure1_$1.log" 2>&1; }
-( ready hopper_w; t1 --envs hopper --algos alg2_w --seeds 5 > "$LOG/A_alg2w_hopper.log" 2>&1; fig1 hopper
-  ready hopper_n; t1 --envs hopper --algos alg2_n > "$LOG/A_alg2n_hopper.log" 2>&1 ) &
-( ready hopper_w; TA="$TA ${ADVIL_ARGS:-}" t1 --envs hopper --algos advil > "$LOG/B_advil_hopper.log" 2>&1 ) &
+( ready hopper_w; t1 --envs hopper --algos alg2_w --seeds 5 > "$LOG/A_alg2w_hopper.log" 2>&1; touch "$LOG/.hopper_alg2w"
+  fig1 hopper; ready hopper_n; t1 --envs hopper --algos alg2_n > "$LOG/A_alg2n_hopper.log" 2>&1 ) &
+# advil (rollouts in the true MJX env) is the heaviest batch: it starts once the headline
+# alg2 w cells of hopper are done, so it does not slow them down
+( ready hopper_alg2w; TA="$TA ${ADVIL_ARGS:-}" t1 --envs hopper --algos advil > "$LOG/B_advil_hopper.log" 2>&1 ) &
 ( ready walker2d_w; t1 --envs walker2d --trajs 1 3 10 --algos $BC alg2_w --seeds 5 > "$LOG/C_walker2d.log" 2>&1
   fig1 walker2d ) &
 ( ready halfcheetah_w; t1 --envs halfcheetah --trajs 1 3 10 --algos $BC alg2_w --seeds 5 > "$LOG/D_halfcheetah.log" 2>&1

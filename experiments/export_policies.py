@@ -1,0 +1,52 @@
+"""Writes the final policy (actor and log-std; the critic is left out) and the BC policy
+of finished cells as one compressed ``.npz`` per cell, small enough to commit:
+``actor/<layer>/<kernel|bias>`` and ``bc_actor/...`` arrays ``[S, ...]``, ``log_std``
+``[S, a]``, ``seeds`` ``[S]``. ``mboil_jax.load.exported_policy`` reads them back.
+
+    python experiments/export_policies.py OUT_DIR RUN_DIR [RUN_DIR ...]
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import numpy as np
+
+
+def flatten(tree, prefix):
+    out = {}
+    for k, v in tree.items():
+        if isinstance(v, dict):
+            out.update(flatten(v, f"{prefix}/{k}"))
+        else:
+            out[f"{prefix}/{k}"] = np.asarray(v, np.float32)
+    return out
+
+
+def main(out_dir, run_dirs):
+    from mboil_jax.io import _atomic
+    from mboil_jax.load import policy_params, run_config
+
+    os.makedirs(out_dir, exist_ok=True)
+    for rd in run_dirs:
+        name = os.path.basename(os.path.normpath(rd))
+        dest = os.path.join(out_dir, f"{name}.npz")
+        if os.path.exists(dest) or not os.path.exists(os.path.join(rd, "summary.json")):
+            continue
+        cfg = run_config(rd)
+        arrays = flatten(policy_params(rd).actor["params"], "actor")
+        arrays["log_std"] = np.asarray(policy_params(rd).log_std, np.float32)
+        if os.path.isdir(os.path.join(rd, "bc_policy")):
+            arrays.update(flatten(policy_params(rd, "bc").actor["params"], "bc_actor"))
+        arrays["seeds"] = np.asarray(cfg["seeds"], np.int64)
+        arrays["config_json"] = np.frombuffer(json.dumps(cfg, sort_keys=True).encode(), np.uint8)
+        _atomic(dest, lambda f: np.savez_compressed(f, **arrays))
+        print(f"exported {dest} ({os.path.getsize(dest) / 1e6:.1f} MB)")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 3:
+        sys.exit(__doc__)
+    main(sys.argv[1], sys.argv[2:])
