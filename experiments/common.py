@@ -26,7 +26,8 @@ RUNS = os.path.join(os.path.dirname(HERE), "runs")
 CELLS = os.path.join(RESULTS, "cells")
 """the committed ``summary.json`` of every finished cell, ``<cell name>.json``: the record
 a table is built from (runs made elsewhere, e.g. on the GPU device, are copied here)"""
-ROW_KEYS = ("env", "algo", "behaviour", "expert_trajs", "start_states", "horizon", "penalty", "penalty_coef", "seeds",
+ROW_KEYS = ("env", "algo", "behaviour", "expert_trajs", "start_states", "horizon", "penalty", "penalty_coef",
+            "penalty_scale", "seeds",
             "scores", "mean", "std", "command", "commit", "device", "wall_s", "expert_sha256", "behaviour_sha256")
 
 
@@ -170,8 +171,16 @@ def cell_result(cell: Cell, args, wanted: bool) -> tuple[dict, bool]:
     return not_run(cell, "failed" if wanted and not args.plan_only else "not selected in this invocation"), False
 
 
+RAW_PENALTY_MARK = "†"
+"""marks a model-based cell run with the raw penalty lambda * U (``--penalty-scale none``,
+or a record from before that flag existed, when the raw penalty was the only one)"""
+PENALISED = ("alg2", "alg1", "alg2_expert", "offline_rl")
+
+
 def row(summary: dict) -> dict:
     r = {k: summary.get(k) for k in ROW_KEYS}
+    if r["penalty_scale"] is None and summary.get("algo") in PENALISED:
+        r["penalty_scale"] = "none"  # recorded before --penalty-scale existed: the raw penalty
     u = summary.get("results", {}).get(summary.get("algo"), {}).get("uncertainty_mean")
     if u is not None:
         r["uncertainty_mean"] = u
@@ -190,8 +199,10 @@ def fmt(mean, std) -> str:
 
 
 def ours_vs_paper(r: dict, paper) -> str:
-    """Two table cells: our mean ± std (or 'not run') | the paper's [mean, std]."""
-    return f"{fmt(r['mean'], r['std'])} | {paper[0]:.2f} ± {paper[1]:.2f}"
+    """Two table cells: our mean ± std (or 'not run'; marked when the raw penalty was
+    used) | the paper's [mean, std]."""
+    mark = RAW_PENALTY_MARK if r.get("penalty_scale") == "none" and r.get("mean") is not None else ""
+    return f"{fmt(r['mean'], r['std'])}{mark} | {paper[0]:.2f} ± {paper[1]:.2f}"
 
 
 def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> None:
@@ -200,11 +211,16 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
     os.makedirs(RESULTS, exist_ok=True)
     atomic_write_json(os.path.join(RESULTS, f"{name}.json"), rows)
     head = f"# {name}\n\n" + ("**Partial**: cells marked 'not run' are pending.\n\n" if partial else "")
+    if any(r.get("penalty_scale") == "none" and r.get("mean") is not None for r in rows):
+        head += (f"{RAW_PENALTY_MARK}: run with the raw penalty lambda * U in state units (lambda 1.0, aleatoric; "
+                 "the default before `--penalty-scale data`), not with the current default 0.05 * U / U_ref.\n\n")
     runs = ["", "Runs (seeds, device, commit, wall time, command):", ""]
     for r in rows:
         if r.get("command"):
             runs.append(f"* {r['env']} {r.get('column', r['algo'])} e{r['expert_trajs']} {r['start_states']} H{r['horizon']}: "
                         f"seeds {r['seeds']}, {r['device']}, commit {str(r['commit'])[:12]}, {r['wall_s']} s, "
+                        + (f"penalty {r['penalty']} lambda {r['penalty_coef']} scale {r['penalty_scale']}, "
+                           if r.get("penalty_scale") else "") +
                         f"`{r['command']}`")
     atomic_write_text(os.path.join(RESULTS, f"{name}.md"), head + table_md + ("\n".join(runs) + "\n" if len(runs) > 3 else ""))
 

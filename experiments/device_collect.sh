@@ -10,7 +10,7 @@ set -u
 left=${1:?seconds}; work=${2:-$PWD}; LOG=${LOG:-/tmp/core}
 end=$(( $(date +%s) + left ))
 pack() {
-  (cd "$work" && tar czf "$OUT/.results.tmp" experiments/results/cells experiments/results/figure1* -C "$LOG" --exclude=./policies . 2>/dev/null
+  (cd "$work" && tar czf "$OUT/.results.tmp" experiments/results/cells experiments/results/figure1* runs/figure1/*/summary.json -C "$LOG" --exclude=./policies . 2>/dev/null
    mv -f "$OUT/.results.tmp" "$OUT/results.tar.gz"
    dirs=$(for s in runs/*/*/summary.json; do [ -f "$s" ] && dirname "$s"; done)
    [ -n "$dirs" ] && JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$LOG/policies" $dirs > /dev/null 2>&1

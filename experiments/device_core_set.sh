@@ -18,14 +18,26 @@ BC=${BC-bc}  # BC=  leaves the bc cells out (e.g. run on a CPU instead)
 # ADVIL_ARGS: extra flags for the advil cells only (e.g. --rollouts 1000 where device time is short)
 export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the GPU
 data() { JAX_PLATFORMS=cpu python3 -m mboil_jax.data make --env "$1" --kind "$2" >> "$LOG/data_$1.log" 2>&1; }
-t1() { python3 experiments/table1.py --train-args "$TA" "$@"; }
+t1() { python3 experiments/table1.py --train-args "$TA" "$@"; echo "table1 $*: exit $?"; }
 { data hopper expert && data hopper w && touch "$LOG/.hopper_w"; data hopper n && touch "$LOG/.hopper_n"; } &
 { data walker2d expert && data walker2d w && touch "$LOG/.walker2d_w"; } &
 { data halfcheetah expert && data halfcheetah w && touch "$LOG/.halfcheetah_w"; } &
 ready() { until [ -f "$LOG/.$1" ]; do sleep 3; done; }
-fig1() { python3 experiments/figure1.py --run-dirs "runs/table1/$1-alg2-w-e3-behaviour-h10" > "$LOG/figure1_$1.log" 2>&1; }
+fig1() { if [ -f "experiments/results/figure1_$1.json" ]; then echo "figure1 $1: recorded"; return; fi
+         if [ ! -d "runs/table1/$1-alg2-w-e3-behaviour-h10/models" ]; then fig1_run "$1"; return; fi
+         python3 experiments/figure1.py --run-dirs "runs/table1/$1-alg2-w-e3-behaviour-h10" > "$LOG/figure1_$1.log" 2>&1
+         echo "figure1 $1: exit $?" >> "$LOG/figure1_$1.log"; }
+# Figure 1 reads the models of a finished 3-trajectory alg2 w run; hopper's Table 1 cells
+# may be recorded already (and their run directories elsewhere), so hopper's comes from
+# its own run of that cell under runs/figure1 (its summary is kept beside Figure 1's record)
+fig1_run() { python3 -m mboil_jax.train --env "$1" --algo alg2 --behaviour w --expert-trajs 3 --seeds 0 1 2 3 4 \
+               --preset paper $TA --run-dir "runs/figure1/$1-alg2-w-e3" --no-progress > "$LOG/figure1_run_$1.log" 2>&1
+             echo "figure1 run $1: exit $?" >> "$LOG/figure1_run_$1.log"
+             python3 experiments/figure1.py --run-dirs "runs/figure1/$1-alg2-w-e3" > "$LOG/figure1_$1.log" 2>&1
+             echo "figure1 $1: exit $?" >> "$LOG/figure1_$1.log"; }
 ( ready hopper_w; t1 --envs hopper --algos alg2_w --seeds 5 > "$LOG/A_alg2w_hopper.log" 2>&1; touch "$LOG/.hopper_alg2w"
-  fig1 hopper; ready hopper_n; t1 --envs hopper --algos alg2_n > "$LOG/A_alg2n_hopper.log" 2>&1 ) &
+  ready hopper_n; t1 --envs hopper --algos alg2_n > "$LOG/A_alg2n_hopper.log" 2>&1 ) &
+( ready hopper_w; if [ -f experiments/results/figure1_hopper.json ]; then echo "figure1 hopper: recorded"; else fig1_run hopper; fi ) &
 # advil (rollouts in the true MJX env) is the heaviest batch: it starts once the headline
 # alg2 w cells of hopper are done, so it does not slow them down
 ( ready hopper_alg2w; TA="$TA ${ADVIL_ARGS:-}" t1 --envs hopper --algos advil > "$LOG/B_advil_hopper.log" 2>&1 ) &

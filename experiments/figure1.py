@@ -22,10 +22,13 @@ task recorded so far.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import os
 import sys
 import time
+
+faulthandler.enable()  # a crash in native code still leaves a traceback in the log
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
 
@@ -44,7 +47,7 @@ def mixture_logpdf(pred, delta):
     return jax.nn.logsumexp(lp, axis=0) - jnp.log(lp.shape[0])
 
 
-def analyse_run(run_dir: str, steps: int, n_start: int, say=print) -> dict:
+def analyse_run(run_dir: str, steps: int, n_start: int, say=lambda m: print(m, flush=True)) -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -74,8 +77,13 @@ def analyse_run(run_dir: str, steps: int, n_start: int, say=print) -> dict:
     models = load_tree(os.path.join(run_dir, "models"), {"models": jax.tree_util.tree_map(lambda x: jnp.stack([x] * S), like)})["models"]
     # T~: expert demonstrations only (default fitting settings)
     dyn_e = Dynamics(d, a, DynamicsConfig(), task=task)
-    model_e, _ = train.fit_or_load_model(dyn_e, expert, 1, os.path.join(cfg.data_dir or default_data_dir(), "models"),
-                                         progress=False, log=say)
+    say(f"figure1 {cfg.env}: {S} seeds from {run_dir}; fitting (or loading) the expert-only model T~ on "
+        f"{len(expert)} expert transitions")
+    t0 = time.time()
+    model_e, info_e = train.fit_or_load_model(dyn_e, expert, 1, os.path.join(cfg.data_dir or default_data_dir(), "models"),
+                                              progress=False, log=say)
+    say(f"figure1 {cfg.env}: T~ ready ({info_e.get('epochs')} epochs, holdout MSE {info_e.get('holdout_mse_elites')}, "
+        f"{time.time() - t0:.0f} s)")
 
     def terms(s, act, s_next):
         pred = dyn_e.predict(model_e, s, act)
@@ -112,6 +120,8 @@ def analyse_run(run_dir: str, steps: int, n_start: int, say=print) -> dict:
                 per_seed.append(np.asarray(u).tolist())
                 alive.append(np.asarray(v).tolist())
             out[f"{pol_name}_from_{start_name}"] = {"per_seed": per_seed, "valid_frac": alive}
+            say(f"figure1 {cfg.env}: {pol_name} from {start_name} states: U~ at t=0 "
+                f"{np.mean([u[0] for u in per_seed]):.2f}, at t={steps - 1} {np.mean([u[-1] for u in per_seed]):.2f}")
     return {"run_dir": run_dir, "env": cfg.env, "seeds": list(cfg.seeds), "alpha": float(alpha), "beta": float(beta),
             "shift": shift, "expert_sha256": expert.checksum(), "behaviour_sha256": behaviour.checksum(),
             "steps": steps, "n_start": n_start, "curves": out}

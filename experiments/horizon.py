@@ -24,7 +24,7 @@ def main():
     ap.add_argument("--horizons", nargs="*", type=int, default=HORIZONS)
     ap.add_argument("--penalty", default="aleatoric")
     args = ap.parse_args()
-    lam = DEFAULT_PENALTY_COEF[args.penalty]
+    lam = DEFAULT_PENALTY_COEF[(args.penalty, "data")]
     seeds = tuple(range(args.seeds))
     plan = [("horizon", h, lam) for h in HORIZONS] + [("penalty", 10, c) for c in (0.0, 4 * lam)]
     rows, partial = [], False

@@ -42,8 +42,34 @@ def main():
                 rows.append(r)
                 cells.append(ours_vs_paper(r, ref[env][str(n)][col]))
             md.append(f"| {env} | {n} | " + " | ".join(cells) + " |")
+    md += superseded_cells()
     write_results("table1", rows, "\n".join(md) + "\n", partial)
     _plot(rows)
+
+
+def superseded_cells() -> list[str]:
+    """Markdown lines for the records in results/cells_raw_penalty/: cells run with the raw
+    penalty whose result was a failure of that penalty (kept as evidence, not in the table;
+    their cells are re-run with the current default)."""
+    import glob
+    import json
+
+    from common import RESULTS
+
+    paths = sorted(glob.glob(os.path.join(RESULTS, "cells_raw_penalty", "*.json")))
+    if not paths:
+        return []
+    out = ["", "Superseded (raw penalty lambda * U, lambda 1.0; records in `results/cells_raw_penalty/`, "
+           "see experiments/README.md): the cell is re-run with the current default.", "",
+           "| cell | seeds | score | bc beside it | device | commit |", "|---|---|---|---|---|---|"]
+    for p in paths:
+        with open(p) as f:
+            s = json.load(f)
+        bc = s.get("results", {}).get("bc", {}).get("scores")
+        bc_txt = "" if not bc else f"{sum(bc) / len(bc):.2f}"
+        out.append(f"| {os.path.basename(p)[:-5]} | {s['seeds']} | {s['mean']:.3f} ± {s['std']:.3f} | {bc_txt} | "
+                   f"{s['device']} | {str(s['commit'])[:12]} |")
+    return out
 
 
 def _plot(rows):

@@ -5,7 +5,7 @@ and the BC weight are traced per-run scalars in ``EpochData``, so the whole grid
 once and runs as one batched computation. Every run of a seed shares that seed's expert
 subset, model, initial parameters and randomness, so grid points are paired comparisons.
 
-    python experiments/tune_alg2.py --env hopper --penalty-coefs 0 0.1 0.3 1 --epochs 300
+    python experiments/tune_alg2.py --env hopper --penalty-coefs 0 0.02 0.05 0.2 --epochs 300
 
 Writes ``--out`` (JSON): per run the evaluation curve, end-of-chunk metrics, and the BC
 scores of the same seeds; command, commit, device and wall time.
@@ -34,7 +34,9 @@ class TuneConfig:
     """tuning seeds; their expert subsets must be disjoint from those of the evaluation
     seeds 0, 1, 2 (checked: selection is modulo the dataset's trajectory count)"""
     penalty: str = "aleatoric"
-    penalty_coefs: tuple[float, ...] = (0.0, 0.1, 0.3, 1.0)
+    penalty_scale: str = "data"
+    """as the trainer's --penalty-scale (data: lambda multiplies U / U_ref)"""
+    penalty_coefs: tuple[float, ...] = (0.0, 0.02, 0.05, 0.2)
     bc_coefs: tuple[float, ...] = (2.0,)
     policy_init: str = "bc"
     policy_stds: tuple[float, ...] = (0.6,)
@@ -74,7 +76,9 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a) -> dict:
         expert_act=tile(data.expert_act), expert_next_obs=tile(data.expert_next_obs),
         expert_count=tile(data.expert_count), start_seed=tile(data.start_seed),
         start_seed_count=tile(data.start_seed_count), box_lo=tile(data.box_lo), box_hi=tile(data.box_hi),
-        penalty_coef=jnp.asarray([g[0] for g in grid for _ in range(S)], jnp.float32),
+        # lambda / U_ref per lane under --penalty-scale data (as the trainer does)
+        penalty_coef=jnp.asarray([g[0] / fit_infos[i].get("penalty_ref", 1.0) for g in grid for i in range(S)],
+                                 jnp.float32),
         bc_coef=jnp.asarray([g[1] for g in grid for _ in range(S)], jnp.float32))
 
     ref = reference_returns(cfg.env)
@@ -125,7 +129,7 @@ def main(tc: TuneConfig) -> dict:
     from mboil_jax.io import atomic_write_json
 
     t0 = time.time()
-    cfg = TrainConfig(env=tc.env, expert_trajs=tc.expert_trajs, seeds=tc.seeds, penalty=tc.penalty, preset=tc.preset,
+    cfg = TrainConfig(env=tc.env, expert_trajs=tc.expert_trajs, seeds=tc.seeds, penalty=tc.penalty, penalty_scale=tc.penalty_scale, preset=tc.preset,
                       epochs=tc.epochs, model_max_epochs=tc.model_max_epochs, horizon=tc.horizon,
                       model_steps_per_epoch=tc.model_steps_per_epoch, start_states=tc.start_states,
                       data_dir=tc.data_dir, progress=False).resolved()

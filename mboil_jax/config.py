@@ -18,9 +18,16 @@ PRESETS: dict[str, dict] = {
                   model_finetune_epochs=10),
 }
 
-# U is in state units, so lambda belongs to the estimator (the paper's public grid
-# {0.05, 0.1, 0.4} was for 'disagreement').
-DEFAULT_PENALTY_COEF = {"aleatoric": 1.0, "disagreement": 0.1}
+# Default lambda per (estimator, penalty scale). With --penalty-scale data, U is divided by
+# its mean on the model's own training transitions, so lambda is the penalty per step at
+# on-data uncertainty, comparable across tasks; 0.05 reproduces the raw aleatoric penalty
+# (lambda 1.0) that was tuned on hopper, where on-data U is about 0.05 state units
+# (walker2d: about 2, where lambda 1.0 made every reward negative and the policy learnt to
+# fall: experiments/README.md). With --penalty-scale none, U is in state units, so lambda
+# belongs to the estimator and the task (the paper's public grid {0.05, 0.1, 0.4} was for
+# raw 'disagreement').
+DEFAULT_PENALTY_COEF = {("aleatoric", "data"): 0.05, ("disagreement", "data"): 0.05,
+                        ("aleatoric", "none"): 1.0, ("disagreement", "none"): 0.1}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,7 +57,11 @@ class TrainConfig:
     rollouts: int = 5000
     penalty: Literal["aleatoric", "disagreement"] = "aleatoric"
     penalty_coef: float | None = None
-    """lambda; default depends on --penalty (aleatoric 1.0, disagreement 0.1)"""
+    """lambda; default 0.05 with --penalty-scale data; with none: aleatoric 1.0, disagreement 0.1"""
+    penalty_scale: Literal["data", "none"] = "data"
+    """data: the penalty is lambda * U(s, a) / U_ref, U_ref the mean of U over (up to 10k of)
+    the transitions the lane's model was fitted on (recorded per lane as 'penalty_ref'), so
+    lambda means the same on every task; none: lambda * U in state units (the paper's formula)"""
     bc_coef: float = 2.0
     start_states: Literal["behaviour", "expert", "initial", "arbitrary"] = "behaviour"
     disc_clip: float = 0.05
@@ -91,7 +102,7 @@ class TrainConfig:
         preset = PRESETS[self.preset]
         kw = {k: v for k, v in preset.items() if getattr(self, k) is None}
         if self.penalty_coef is None:
-            kw["penalty_coef"] = DEFAULT_PENALTY_COEF[self.penalty]
+            kw["penalty_coef"] = DEFAULT_PENALTY_COEF[(self.penalty, self.penalty_scale)]
         return dataclasses.replace(self, **kw)
 
     @property

@@ -298,6 +298,20 @@ class Dynamics:
             return jnp.max(jnp.linalg.norm(pred.mean - pred.mean.mean(0, keepdims=True), axis=-1), axis=0)
         raise ValueError(f"unknown uncertainty {kind!r}")
 
+    def reference_uncertainty(self, model: EnsembleModel, obs, act, n: int = 10_000, seed: int = 0) -> float:
+        """U_ref: the mean of U(s, a) (``config.penalty``, state units) over ``n`` rows of
+        ``obs [N, d]``, ``act [N, a]`` drawn without replacement with ``seed`` (all rows if
+        N <= n): the model's uncertainty on the data it was fitted on. The trainer divides
+        the penalty by it (``--penalty-scale data``)."""
+        idx = np.sort(np.random.default_rng(seed).choice(len(obs), min(n, len(obs)), replace=False))
+        u = jax.jit(lambda m, o, a: self.uncertainty(self.predict(m, o, a), self.config.penalty))(
+            model, jnp.asarray(obs[idx]), jnp.asarray(act[idx]))
+        ref = float(jnp.mean(u))
+        if not np.isfinite(ref) or ref <= 0:
+            raise FloatingPointError(f"reference uncertainty U_ref = {ref} (expected a positive number): the "
+                                     "model's uncertainty on its own training data is degenerate")
+        return ref
+
     def step(self, model: EnsembleModel, obs, act, key) -> StepOutput:
         """One model step for ``obs [N, d]``, ``act [N, a]``."""
         cfg = self.config

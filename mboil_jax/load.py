@@ -82,3 +82,37 @@ def load_policy(run_dir: str, seed_index: int = 0, which: str | None = None, det
         return jnp.clip(mean + std * jax.random.normal(key, mean.shape), -1.0, 1.0)
 
     return act
+
+
+def exported_policy(path: str, seed_index: int = 0, which: str = "final"):
+    """A jittable deterministic ``act(obs, key=None) -> action`` from a policy file written
+    by ``experiments/export_policies.py`` (``experiments/results/policies/<cell>.npz``):
+    ``which='final'`` the run's final actor, ``'bc'`` the BC actor trained beside it."""
+    import numpy as np
+
+    from mboil_jax.ppo import ActorCritic, PolicyConfig, PolicyParams
+
+    prefix = {"final": "actor", "bc": "bc_actor"}.get(which)
+    if prefix is None:
+        raise ValueError(f"which must be 'final' or 'bc', got {which!r}")
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    keys = [k for k in arrays if k.startswith(prefix + "/")]
+    if not keys:
+        raise KeyError(f"{path}: no '{prefix}/...' arrays (not written by export_policies.py, or no BC actor)")
+    cfg = json.loads(bytes(arrays["config_json"]).decode())
+    n = arrays["log_std"].shape[0]
+    if not 0 <= seed_index < n:
+        raise IndexError(f"{path}: seed_index {seed_index} out of range (the file holds {n} seeds)")
+    tree: dict = {}
+    for k in keys:
+        _, layer, leaf = k.split("/")
+        tree.setdefault(layer, {})[leaf] = jnp.asarray(arrays[k][seed_index])
+    d, a = tree["Dense_0"]["kernel"].shape[0], arrays["log_std"].shape[1]
+    ac = ActorCritic(d, a, PolicyConfig(std_init=cfg.get("policy_std", 0.6)))
+    params = PolicyParams(actor={"params": tree}, critic=None, log_std=jnp.asarray(arrays["log_std"][seed_index]))
+
+    def act(obs, key=None):
+        return ac.act_deterministic(params, obs)
+
+    return act

@@ -305,7 +305,7 @@ def run_batch(cfgs: list[TrainConfig], batch_dir: str | None = None) -> list[dic
             "seeds": list(c.seeds), "scores": main_scores, "mean": float(np.mean(main_scores)),
             "std": float(np.std(main_scores)),
             "start_states": c.start_states, "horizon": c.horizon, "penalty": c.penalty,
-            "penalty_coef": c.penalty_coef, "epochs": c.epochs, "wall_s": round(wall, 1), "device": device_name(),
+            "penalty_coef": c.penalty_coef, "penalty_scale": c.penalty_scale, "epochs": c.epochs, "wall_s": round(wall, 1), "device": device_name(),
             "reference_returns": {"random": ref[0], "expert": ref[1]},
             "expert_data": expert_path, "expert_sha256": expert.checksum(),
             "behaviour_data": behaviour_path, "behaviour_sha256": None if behaviour is None else behaviour.checksum(),
@@ -389,8 +389,11 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
                 seen[key] = fit_or_load_model(dyn, fit_ds, 0, cache, cfg.progress, log=say, init=base[0],
                                               init_tag=base[1]["tag"], max_epochs=cfg.model_finetune_epochs)
         m, info = seen[key]
+        if cfg.penalty_scale == "data" and "penalty_ref" not in info:
+            info = dict(info, penalty_ref=dyn.reference_uncertainty(m, fit_ds.observations, fit_ds.actions))
+            seen[key] = (m, info)
         models.append(m)
-        rec = {k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps") if k in info}
+        rec = {k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps", "penalty_ref") if k in info}
         rec["fit_wall_s"] = info.get("fit_wall_s")
         if base is not None:
             rec["shared_fit"] = {k: base[1].get(k) for k in ("tag", "epochs", "stop", "holdout_mse_elites",
@@ -405,6 +408,9 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
         save_tree(model_dir, {"models": jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models)})
     if fit_infos:
         say(f"dynamics: holdout MSE (elites, normalised) {[round(f['holdout_mse_elites'], 4) for f in fit_infos]}")
+        if cfg.penalty_scale == "data":
+            say(f"penalty: U_ref (mean {cfg.penalty} U on each model's training data, state units) "
+                f"{[round(f['penalty_ref'], 4) for f in fit_infos]}; reward = score - {cfg.penalty_coef} * U / U_ref")
     start_mode = cfg.start_states
     if behaviour is None and start_mode == "behaviour":
         say("start states: no behaviour data, 'behaviour' falls back to 'expert'")
@@ -441,7 +447,8 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
         expert_count=expert_count,
         start_seed=start_seed, start_seed_count=start_seed_count, start_shared=jnp.asarray(shared),
         box_lo=stack([o.min(0) for o in all_obs]), box_hi=stack([o.max(0) for o in all_obs]),
-        penalty_coef=jnp.full((S,), 0.0 if cfg.algo == "advil" else cfg.penalty_coef, jnp.float32),
+        penalty_coef=jnp.asarray([0.0 if cfg.algo == "advil" else cfg.penalty_coef / f.get("penalty_ref", 1.0)
+                                  for f in (fit_infos or [{}] * S)], jnp.float32),
         bc_coef=jnp.full((S,), 0.0 if cfg.algo in ("alg1", "offline_rl") else cfg.bc_coef, jnp.float32),
     )
     epoch_cfg = EpochConfig(horizon=cfg.horizon, rollouts=cfg.rollouts,

@@ -163,3 +163,18 @@ def test_finetune_starts_from_the_given_model_and_improves_on_new_data(fitted):
         return float(np.mean((test.obs + np.asarray(pred.mean).mean(0) - test.next_obs) ** 2))
 
     assert mse(tuned) < mse(model)
+
+
+def test_reference_uncertainty_is_the_noise_norm_on_the_data(fitted):
+    """On the linear-Gaussian system every member's std is NOISE per dimension, so the
+    aleatoric U on the data is NOISE * sqrt(OBS) (max over elites: a little above), and
+    the reference is exactly the mean of U over the drawn rows."""
+    dyn, model, _, _ = fitted
+    data, _ = linear_system(3000, 4)
+    ref = dyn.reference_uncertainty(model, data.obs, data.actions, n=1000, seed=3)
+    assert abs(ref / (NOISE * math.sqrt(OBS)) - 1.0) <= 0.2, ref
+    idx = np.sort(np.random.default_rng(3).choice(3000, 1000, replace=False))
+    pred = dyn.predict(model, jnp.asarray(data.obs[idx]), jnp.asarray(data.actions[idx]))
+    by_hand = np.mean(np.max(np.linalg.norm(np.asarray(pred.std), axis=-1), axis=0))
+    assert abs(ref - by_hand) <= 1e-6 * by_hand
+    assert dyn.reference_uncertainty(model, data.obs[:50], data.actions[:50], n=1000) > 0  # n > rows: all rows

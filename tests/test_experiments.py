@@ -64,3 +64,17 @@ def test_plan_only_launches_nothing(launched, tmp_path):
     a.plan_only = True
     common.execute([common.Cell("hopper", "bc", "w", 1, (0,))], a)
     assert launched == []
+
+
+def test_rows_mark_cells_run_with_the_raw_penalty():
+    """A model-based record without penalty_scale predates the flag (the raw penalty was
+    the only one): its row says 'none' and its table cell carries the mark; current
+    records and bc rows carry none."""
+    old = {"algo": "alg2", "mean": 0.62, "std": 0.24, "penalty": "aleatoric", "penalty_coef": 1.0}
+    new = dict(old, penalty_scale="data", penalty_coef=0.05)
+    bc = {"algo": "bc", "mean": 0.09, "std": 0.04}
+    assert common.row(old)["penalty_scale"] == "none" and common.row(new)["penalty_scale"] == "data"
+    assert common.row(bc)["penalty_scale"] is None
+    assert common.ours_vs_paper(common.row(old), [0.83, 0.11]) == "0.62 ± 0.24† | 0.83 ± 0.11"
+    assert common.ours_vs_paper(common.row(new), [0.83, 0.11]) == "0.62 ± 0.24 | 0.83 ± 0.11"
+    assert common.ours_vs_paper(common.row(bc), [0.15, 0.16]) == "0.09 ± 0.04 | 0.15 ± 0.16"

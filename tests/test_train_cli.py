@@ -71,6 +71,10 @@ def test_cli_smoke_run_writes_summary_logs_and_table(uninterrupted):
     fits = s["results"]["alg2"]["model_fits"]
     assert len(fits) == 2 and fits[0]["shared_fit"]["tag"] == fits[1]["shared_fit"]["tag"]
     assert "shared fit on the behaviour data" in out
+    # the penalty is lambda * U / U_ref, U_ref measured per lane on its model's training data
+    assert s["penalty_scale"] == "data" and s["penalty_coef"] == 0.05
+    assert all(np.isfinite(f["penalty_ref"]) and f["penalty_ref"] > 0 for f in fits)
+    assert "penalty: U_ref" in out
 
 
 def _final_params(run_dir):
@@ -208,6 +212,31 @@ def test_load_policy_reproduces_the_evaluated_policy(uninterrupted):
     bc = mboil_jax.load_policy(run_dir, which="bc")
     assert np.asarray(bc(obs, None)).shape == (5, 3)
     assert np.asarray(policy_params(run_dir).log_std).shape == (2, 3)
+
+
+def test_exported_policy_file_acts_like_the_run(uninterrupted, tmp_path):
+    """experiments/export_policies.py writes the final and BC actors of a run as one .npz;
+    mboil_jax.load.exported_policy acts exactly as load_policy on the run directory."""
+    import jax.numpy as jnp
+
+    import mboil_jax
+    from mboil_jax.load import exported_policy
+
+    run_dir, _, _ = uninterrupted
+    here = os.path.dirname(os.path.abspath(__file__))
+    p = subprocess.run([sys.executable, os.path.join(here, "..", "experiments", "export_policies.py"), str(tmp_path),
+                        run_dir], capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, JAX_PLATFORMS="cpu"))
+    assert p.returncode == 0, p.stderr[-2000:]
+    path = os.path.join(tmp_path, os.path.basename(run_dir) + ".npz")
+    obs = jnp.asarray(np.random.default_rng(1).normal(size=(7, 11)), jnp.float32)
+    for i in (0, 1):
+        for which, run_which in (("final", None), ("bc", "bc")):
+            want = np.asarray(mboil_jax.load_policy(run_dir, seed_index=i, which=run_which)(obs, None))
+            got = np.asarray(exported_policy(path, seed_index=i, which=which)(obs))
+            np.testing.assert_allclose(got, want, atol=1e-6)
+    with pytest.raises(IndexError):
+        exported_policy(path, seed_index=2)
 
 
 def test_alg2_starts_from_the_bc_policy(uninterrupted):
