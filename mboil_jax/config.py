@@ -20,10 +20,10 @@ PRESETS: dict[str, dict] = {
 
 # Default lambda per (estimator, penalty scale). With --penalty-scale data, U is divided by
 # its mean on the model's own training transitions, so lambda is the penalty per step at
-# on-data uncertainty, comparable across tasks; 0.05 reproduces the raw aleatoric penalty
-# (lambda 1.0) that was tuned on hopper, where on-data U is about 0.05 state units
-# (walker2d: about 2, where lambda 1.0 made every reward negative and the policy learnt to
-# fall: experiments/README.md). With --penalty-scale none, U is in state units, so lambda
+# on-data uncertainty, comparable across tasks; 0.05 is what the raw aleatoric penalty
+# (lambda 1.0, tuned on hopper) cost per step along hopper's rollouts, where U was about
+# 0.055 state units (walker2d and halfcheetah: about 2, where lambda 1.0 made every reward
+# negative and the walker2d policies learnt to fall: experiments/README.md). With --penalty-scale none, U is in state units, so lambda
 # belongs to the estimator and the task (the paper's public grid {0.05, 0.1, 0.4} was for
 # raw 'disagreement').
 DEFAULT_PENALTY_COEF = {("aleatoric", "data"): 0.05, ("disagreement", "data"): 0.05,
