@@ -301,3 +301,31 @@ def test_evaluate_in_gymnasium_reports_both_scores(assets, uninterrupted):
     ref_lo, ref_hi = -20.272305, 3234.3
     assert abs(out["d4rl_normalised_score"] - (out["return_mean"] - ref_lo) / (ref_hi - ref_lo)) < 1e-9
     assert abs(out["normalised_score"] - (out["return_mean"] - 10.0) / 90.0) < 1e-9  # the fake manifest's refs
+
+
+def test_penalty_coefficient_is_lambda_over_each_lanes_reference(assets, tmp_path):
+    """--penalty-scale data: each lane's coefficient is lambda / U_ref of its own model;
+    --penalty-scale none: lambda itself (the raw penalty)."""
+    import dataclasses
+
+    from mboil_jax import train
+    from mboil_jax.config import TrainConfig
+    from mboil_jax.data import select_trajectories
+    from mboil_jax.envs import get_task
+    from mboil_jax.ppo import ActorCritic
+
+    cfg = TrainConfig(expert_data=assets["expert"], behaviour_data=assets["behaviour"], seeds=(0, 1), expert_trajs=1,
+                      model_max_epochs=1, model_steps_per_epoch=5, model_finetune_epochs=1, rollouts=16,
+                      data_dir=str(tmp_path), progress=False).resolved()
+    expert, behaviour, _, _ = train.load_data(cfg)
+    subsets = [select_trajectories(expert, 1, s) for s in cfg.seeds]
+    ac = ActorCritic(expert.observations.shape[1], expert.actions.shape[1])
+    _, data, fits = train.prepare_model_based(cfg, expert, behaviour, subsets, ac, get_task(cfg.env), lambda m: None)
+    refs = [f["penalty_ref"] for f in fits]
+    assert refs[0] != refs[1]  # one trajectory: a different expert subset, so a different model, per seed
+    np.testing.assert_allclose(np.asarray(data.penalty_coef), [0.05 / r for r in refs], rtol=1e-6)
+    raw = dataclasses.replace(cfg, penalty_scale="none", penalty_coef=None).resolved()
+    _, data_raw, fits_raw = train.prepare_model_based(raw, expert, behaviour, subsets, ac, get_task(cfg.env),
+                                                      lambda m: None)
+    np.testing.assert_allclose(np.asarray(data_raw.penalty_coef), [1.0, 1.0])
+    assert all("penalty_ref" not in f for f in fits_raw)
