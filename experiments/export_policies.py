@@ -36,8 +36,9 @@ def main(out_dir, run_dirs):
         if os.path.exists(dest) or not os.path.exists(os.path.join(rd, "summary.json")):
             continue
         cfg = run_config(rd)
-        arrays = flatten(policy_params(rd).actor["params"], "actor")
-        arrays["log_std"] = np.asarray(policy_params(rd).log_std, np.float32)
+        final = policy_params(rd)
+        arrays = flatten(final.actor["params"], "actor")
+        arrays["log_std"] = np.asarray(final.log_std, np.float32)
         if os.path.isdir(os.path.join(rd, "bc_policy")):
             arrays.update(flatten(policy_params(rd, "bc").actor["params"], "bc_actor"))
         arrays["seeds"] = np.asarray(cfg["seeds"], np.int64)

@@ -129,7 +129,8 @@ def main(tc: TuneConfig) -> dict:
     from mboil_jax.io import atomic_write_json
 
     t0 = time.time()
-    cfg = TrainConfig(env=tc.env, expert_trajs=tc.expert_trajs, seeds=tc.seeds, penalty=tc.penalty, penalty_scale=tc.penalty_scale, preset=tc.preset,
+    cfg = TrainConfig(env=tc.env, expert_trajs=tc.expert_trajs, seeds=tc.seeds, penalty=tc.penalty,
+                      penalty_scale=tc.penalty_scale, preset=tc.preset,
                       epochs=tc.epochs, model_max_epochs=tc.model_max_epochs, horizon=tc.horizon,
                       model_steps_per_epoch=tc.model_steps_per_epoch, start_states=tc.start_states,
                       data_dir=tc.data_dir, progress=False).resolved()

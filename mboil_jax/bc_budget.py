@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
+import time
 
 import numpy as np
 
@@ -37,8 +38,6 @@ def choose_budget(args: BudgetArgs) -> dict:
     from mboil_jax.data.generate import ensure_dataset
     from mboil_jax.data.select import episode_slices
     from mboil_jax.ppo import ActorCritic
-
-    import time
 
     t0 = time.time()
     expert = load_dataset(args.expert_data, env=args.env) if args.expert_data else ensure_dataset(args.env, "expert")[0]

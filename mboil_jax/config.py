@@ -23,9 +23,9 @@ PRESETS: dict[str, dict] = {
 # on-data uncertainty, comparable across tasks; 0.05 is what the raw aleatoric penalty
 # (lambda 1.0, tuned on hopper) cost per step along hopper's rollouts, where U was about
 # 0.055 state units (walker2d and halfcheetah: about 2, where lambda 1.0 made every reward
-# negative and the walker2d policies learnt to fall: experiments/README.md). With --penalty-scale none, U is in state units, so lambda
-# belongs to the estimator and the task (the paper's public grid {0.05, 0.1, 0.4} was for
-# raw 'disagreement').
+# negative and the walker2d policies learnt to fall: experiments/README.md). With
+# --penalty-scale none, U is in state units, so lambda belongs to the estimator and the
+# task (the paper's public grid {0.05, 0.1, 0.4} was for raw 'disagreement').
 DEFAULT_PENALTY_COEF = {("aleatoric", "data"): 0.05, ("disagreement", "data"): 0.05,
                         ("aleatoric", "none"): 1.0, ("disagreement", "none"): 0.1}
 

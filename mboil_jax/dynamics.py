@@ -304,9 +304,10 @@ class Dynamics:
         N <= n): the model's uncertainty on the data it was fitted on. The trainer divides
         the penalty by it (``--penalty-scale data``)."""
         idx = np.sort(np.random.default_rng(seed).choice(len(obs), min(n, len(obs)), replace=False))
-        u = jax.jit(lambda m, o, a: self.uncertainty(self.predict(m, o, a), self.config.penalty))(
-            model, jnp.asarray(obs[idx]), jnp.asarray(act[idx]))
-        ref = float(jnp.mean(u))
+        if not hasattr(self, "_mean_uncertainty"):  # one compile per instance, not one per model
+            self._mean_uncertainty = jax.jit(
+                lambda m, o, a: jnp.mean(self.uncertainty(self.predict(m, o, a), self.config.penalty)))
+        ref = float(self._mean_uncertainty(model, jnp.asarray(obs[idx]), jnp.asarray(act[idx])))
         if not np.isfinite(ref) or ref <= 0:
             raise FloatingPointError(f"reference uncertainty U_ref = {ref} (expected a positive number): the "
                                      "model's uncertainty on its own training data is degenerate")
