@@ -12,7 +12,9 @@ end=$(( $(date +%s) + left ))
 pack() {
   (cd "$work" && tar czf "$OUT/.results.tmp" experiments/results/cells experiments/results/figure1* runs/figure1/*/summary.json -C "$LOG" --exclude=./policies . 2>/dev/null
    mv -f "$OUT/.results.tmp" "$OUT/results.tar.gz"
-   dirs=$(for s in runs/*/*/summary.json; do [ -f "$s" ] && dirname "$s"; done)
+   # policies of Table 1 / Table 3 cells and the Figure 1 runs (other studies' cells keep
+   # only their records: eight returned files at most)
+   dirs=$(for s in runs/table1/*/summary.json runs/figure1/*/summary.json; do [ -f "$s" ] && dirname "$s"; done)
    [ -n "$dirs" ] && JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$LOG/policies" $dirs > /dev/null 2>&1
    # one archive per (env, algo, behaviour): each stays under the 16 MiB a returned file may hold
    for g in $(ls "$LOG/policies" 2>/dev/null | sed -E 's/-e[0-9]+-.*//' | sort -u); do

@@ -42,9 +42,19 @@ fig1_run() { python3 -m mboil_jax.train --env "$1" --algo alg2 --behaviour w --e
 # alg2 w cells of hopper are done, so it does not slow them down
 ( ready hopper_alg2w; TA="$TA ${ADVIL_ARGS:-}" t1 --envs hopper --algos advil > "$LOG/B_advil_hopper.log" 2>&1 ) &
 ( ready walker2d_w; t1 --envs walker2d --trajs 1 3 10 --algos $BC alg2_w --seeds 5 > "$LOG/C_walker2d.log" 2>&1
-  fig1 walker2d ) &
+  touch "$LOG/.walker2d_alg2w"; fig1 walker2d ) &
 ( ready halfcheetah_w; t1 --envs halfcheetah --trajs 1 3 10 --algos $BC alg2_w --seeds 5 > "$LOG/D_halfcheetah.log" 2>&1
-  fig1 halfcheetah ) &
+  touch "$LOG/.halfcheetah_alg2w"; fig1 halfcheetah ) &
+# EXTRAS=1 (default): once the core alg2 w cells of walker2d and halfcheetah are done (so they
+# do not slow them down), Table 3's alg2_expert cells on the three tasks and Table 2's hopper
+# start states in one stream, the hopper rollout-length / penalty study in another (3 seeds)
+xa() { python3 "experiments/$1.py" --train-args "$TA" "${@:2}"; echo "$* : exit $?"; }
+if [ "${EXTRAS:-1}" = 1 ]; then
+  ( ready walker2d_alg2w; ready halfcheetah_alg2w
+    xa table3 --algos alg2_expert > "$LOG/E_table3.log" 2>&1
+    xa table2 --envs hopper --starts initial expert arbitrary > "$LOG/E_table2.log" 2>&1 ) &
+  ( ready walker2d_alg2w; ready halfcheetah_alg2w; xa horizon --envs hopper > "$LOG/F_horizon.log" 2>&1 ) &
+fi
 wait
 python3 experiments/table1.py --plan-only > "$LOG/table1_plan.log" 2>&1
 echo "all streams done" > "$LOG/.all_done"
