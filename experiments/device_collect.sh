@@ -17,7 +17,8 @@ pack() {
    dirs=$(for s in runs/table1/*/summary.json runs/figure1/*/summary.json; do [ -f "$s" ] && dirname "$s"; done)
    [ -n "$dirs" ] && JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$LOG/policies" $dirs > /dev/null 2>&1
    # one archive per (env, algo, behaviour): each stays under the 16 MiB a returned file may hold
-   for g in $(ls "$LOG/policies" 2>/dev/null | sed -E 's/-e[0-9]+-.*//' | sort -u); do
+   # (a Figure 1 run's file, <env>-alg2-w-e3.npz, groups under its own name)
+   for g in $(ls "$LOG/policies" 2>/dev/null | sed -E 's/\.npz$//; s/-e[0-9]+-.*//; s/-e[0-9]+$//' | sort -u); do
      tar cf "$OUT/.pol.tmp" -C "$LOG/policies" $(cd "$LOG/policies" && ls "$g"-e*.npz) && mv -f "$OUT/.pol.tmp" "$OUT/policies_$g.tar"
    done)
 }
