@@ -42,9 +42,49 @@ def main():
                 rows.append(r)
                 cells.append(ours_vs_paper(r, ref[env][str(n)][col]))
             md.append(f"| {env} | {n} | " + " | ".join(cells) + " |")
+    md += headline(rows)
     md += superseded_cells()
     write_results("table1", rows, "\n".join(md) + "\n", partial)
     _plot(rows)
+
+
+GOAL_GAIN_AT_1 = 0.3
+"""the issue's goal: alg2 w beats bc by at least this much normalised score at 1 trajectory"""
+
+
+def headline(rows: list[dict]) -> list[str]:
+    """Markdown lines answering "does alg2 w beat bc at 1, 3 and 10 expert trajectories on
+    every task?" from the recorded cells: the difference of the means (bc over its 20 seeds)
+    and the paired difference against the BC each alg2 run trains beside it (same seed, same
+    expert trajectories), with how many (seed) pairs favour alg2."""
+    import numpy as np
+
+    from common import RAW_PENALTY_MARK, recorded
+
+    out = ["", "Does alg2 w beat bc? (difference of means against bc's 20 seeds; paired: against the BC "
+           "trained beside each alg2 seed on the same trajectories)", "",
+           "| env | expert trajs | alg2 w - bc (means) | paired gain, mean ± std | pairs favouring alg2 |",
+           "|---|---|---|---|---|"]
+    by = {(r["env"], r["expert_trajs"], r["column"]): r for r in rows}
+    for env in ["hopper", "halfcheetah", "walker2d"]:
+        for n in (1, 3, 10):
+            a, b = by.get((env, n, "alg2_w")), by.get((env, n, "bc"))
+            if not a or a["mean"] is None or not b or b["mean"] is None:
+                out.append(f"| {env} | {n} | not run | not run | |")
+                continue
+            rec = recorded(Cell(env, "alg2", "w", n, tuple(a["seeds"])))
+            beside = (rec or {}).get("results", {}).get("bc", {}).get("scores")
+            mark = "" if n != 1 else (" (goal ≥ 0.3: met)" if a["mean"] - b["mean"] >= GOAL_GAIN_AT_1
+                                      else " (goal ≥ 0.3: not met)")
+            if beside:
+                g = np.asarray(a["scores"]) - np.asarray(beside)
+                paired = f"{g.mean():+.2f} ± {g.std():.2f}"
+                pairs = f"{int((g > 0).sum())} / {g.size}"
+            else:
+                paired, pairs = "no BC beside it", ""
+            dag = RAW_PENALTY_MARK if a.get("penalty_scale") == "none" else ""
+            out.append(f"| {env} | {n} | {a['mean'] - b['mean']:+.2f}{dag}{mark} | {paired} | {pairs} |")
+    return out
 
 
 def superseded_cells() -> list[str]:

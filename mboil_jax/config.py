@@ -12,10 +12,10 @@ from typing import Literal
 PRESETS: dict[str, dict] = {
     # A fresh 2-core CPU finishes this in well under 30 minutes, data and model fit included.
     "quick": dict(seeds=(0,), epochs=200, model_max_epochs=20, model_steps_per_epoch=250, chunk_epochs=25,
-                  model_finetune_epochs=4),
+                  model_finetune_epochs=4, model_min_steps_per_epoch=0),
     # The full-length run (GPU, or a long background CPU run).
     "paper": dict(seeds=(0, 1, 2), epochs=1000, model_max_epochs=200, model_steps_per_epoch=None, chunk_epochs=50,
-                  model_finetune_epochs=10),
+                  model_finetune_epochs=10, model_min_steps_per_epoch=1000),
 }
 
 # Default lambda per (estimator, penalty scale). With --penalty-scale data, U is divided by
@@ -82,6 +82,10 @@ class TrainConfig:
     subset; 'per_subset' fits every subset's model from scratch"""
     model_finetune_epochs: int | None = None
     model_steps_per_epoch: int | None = None
+    model_min_steps_per_epoch: int | None = None
+    """dynamics fit: with model_steps_per_epoch unset, an epoch is one pass over the data but at
+    least this many minibatch steps, so epoch caps mean as much training on 3 expert
+    trajectories as on 1M behaviour transitions (paper preset 1000; quick 0)"""
     bc_steps: int = 20000
     """BC budget (steps at batch 256): chosen by validation NLL with `python -m mboil_jax.bc_budget`
     (hopper, 3 trajectories: still improving at 20k, experiments/results/bc_budget_hopper_3traj.json)"""

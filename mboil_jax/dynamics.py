@@ -41,7 +41,14 @@ class DynamicsConfig:
     max_epochs: int = 200
     """upper bound on epochs; early stopping usually ends the fit sooner"""
     steps_per_epoch: int | None = None
-    """minibatch steps per epoch; None = one pass over the training split"""
+    """minibatch steps per epoch; None = one pass over the training split (but at least
+    ``min_steps_per_epoch``)"""
+    min_steps_per_epoch: int = 0
+    """with ``steps_per_epoch`` None, the fewest minibatch steps an epoch takes. One pass over
+    3 expert trajectories (2,700 training transitions) is 10 steps at batch 256, so an epoch
+    cap or the early-stopping patience sized for the 1M-transition behaviour data (3,900
+    steps a pass) would end an expert-only fit after a few hundred steps, far from
+    converged (experiments/README.md, Table 3)"""
     patience: int = 5
     """stop after this many epochs in which no member improved its holdout loss by > improvement"""
     improvement: float = 0.01
@@ -239,7 +246,7 @@ class Dynamics:
         params = self.init_params(k_init) if init is None else init.params
         state = FitState(params, self._optimizer().init(params))
         batch = min(cfg.batch_size, len(train))
-        steps = cfg.steps_per_epoch or max(1, len(train) // batch)
+        steps = cfg.steps_per_epoch or max(1, len(train) // batch, cfg.min_steps_per_epoch)
         epoch_fn = jax.jit(self._train_epoch, static_argnames=("steps", "batch"))
         holdout_fn = jax.jit(self._holdout_metrics)
 

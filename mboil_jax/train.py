@@ -122,7 +122,10 @@ def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: boo
     from mboil_jax.checkpoint import load_tree, save_tree
     from mboil_jax.dynamics import Transitions
 
-    tag = hashlib.sha256((data_ds.checksum() + json.dumps(dataclasses.asdict(dyn.config), sort_keys=True)
+    fit_cfg = dataclasses.asdict(dyn.config)
+    if not fit_cfg.get("min_steps_per_epoch"):  # unset: the same tag as before the field existed
+        fit_cfg.pop("min_steps_per_epoch", None)
+    tag = hashlib.sha256((data_ds.checksum() + json.dumps(fit_cfg, sort_keys=True)
                           + str(key_seed) + (f"|finetune:{init_tag}:{max_epochs}" if init is not None else "")
                           ).encode()).hexdigest()[:20]
     path = os.path.join(cache_dir, f"model_{tag}")
@@ -367,7 +370,8 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
     seeds = list(cfg.seeds)
     S = len(seeds)
     d, a = expert.observations.shape[1], expert.actions.shape[1]
-    dyn_cfg = DynamicsConfig(penalty=cfg.penalty, max_epochs=cfg.model_max_epochs, steps_per_epoch=cfg.model_steps_per_epoch)
+    dyn_cfg = DynamicsConfig(penalty=cfg.penalty, max_epochs=cfg.model_max_epochs, steps_per_epoch=cfg.model_steps_per_epoch,
+                             min_steps_per_epoch=cfg.model_min_steps_per_epoch)
     dyn = Dynamics(d, a, dyn_cfg, task=task)
     from mboil_jax.data.generate import default_data_dir
 

@@ -146,6 +146,26 @@ def test_partial_epochs_sample_rows_and_still_learn():
     assert info["grad_steps"] == 120 and h[-1] < h[0]
 
 
+def test_min_steps_per_epoch_lengthens_a_small_datasets_epochs_only():
+    """One pass over 600 transitions (540 train) at batch 256 is 2 steps: with
+    min_steps_per_epoch 15 every epoch takes 15; a larger dataset's pass is unchanged;
+    an explicit steps_per_epoch wins."""
+    small, _ = linear_system(600, 5)
+    big, _ = linear_system(12000, 5)
+    base = DynamicsConfig(num_members=2, num_elites=1, hidden=(16,), weight_decay=(0.0, 0.0), max_epochs=3,
+                          patience=100, min_steps_per_epoch=15)
+    _, info = Dynamics(OBS, ACT, base).fit(small, jax.random.PRNGKey(1), progress=False)
+    assert info["epochs"] == 3 and info["grad_steps"] == 3 * 15
+    _, info = Dynamics(OBS, ACT, base).fit(big, jax.random.PRNGKey(1), progress=False)
+    assert info["grad_steps"] == 3 * ((12000 - 1200) // 256)
+    _, info = Dynamics(OBS, ACT, dataclass_replace(base, steps_per_epoch=4)).fit(small, jax.random.PRNGKey(1),
+                                                                                  progress=False)
+    assert info["grad_steps"] == 3 * 4
+    _, info = Dynamics(OBS, ACT, dataclass_replace(base, min_steps_per_epoch=0)).fit(small, jax.random.PRNGKey(1),
+                                                                                      progress=False)
+    assert info["grad_steps"] == 3 * 2
+
+
 def test_finetune_starts_from_the_given_model_and_improves_on_new_data(fitted):
     """``fit(init=model)`` keeps the model's normaliser, starts from its parameters (so its
     holdout loss can only go down from the initial model's) and adapts to data outside the
