@@ -228,3 +228,24 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
 def seeds_mean_std(scores) -> tuple[float, float]:
     s = np.asarray(scores, float)
     return float(s.mean()), float(s.std())
+
+
+def superseded_cells(folder: str, why: str) -> list[str]:
+    """Markdown lines for the records in ``results/<folder>/``: cells whose run had a fault
+    found later (``why``), kept as evidence but out of the table; such a cell is re-run."""
+    import glob
+
+    paths = sorted(glob.glob(os.path.join(RESULTS, folder, "*.json")))
+    if not paths:
+        return []
+    out = ["", f"Superseded ({why}; records in `results/{folder}/`, see experiments/README.md): "
+           "the cell is re-run with the current default.", "",
+           "| cell | seeds | score | bc beside it | device | commit |", "|---|---|---|---|---|---|"]
+    for p in paths:
+        with open(p) as f:
+            s = json.load(f)
+        bc = s.get("results", {}).get("bc", {}).get("scores")
+        bc_txt = "" if not bc else f"{sum(bc) / len(bc):.2f}"
+        out.append(f"| {os.path.basename(p)[:-5]} | {s['seeds']} | {s['mean']:.3f} ± {s['std']:.3f} | {bc_txt} | "
+                   f"{s['device']} | {str(s['commit'])[:12]} |")
+    return out

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 
-from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, write_results
+from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results
 
 COLUMNS = {"bc": ("bc", "w"), "advil": ("advil", "w"), "alg2_w": ("alg2", "w"), "alg2_n": ("alg2", "n")}
 
@@ -43,7 +43,7 @@ def main():
                 cells.append(ours_vs_paper(r, ref[env][str(n)][col]))
             md.append(f"| {env} | {n} | " + " | ".join(cells) + " |")
     md += headline(rows)
-    md += superseded_cells()
+    md += superseded_cells("cells_raw_penalty", "raw penalty lambda * U, lambda 1.0")
     write_results("table1", rows, "\n".join(md) + "\n", partial)
     _plot(rows)
 
@@ -84,31 +84,6 @@ def headline(rows: list[dict]) -> list[str]:
                 paired, pairs = "no BC beside it", ""
             dag = RAW_PENALTY_MARK if a.get("penalty_scale") == "none" else ""
             out.append(f"| {env} | {n} | {a['mean'] - b['mean']:+.2f}{dag}{mark} | {paired} | {pairs} |")
-    return out
-
-
-def superseded_cells() -> list[str]:
-    """Markdown lines for the records in results/cells_raw_penalty/: cells run with the raw
-    penalty whose result was a failure of that penalty (kept as evidence, not in the table;
-    their cells are re-run with the current default)."""
-    import glob
-    import json
-
-    from common import RESULTS
-
-    paths = sorted(glob.glob(os.path.join(RESULTS, "cells_raw_penalty", "*.json")))
-    if not paths:
-        return []
-    out = ["", "Superseded (raw penalty lambda * U, lambda 1.0; records in `results/cells_raw_penalty/`, "
-           "see experiments/README.md): the cell is re-run with the current default.", "",
-           "| cell | seeds | score | bc beside it | device | commit |", "|---|---|---|---|---|---|"]
-    for p in paths:
-        with open(p) as f:
-            s = json.load(f)
-        bc = s.get("results", {}).get("bc", {}).get("scores")
-        bc_txt = "" if not bc else f"{sum(bc) / len(bc):.2f}"
-        out.append(f"| {os.path.basename(p)[:-5]} | {s['seeds']} | {s['mean']:.3f} ± {s['std']:.3f} | {bc_txt} | "
-                   f"{s['device']} | {str(s['commit'])[:12]} |")
     return out
 
 

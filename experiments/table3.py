@@ -10,7 +10,7 @@ with Table 1 are read from its run directories when --runs-root is the same).
 from __future__ import annotations
 
 
-from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, write_results
+from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results
 
 COLUMNS = {"bc": ("bc", "w"), "alg2_expert": ("alg2_expert", "none"), "alg2_w": ("alg2", "w")}
 ENVS = ["hopper", "halfcheetah", "walker2d"]
@@ -40,6 +40,8 @@ def main():
             rows.append(r)
             cells.append(ours_vs_paper(r, ref[env][col]))
         md.append(f"| {env} | " + " | ".join(cells) + " |")
+    md += superseded_cells("cells_underfit_model", "alg2_expert with a model fit of 300 gradient steps: "
+                           "`--model-max-epochs 30` without a minimum of steps per epoch")
     write_results("table3", rows, "\n".join(md) + "\n", partial)
 
 
