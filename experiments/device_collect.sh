@@ -22,10 +22,30 @@ pack() {
      tar cf "$OUT/.pol.tmp" -C "$LOG/policies" $(cd "$LOG/policies" && ls "$g"-e*.npz) && mv -f "$OUT/.pol.tmp" "$OUT/policies_$g.tar"
    done)
 }
+# CKPT="glob of run directories" (e.g. CKPT='runs/table1/hopper-advil-*'): also return those
+# directories with only their latest checkpoint, as ckpt.tar.gz.NN parts of at most 15 MiB,
+# so that an unfinished batch can continue on a later machine (`cat ckpt.tar.gz.* | tar xz`
+# in the repository root, carry the directories, the experiment script resumes them)
+ckpt() {
+  [ -n "${CKPT:-}" ] || return 0
+  (cd "$work" || exit 0
+   dirs=$(for d in $CKPT; do [ -d "$d" ] && echo "$d"; done); [ -n "$dirs" ] || exit 0
+   ex=()
+   for d in $dirs; do
+     [ -d "$d/checkpoints" ] || continue
+     last=$(ls "$d/checkpoints" | grep -E '^[0-9]+$' | sort -n | tail -n 1)
+     for s in $(ls "$d/checkpoints" | grep -E '^[0-9]+$'); do [ "$s" = "$last" ] || ex+=(--exclude="$d/checkpoints/$s"); done
+   done
+   rm -f "$OUT"/.ckpt.part.*
+   tar czf - "${ex[@]}" --exclude='*/models' --exclude='*orbax-checkpoint-tmp*' $dirs 2>/dev/null | split -b 15M -d - "$OUT/.ckpt.part."
+   rm -f "$OUT"/ckpt.tar.gz.*
+   for f in "$OUT"/.ckpt.part.*; do mv -f "$f" "$OUT/ckpt.tar.gz.${f##*.}"; done)
+}
 while [ "$(date +%s)" -lt "$end" ]; do
   pack
   [ -f "$LOG/.all_done" ] && break
   sleep 15
 done
 pack
+ckpt
 ls -la "$OUT"; tail -n 3 "$LOG"/*.log 2>/dev/null | tail -n 60
