@@ -71,9 +71,7 @@ def analyse_run(run_dir: str, steps: int, n_start: int, say=lambda m: print(m, f
     d, a = expert.observations.shape[1], expert.actions.shape[1]
     S = len(cfg.seeds)
     # T_l of every seed, exactly as the run used them
-    dyn = Dynamics(d, a, DynamicsConfig(penalty=cfg.penalty, max_epochs=cfg.model_max_epochs,
-                                        steps_per_epoch=cfg.model_steps_per_epoch,
-                                        min_steps_per_epoch=cfg.model_min_steps_per_epoch or 0), task=task)
+    dyn = Dynamics(d, a, train.dynamics_config(cfg), task=task)
     like, _ = train._model_template(dyn, None)
     models = load_tree(os.path.join(run_dir, "models"), {"models": jax.tree_util.tree_map(lambda x: jnp.stack([x] * S), like)})["models"]
     # T~: expert demonstrations only (default fitting settings)

@@ -74,8 +74,8 @@ def headline(rows: list[dict]) -> list[str]:
                 continue
             rec = recorded(Cell(env, "alg2", "w", n, tuple(a["seeds"])))
             beside = (rec or {}).get("results", {}).get("bc", {}).get("scores")
-            mark = "" if n != 1 else (" (goal ≥ 0.3: met)" if a["mean"] - b["mean"] >= GOAL_GAIN_AT_1
-                                      else " (goal ≥ 0.3: not met)")
+            met = "met" if a["mean"] - b["mean"] >= GOAL_GAIN_AT_1 else "not met"
+            mark = "" if n != 1 else f" (goal ≥ {GOAL_GAIN_AT_1}: {met})"
             if beside:
                 g = np.asarray(a["scores"]) - np.asarray(beside)
                 paired = f"{g.mean():+.2f} ± {g.std():.2f}"

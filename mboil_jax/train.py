@@ -354,6 +354,15 @@ def _lanes(res, idx: list[int], S: int):
 MODEL_BASED = ("alg2", "advil", "alg1", "alg2_expert", "offline_rl")
 
 
+def dynamics_config(cfg):
+    """The ``DynamicsConfig`` a run's ``TrainConfig`` fits T_l with (a run recorded before
+    ``model_min_steps_per_epoch`` existed reads as 0, what it ran with)."""
+    from mboil_jax.dynamics import DynamicsConfig
+
+    return DynamicsConfig(penalty=cfg.penalty, max_epochs=cfg.model_max_epochs, steps_per_epoch=cfg.model_steps_per_epoch,
+                          min_steps_per_epoch=cfg.model_min_steps_per_epoch or 0)
+
+
 def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=None):
     """Fits (or loads) T_l per expert subset and builds the algorithm and its per-seed
     ``EpochData``: returns (algo, data, fit_infos). Shared by the trainer and sweeps."""
@@ -364,15 +373,13 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
     from mboil_jax.algorithms import Algorithm2, EpochConfig, EpochData
     from mboil_jax.data.schema import concat
     from mboil_jax.discriminator import DiscConfig
-    from mboil_jax.dynamics import Dynamics, DynamicsConfig
+    from mboil_jax.dynamics import Dynamics
     from mboil_jax.ppo import PPOConfig
 
     seeds = list(cfg.seeds)
     S = len(seeds)
     d, a = expert.observations.shape[1], expert.actions.shape[1]
-    dyn_cfg = DynamicsConfig(penalty=cfg.penalty, max_epochs=cfg.model_max_epochs, steps_per_epoch=cfg.model_steps_per_epoch,
-                             min_steps_per_epoch=cfg.model_min_steps_per_epoch)
-    dyn = Dynamics(d, a, dyn_cfg, task=task)
+    dyn = Dynamics(d, a, dynamics_config(cfg), task=task)
     from mboil_jax.data.generate import default_data_dir
 
     cache = os.path.join(cfg.data_dir or default_data_dir(), "models")
