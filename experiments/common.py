@@ -19,6 +19,8 @@ import sys
 
 import numpy as np
 
+from mboil_jax.config import TrainConfig
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 RESULTS = os.path.join(HERE, "results")
 RUNS = os.path.join(os.path.dirname(HERE), "runs")
@@ -27,7 +29,7 @@ CELLS = os.path.join(RESULTS, "cells")
 """the committed ``summary.json`` of every finished cell, ``<cell name>.json``: the record
 a table is built from (runs made elsewhere, e.g. on the GPU device, are copied here)"""
 ROW_KEYS = ("env", "algo", "behaviour", "expert_trajs", "start_states", "horizon", "penalty", "penalty_coef",
-            "penalty_scale", "seeds",
+            "penalty_scale", "rollouts", "seeds",
             "scores", "mean", "std", "command", "commit", "device", "wall_s", "expert_sha256", "behaviour_sha256")
 
 
@@ -175,12 +177,19 @@ RAW_PENALTY_MARK = "†"
 """marks a model-based cell run with the raw penalty lambda * U (``--penalty-scale none``,
 or a record from before that flag existed, when the raw penalty was the only one)"""
 PENALISED = ("alg2", "alg1", "alg2_expert", "offline_rl")
+FEW_ROLLOUTS_MARK = "‡"
+"""marks a cell run with fewer rollouts per epoch than the default (``--rollouts``, to fit
+the device time), so fewer PPO samples per update than the other columns"""
+DEFAULT_ROLLOUTS = TrainConfig.rollouts
 
 
 def row(summary: dict) -> dict:
     r = {k: summary.get(k) for k in ROW_KEYS}
     if r["penalty_scale"] is None and summary.get("algo") in PENALISED:
         r["penalty_scale"] = "none"  # recorded before --penalty-scale existed: the raw penalty
+    if r["rollouts"] is None:  # recorded before summaries named it: the command's flag, else the default
+        argv = (summary.get("command") or "").split()
+        r["rollouts"] = int(argv[argv.index("--rollouts") + 1]) if "--rollouts" in argv else DEFAULT_ROLLOUTS
     u = summary.get("results", {}).get(summary.get("algo"), {}).get("uncertainty_mean")
     if u is not None:
         r["uncertainty_mean"] = u
@@ -202,6 +211,8 @@ def ours_vs_paper(r: dict, paper) -> str:
     """Two table cells: our mean ± std (or 'not run'; marked when the raw penalty was
     used) | the paper's [mean, std]."""
     mark = RAW_PENALTY_MARK if r.get("penalty_scale") == "none" and r.get("mean") is not None else ""
+    if r.get("mean") is not None and r.get("algo") != "bc" and (r.get("rollouts") or DEFAULT_ROLLOUTS) < DEFAULT_ROLLOUTS:
+        mark += FEW_ROLLOUTS_MARK
     return f"{fmt(r['mean'], r['std'])}{mark} | {paper[0]:.2f} ± {paper[1]:.2f}"
 
 
@@ -214,6 +225,13 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
     if any(r.get("penalty_scale") == "none" and r.get("mean") is not None for r in rows):
         head += (f"{RAW_PENALTY_MARK}: run with the raw penalty lambda * U in state units (lambda 1.0, aleatoric; "
                  "the default before `--penalty-scale data`), not with the current default 0.05 * U / U_ref.\n\n")
+    few = sorted({r["rollouts"] for r in rows if r.get("mean") is not None and r.get("algo") != "bc"
+                  and (r.get("rollouts") or DEFAULT_ROLLOUTS) < DEFAULT_ROLLOUTS})
+    if few:
+        head += (f"{FEW_ROLLOUTS_MARK}: run with {', '.join(map(str, few))} rollouts per epoch (`--rollouts`, to fit "
+                 f"the device time) instead of the default {DEFAULT_ROLLOUTS}, so each epoch's PPO update (same "
+                 "passes and minibatch count) sees that many start states' rollouts, not "
+                 f"{DEFAULT_ROLLOUTS}.\n\n")
     runs = ["", "Runs (seeds, device, commit, wall time, command):", ""]
     for r in rows:
         if r.get("command"):

@@ -309,6 +309,7 @@ def run_batch(cfgs: list[TrainConfig], batch_dir: str | None = None) -> list[dic
             "std": float(np.std(main_scores)),
             "start_states": c.start_states, "horizon": c.horizon, "penalty": c.penalty,
             "penalty_coef": c.penalty_coef, "penalty_scale": c.penalty_scale, "epochs": c.epochs,
+            "rollouts": c.rollouts,
             "wall_s": round(wall, 1), "device": device_name(),
             "reference_returns": {"random": ref[0], "expert": ref[1]},
             "expert_data": expert_path, "expert_sha256": expert.checksum(),

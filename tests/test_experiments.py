@@ -78,3 +78,18 @@ def test_rows_mark_cells_run_with_the_raw_penalty():
     assert common.ours_vs_paper(common.row(old), [0.83, 0.11]) == "0.62 ± 0.24† | 0.83 ± 0.11"
     assert common.ours_vs_paper(common.row(new), [0.83, 0.11]) == "0.62 ± 0.24 | 0.83 ± 0.11"
     assert common.ours_vs_paper(common.row(bc), [0.15, 0.16]) == "0.09 ± 0.04 | 0.15 ± 0.16"
+
+
+def test_rows_mark_cells_run_with_fewer_rollouts():
+    """The rollout count comes from the record, or from an older record's command (its
+    ``--rollouts`` flag, else the default): fewer than the default marks the cell, and the
+    results file says what the mark means."""
+    base = {"algo": "advil", "mean": 0.74, "std": 0.16, "command": "train.py --env hopper --algo advil"}
+    few_cmd = dict(base, command=base["command"] + " --rollouts 1000 --eval-episodes 5")
+    few_key = dict(base, rollouts=1000)
+    assert common.row(base)["rollouts"] == common.DEFAULT_ROLLOUTS == 5000
+    assert common.row(few_cmd)["rollouts"] == common.row(few_key)["rollouts"] == 1000
+    assert common.ours_vs_paper(common.row(few_cmd), [0.95, 0.03]) == "0.74 ± 0.16‡ | 0.95 ± 0.03"
+    assert common.ours_vs_paper(common.row(base), [0.95, 0.03]) == "0.74 ± 0.16 | 0.95 ± 0.03"
+    bc = {"algo": "bc", "mean": 0.27, "std": 0.10, "command": "train.py --algo bc --rollouts 1000"}
+    assert common.ours_vs_paper(common.row(bc), [0.14, 0.18]) == "0.27 ± 0.10 | 0.14 ± 0.18"
