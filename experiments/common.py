@@ -193,6 +193,9 @@ def row(summary: dict) -> dict:
     u = summary.get("results", {}).get(summary.get("algo"), {}).get("uncertainty_mean")
     if u is not None:
         r["uncertainty_mean"] = u
+    beside = summary.get("results", {}).get("bc", {}).get("scores") if summary.get("algo") != "bc" else None
+    if beside:
+        r["bc_beside"] = seeds_mean_std(beside)
     return r
 
 

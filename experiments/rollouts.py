@@ -1,0 +1,61 @@
+"""Rollouts per epoch: Algorithm 2 (behaviour w) against Adversarial IL (the same loop in
+the true env) at R start states per epoch, 3 expert trajectories, so that the rollout count
+is separated from learned-vs-true dynamics when the two are compared (Table 1's advil cells
+ran with R = 1000 to fit the device time, alg2's with the default 5000).
+
+    python experiments/rollouts.py [--envs hopper] [--rollouts 1000] [--algos alg2]
+
+Reads the cells recorded elsewhere with the same configuration: alg2 at the default R from
+the horizon study's H = 10 cell (its flags are the defaults), advil at R = 1000 from Table 1.
+Runs the rest. Writes experiments/results/rollouts.{json,md}. Finished cells are skipped.
+"""
+
+from __future__ import annotations
+
+from common import Cell, cell_result, execute, fmt, parser, write_results
+
+from mboil_jax.config import DEFAULT_PENALTY_COEF, TrainConfig
+
+ROLLOUTS = [1000, TrainConfig.rollouts]
+ENVS = ["hopper", "halfcheetah", "walker2d"]
+
+
+def cell_of(env: str, algo: str, r: int, seeds: tuple[int, ...]) -> Cell:
+    """The cell that holds (env, algo, R): an existing record's name where one has it."""
+    if algo == "alg2" and r == TrainConfig.rollouts:  # the horizon study's H = 10 cell
+        lam = DEFAULT_PENALTY_COEF[("aleatoric", "data")]
+        return Cell(env, "alg2", "w", 3, seeds, extra=("--penalty", "aleatoric", "--penalty-coef", str(lam)))
+    if algo == "advil" and r == 1000:  # Table 1's advil cell (--rollouts 1000 in its command)
+        return Cell(env, "advil", "w", 3, seeds)
+    return Cell(env, algo, "w", 3, seeds, extra=("--rollouts", str(r)))
+
+
+def main():
+    ap = parser(__doc__, "rollouts", ["hopper"])
+    ap.add_argument("--rollouts", nargs="*", type=int, default=ROLLOUTS)
+    ap.add_argument("--algos", nargs="*", default=["alg2", "advil"])
+    args = ap.parse_args()
+    seeds = tuple(range(args.seeds))
+    execute([cell_of(e, a, r, seeds) for e in args.envs for a in args.algos for r in args.rollouts], args)
+    rows, partial = [], False
+    md = ["| env | algo | rollouts per epoch | score (ours), per seed | mean ± std | BC beside it |",
+          "|---|---|---|---|---|---|"]
+    for env in ENVS:
+        for algo in ("alg2", "advil"):
+            for r in ROLLOUTS:
+                cell = cell_of(env, algo, r, seeds)
+                row, ok = cell_result(cell, args, env in args.envs and algo in args.algos and r in args.rollouts)
+                row["rollouts_study"] = r
+                partial |= not ok
+                rows.append(row)
+                if ok and row.get("rollouts") != r:
+                    raise SystemExit(f"{cell.name}: its record ran {row.get('rollouts')} rollouts per epoch, not {r}")
+                per = "" if row["scores"] is None else " / ".join(f"{s:.2f}" for s in row["scores"])
+                bc = row.get("bc_beside")
+                md.append(f"| {env} | {algo} | {r} | {per} | {fmt(row['mean'], row['std'])} | "
+                          f"{'' if bc is None else fmt(*bc)} |")
+    write_results("rollouts", rows, "\n".join(md) + "\n", partial)
+
+
+if __name__ == "__main__":
+    main()
