@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# The rest of hopper's experiment cells on one GPU, as concurrent streams (one process each,
+# sharing the GPU): Table 1's alg2 w (5 seeds) and alg2 n (3 seeds) cells re-run under the
+# current penalty default (their records from before `--penalty-scale data`, which used the
+# raw penalty, move to experiments/results/cells_raw_penalty/ in this working copy first),
+# Table 2's initial / expert / arbitrary start states, and the rollout-length / penalty
+# study's remaining cells (H = 15, 25; lambda 0 and 4 x default). The hopper datasets are
+# built first on the CPU (as in device_core_set.sh, so their checksums match the other
+# hopper cells); the streams that use the shared behaviour-w model wait until the first
+# one has fitted it, so it is fitted once. Logs in $LOG (default /tmp/core);
+# `$LOG/.all_done` marks the end (device_collect.sh).
+#   bash experiments/device_hopper_set.sh ["extra train flags"]
+set -u
+cd "$(dirname "$0")/.."
+LOG=${LOG:-/tmp/core}
+mkdir -p "$LOG"
+TA=${1:-}
+python3 - <<'PY'
+import glob, json, os
+os.makedirs("experiments/results/cells_raw_penalty", exist_ok=True)
+for f in sorted(glob.glob("experiments/results/cells/hopper-alg2-[wn]-e*-behaviour-h10.json")):
+    if json.load(open(f)).get("penalty_scale") is None:  # recorded before the flag: the raw penalty
+        os.replace(f, f.replace("/cells/", "/cells_raw_penalty/"))
+        print("superseded (raw penalty):", f)
+PY
+data() { JAX_PLATFORMS=cpu python3 -m mboil_jax.data make --env hopper --kind "$1" >> "$LOG/data_hopper_$1.log" 2>&1; }
+data expert & data w & data n & wait
+models=${MBOIL_CACHE:-$HOME/.cache/mboil_jax}/datasets/models
+wsha=$(python3 -c "import json,sys; print(json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])['sha256'])" "$LOG/data_hopper_w.log")
+shared_model() { until grep -qs "\"data_sha256\": \"$wsha\"" "$models"/*.json; do sleep 5; done; }
+xa() { python3 "experiments/$1.py" --train-args "$TA" "${@:2}"; echo "$* : exit $?"; }
+( xa table1 --envs hopper --algos alg2_w --seeds 5 > "$LOG/A_alg2w_hopper.log" 2>&1 ) &
+( xa table1 --envs hopper --algos alg2_n > "$LOG/A_alg2n_hopper.log" 2>&1 ) &
+( shared_model; xa table2 --envs hopper --starts initial expert arbitrary > "$LOG/E_table2.log" 2>&1 ) &
+( shared_model; xa horizon --envs hopper > "$LOG/F_horizon.log" 2>&1 ) &
+wait
+for t in table1 table2 horizon; do python3 "experiments/$t.py" --plan-only > "$LOG/${t}_plan.log" 2>&1; done
+echo "done" > "$LOG/.all_done"
