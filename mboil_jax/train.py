@@ -147,8 +147,20 @@ def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: boo
         raise UserError(f"dynamics fit: {e}") from None
     info["fit_wall_s"] = round(time.time() - t, 1)
     info["data_sha256"] = data_ds.checksum()
-    save_tree(path, model)
-    atomic_write_json(info_path, info)  # written last: a model without its info is refitted
+    # saved beside and renamed into place, so runs sharing the cache (concurrent processes on
+    # one machine) never see a half-written model; if another one saved this fit first, its
+    # files stay and this run uses its own (identically configured) fit
+    tmp = f"{path}.tmp-{os.getpid()}"
+    if os.path.exists(tmp):
+        shutil.rmtree(tmp)
+    save_tree(tmp, model)
+    try:
+        os.rename(tmp, path)
+    except OSError:
+        shutil.rmtree(tmp, ignore_errors=True)
+        log(f"dynamics model {path} was saved by another run meanwhile; kept it, using this run's fit")
+    else:
+        atomic_write_json(info_path, info)  # written last: a model without its info is refitted
     return model, dict(info, tag=tag)
 
 

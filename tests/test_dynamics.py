@@ -2,6 +2,7 @@
 rollout shapes and termination/truncation."""
 
 import math
+import os
 
 import jax
 import jax.numpy as jnp
@@ -198,3 +199,40 @@ def test_reference_uncertainty_is_the_noise_norm_on_the_data(fitted):
     by_hand = np.mean(np.max(np.linalg.norm(np.asarray(pred.std), axis=-1), axis=0))
     assert abs(ref - by_hand) <= 1e-6 * by_hand
     assert dyn.reference_uncertainty(model, data.obs[:50], data.actions[:50], n=1000) > 0  # n > rows: all rows
+
+
+def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, monkeypatch):
+    """A fit is saved beside its cache path and renamed into place, its info file last; the
+    second call loads it. If another run saves the same fit while this one is fitting, its
+    files stay untouched (no temporary directory is left) and this run uses its own fit."""
+    from mboil_jax import checkpoint, train
+    from mboil_jax.data.schema import Dataset
+
+    data, _ = linear_system(600, 7)
+    ds = Dataset(observations=data.obs, actions=data.actions, next_observations=data.next_obs,
+                 rewards=np.zeros(600, np.float32), terminals=np.zeros(600, bool),
+                 timeouts=np.zeros(600, bool), episode=np.zeros(600, np.int32))
+    cfg = DynamicsConfig(num_members=2, num_elites=1, hidden=(8,), weight_decay=(0.0, 0.0), max_epochs=2,
+                         patience=100)
+    dyn = Dynamics(OBS, ACT, cfg)
+    model, info = train.fit_or_load_model(dyn, ds, 0, str(tmp_path / "a"), False, log=lambda m: None)
+    saved = sorted(p.name for p in (tmp_path / "a").iterdir())
+    assert saved == [f"model_{info['tag']}", f"model_{info['tag']}.json"]
+    logs = []
+    again, info2 = train.fit_or_load_model(dyn, ds, 0, str(tmp_path / "a"), False, log=logs.append)
+    assert logs and logs[0].startswith("loaded cached") and info2["tag"] == info["tag"]
+    np.testing.assert_array_equal(np.asarray(again.elites), np.asarray(model.elites))
+
+    real_save = checkpoint.save_tree
+    def save_while_another_run_saves_first(path, tree):  # noqa: E306
+        real_save(path, tree)
+        other = path.split(".tmp-")[0]
+        os.makedirs(other)
+        open(os.path.join(other, "theirs"), "w").close()
+    monkeypatch.setattr(checkpoint, "save_tree", save_while_another_run_saves_first)
+    logs = []
+    _, info3 = train.fit_or_load_model(dyn, ds, 0, str(tmp_path / "b"), False, log=logs.append)
+    left = sorted(p.name for p in (tmp_path / "b").iterdir())
+    assert left == [f"model_{info3['tag']}"]  # theirs kept, no .tmp-*, no info file of ours over theirs
+    assert os.listdir(tmp_path / "b" / left[0]) == ["theirs"]
+    assert any("saved by another run" in m for m in logs)
