@@ -8,9 +8,12 @@ Reports ``epoch_s`` (1 seed, a chunk of epochs / epochs), ``epoch_s_4_seeds``, t
 ``rollout_s`` / ``discriminator_s`` / ``ppo_s`` (each part jitted alone), the FLOP count
 per epoch (matmuls only), and ``epoch_s_1_seed_no_vmap`` (the same epoch without the seed vmap) and
 ``epoch_s_reference_sizes``: ensemble 4x256, actor 2x256,
-critic 2x64, 5 full-batch PPO epochs over the 50k samples.
+critic 2x64, 5 full-batch PPO epochs over the 50k samples. ``--ablate`` adds
+``epoch_s_ablated``: the 1-seed epoch, inside the same jitted chunk of epochs, with only
+some of its stages (rollout; rollout + discriminator; rollout + PPO), to locate a gap
+between ``epoch_s`` and the sum of the parts jitted alone.
 
-    python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest]
+    python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest] [--ablate]
 
 Last line: JSON.
 """
@@ -28,7 +31,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mboil_jax.algorithms import Algorithm2, EpochConfig, EpochData, epoch_keys, make_chunk_fn  # noqa: E402
+from mboil_jax.algorithms import Algorithm2, EpochConfig, EpochData, TrainState, epoch_keys, make_chunk_fn  # noqa: E402
 from mboil_jax.discriminator import DiscConfig  # noqa: E402
 from mboil_jax.dynamics import Dynamics, DynamicsConfig, EnsembleModel, Normaliser  # noqa: E402
 from mboil_jax.envs import get_task  # noqa: E402
@@ -110,6 +113,32 @@ def time_epochs_unbatched(algo, data, keys, epochs=3, reps=2):
     return float(np.median(ts))
 
 
+class AblatedEpoch:
+    """``algo``'s epoch with only the named stages ("disc", "ppo"; the rollout always runs):
+    what the chunk's ``lax.scan`` costs with the others left out. Timing only."""
+
+    def __init__(self, algo, stages: tuple[str, ...]):
+        self.algo, self.stages = algo, stages
+
+    def init(self, key):
+        return self.algo.init(key)
+
+    def epoch(self, state, data, key):
+        a = self.algo
+        k_roll, k_disc, k_ppo = jax.random.split(key, 3)
+        roll = a.rollout(state, data, k_roll)
+        disc, disc_opt, policy, policy_opt = state.disc, state.disc_opt, state.policy, state.policy_opt
+        metrics = {"obs_mean": roll.obs.mean(), "u_mean": roll.uncertainty.mean()}
+        if "disc" in self.stages:
+            disc, disc_opt, dm = a.discriminator_step(state, data, roll, k_disc)
+            metrics.update(dm)
+        if "ppo" in self.stages:
+            rewards, _ = a.rewards(disc, roll, data)
+            policy, policy_opt, pm = a.ppo_update(state, data, roll, rewards, k_ppo)
+            metrics.update(pm)
+        return TrainState(policy, policy_opt, disc, disc_opt, state.epoch + 1), metrics
+
+
 def time_parts(algo, data, keys):
     """Each stage of one epoch jitted alone (1 seed)."""
     d1 = jax.tree_util.tree_map(lambda x: None if x is None else x[0], data, is_leaf=lambda x: x is None)
@@ -144,6 +173,7 @@ def main():
     ap.add_argument("--seeds", type=int, nargs="*", default=[1, 4])
     ap.add_argument("--precision", default="default", choices=["default", "highest"])
     ap.add_argument("--skip-reference", action="store_true")
+    ap.add_argument("--ablate", action="store_true", help="also time the 1-seed epoch with only some stages")
     args = ap.parse_args()
     out = {"device": str(jax.devices()[0]), "precision": args.precision}
     with jax.default_matmul_precision(None if args.precision == "default" else args.precision):
@@ -158,6 +188,10 @@ def main():
                 out["epoch_s_1_seed_no_vmap"] = round(time_epochs_unbatched(algo, data, keys), 4)
                 r, d, p = time_parts(algo, data, keys)
                 out.update(rollout_s=round(r, 4), discriminator_s=round(d, 4), ppo_s=round(p, 4))
+                if args.ablate:
+                    out["epoch_s_ablated"] = {
+                        "+".join(("rollout",) + st): round(time_epochs(AblatedEpoch(algo, st), data, keys)[0], 4)
+                        for st in ((), ("disc",), ("ppo",))}
             print(s, "seeds:", e, flush=True)
         if not args.skip_reference:
             ref = (DynamicsConfig(hidden=(256,) * 4, weight_decay=(0.0,) * 5),
