@@ -7,7 +7,8 @@
 # study's remaining cells (H = 15, 25; lambda 0 and 4 x default). The hopper datasets are
 # built first on the CPU (as in device_core_set.sh, so their checksums match the other
 # hopper cells); the streams that use the shared behaviour-w model wait until the first
-# one has fitted it, so it is fitted once. Logs in $LOG (default /tmp/core);
+# one has fitted it, so it is fitted once. AFTER=FILE: the streams wait for FILE after the
+# datasets are built (e.g. while a benchmark has the GPU to itself). Logs in $LOG (default /tmp/core);
 # `$LOG/.all_done` marks the end (device_collect.sh).
 #   bash experiments/device_hopper_set.sh ["extra train flags"]
 set -u
@@ -25,6 +26,7 @@ for f in sorted(glob.glob("experiments/results/cells/hopper-alg2-[wn]-e*-behavio
 PY
 data() { JAX_PLATFORMS=cpu python3 -m mboil_jax.data make --env hopper --kind "$1" >> "$LOG/data_hopper_$1.log" 2>&1; }
 data expert & data w & data n & wait
+if [ -n "${AFTER:-}" ]; then until [ -f "$AFTER" ]; do sleep 3; done; fi
 models=${MBOIL_CACHE:-$HOME/.cache/mboil_jax}/datasets/models
 wsha=$(python3 -c "import json,sys; print(json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])['sha256'])" "$LOG/data_hopper_w.log")
 shared_model() { until grep -qs "\"data_sha256\": \"$wsha\"" "$models"/*.json; do sleep 5; done; }
