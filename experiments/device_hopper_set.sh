@@ -28,8 +28,14 @@ data() { JAX_PLATFORMS=cpu python3 -m mboil_jax.data make --env hopper --kind "$
 data expert & data w & data n & wait
 if [ -n "${AFTER:-}" ]; then until [ -f "$AFTER" ]; do sleep 3; done; fi
 models=${MBOIL_CACHE:-$HOME/.cache/mboil_jax}/datasets/models
-wsha=$(python3 -c "import json,sys; print(json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])['sha256'])" "$LOG/data_hopper_w.log")
-shared_model() { until grep -qs "\"data_sha256\": \"$wsha\"" "$models"/*.json; do sleep 5; done; }
+wsha=$(python3 -c "
+import json, sys
+for line in open(sys.argv[1]):
+    if line.startswith('{') and '\"sha256\"' in line:
+        sha = json.loads(line)['sha256']
+print(sha)" "$LOG/data_hopper_w.log")
+# the shared model's info file names its data; without a checksum, do not wait (each fits its own)
+shared_model() { [ -n "$wsha" ] || return 0; until grep -qs "\"data_sha256\": \"$wsha\"" "$models"/*.json; do sleep 5; done; }
 xa() { python3 "experiments/$1.py" --train-args "$TA" "${@:2}"; echo "$* : exit $?"; }
 ( xa table1 --envs hopper --algos alg2_w --seeds 5 > "$LOG/A_alg2w_hopper.log" 2>&1 ) &
 ( xa table1 --envs hopper --algos alg2_n > "$LOG/A_alg2n_hopper.log" 2>&1 ) &
