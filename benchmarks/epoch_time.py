@@ -184,15 +184,18 @@ def main():
             e, c = time_epochs(algo, data, keys)
             out["epoch_s" if s == 1 else f"epoch_s_{s}_seeds"] = round(e, 4)
             out[f"compile_s_{s}_seeds"] = round(c, 1)
+            print(s, "seeds:", e, flush=True)
             if s == 1:
                 out["epoch_s_1_seed_no_vmap"] = round(time_epochs_unbatched(algo, data, keys), 4)
+                print("1 seed, no vmap:", out["epoch_s_1_seed_no_vmap"], flush=True)
                 r, d, p = time_parts(algo, data, keys)
                 out.update(rollout_s=round(r, 4), discriminator_s=round(d, 4), ppo_s=round(p, 4))
+                print("parts (rollout, discriminator, ppo):", r, d, p, flush=True)
                 if args.ablate:
                     out["epoch_s_ablated"] = {
                         "+".join(("rollout",) + st): round(time_epochs(AblatedEpoch(algo, st), data, keys)[0], 4)
                         for st in ((), ("disc",), ("ppo",))}
-            print(s, "seeds:", e, flush=True)
+                    print("ablated:", out["epoch_s_ablated"], flush=True)
         if not args.skip_reference:
             ref = (DynamicsConfig(hidden=(256,) * 4, weight_decay=(0.0,) * 5),
                    PolicyConfig(actor_hidden=(256, 256), critic_hidden=(64, 64)),
