@@ -231,7 +231,7 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
     few = sorted({r["rollouts"] for r in rows if r.get("mean") is not None and r.get("algo") != "bc"
                   and (r.get("rollouts") or DEFAULT_ROLLOUTS) < DEFAULT_ROLLOUTS})
     if few:
-        head += (f"{FEW_ROLLOUTS_MARK}: run with {', '.join(map(str, few))} rollouts per epoch (`--rollouts`, to fit "
+        head += (f"{FEW_ROLLOUTS_MARK}: run with {', '.join(map(str, few))} rollouts per epoch (`--rollouts`; Table 1's advil cells, to fit "
                  f"the device time) instead of the default {DEFAULT_ROLLOUTS}, so each epoch's PPO update (same "
                  "passes and minibatch count) sees that many start states' rollouts, not "
                  f"{DEFAULT_ROLLOUTS}.\n\n")
@@ -241,7 +241,7 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
             runs.append(f"* {r['env']} {r.get('column', r['algo'])} e{r['expert_trajs']} {r['start_states']} H{r['horizon']}: "
                         f"seeds {r['seeds']}, {r['device']}, commit {str(r['commit'])[:12]}, {r['wall_s']} s, "
                         + (f"penalty {r['penalty']} lambda {r['penalty_coef']} scale {r['penalty_scale']}, "
-                           if r.get("penalty_scale") else "") +
+                           if r.get("penalty_scale") and r.get("algo") in PENALISED else "") +
                         f"`{r['command']}`")
     atomic_write_text(os.path.join(RESULTS, f"{name}.md"), head + table_md + ("\n".join(runs) + "\n" if len(runs) > 3 else ""))
 
