@@ -33,7 +33,7 @@ def main():
     ap.add_argument("--kind", default="w")
     ap.add_argument("--max-epochs", type=int, default=PRESETS["paper"]["model_max_epochs"])
     args = ap.parse_args()
-    ds, path = ensure_dataset(args.env, args.kind, progress=False)
+    ds, _ = ensure_dataset(args.env, args.kind, progress=False)
     d, a = ds.observations.shape[1], ds.actions.shape[1]
     cfg = DynamicsConfig(max_epochs=args.max_epochs, min_steps_per_epoch=PRESETS["paper"]["model_min_steps_per_epoch"])
     dyn = Dynamics(d, a, cfg, task=get_task(args.env))

@@ -178,9 +178,15 @@ RAW_PENALTY_MARK = "†"
 or a record from before that flag existed, when the raw penalty was the only one)"""
 PENALISED = ("alg2", "alg1", "alg2_expert", "offline_rl")
 FEW_ROLLOUTS_MARK = "‡"
-"""marks a cell run with fewer rollouts per epoch than the default (``--rollouts``, to fit
-the device time), so fewer PPO samples per update than the other columns"""
+"""marks a cell run with fewer rollouts per epoch than the default (``--rollouts``; Table 1's
+advil cells, to fit the device time), so fewer PPO samples per update than the other columns"""
 DEFAULT_ROLLOUTS = TrainConfig.rollouts
+
+
+def few_rollouts(r: dict) -> bool:
+    """Whether a finished row of a policy-training algorithm ran fewer rollouts per epoch
+    than the default (marked ``FEW_ROLLOUTS_MARK``)."""
+    return r.get("mean") is not None and r.get("algo") != "bc" and (r.get("rollouts") or DEFAULT_ROLLOUTS) < DEFAULT_ROLLOUTS
 
 
 def row(summary: dict) -> dict:
@@ -214,7 +220,7 @@ def ours_vs_paper(r: dict, paper) -> str:
     """Two table cells: our mean ± std (or 'not run'; marked when the raw penalty was
     used) | the paper's [mean, std]."""
     mark = RAW_PENALTY_MARK if r.get("penalty_scale") == "none" and r.get("mean") is not None else ""
-    if r.get("mean") is not None and r.get("algo") != "bc" and (r.get("rollouts") or DEFAULT_ROLLOUTS) < DEFAULT_ROLLOUTS:
+    if few_rollouts(r):
         mark += FEW_ROLLOUTS_MARK
     return f"{fmt(r['mean'], r['std'])}{mark} | {paper[0]:.2f} ± {paper[1]:.2f}"
 
@@ -228,11 +234,10 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
     if any(r.get("penalty_scale") == "none" and r.get("mean") is not None for r in rows):
         head += (f"{RAW_PENALTY_MARK}: run with the raw penalty lambda * U in state units (lambda 1.0, aleatoric; "
                  "the default before `--penalty-scale data`), not with the current default 0.05 * U / U_ref.\n\n")
-    few = sorted({r["rollouts"] for r in rows if r.get("mean") is not None and r.get("algo") != "bc"
-                  and (r.get("rollouts") or DEFAULT_ROLLOUTS) < DEFAULT_ROLLOUTS})
+    few = sorted({r["rollouts"] for r in rows if few_rollouts(r)})
     if few:
-        head += (f"{FEW_ROLLOUTS_MARK}: run with {', '.join(map(str, few))} rollouts per epoch (`--rollouts`; Table 1's advil cells, to fit "
-                 f"the device time) instead of the default {DEFAULT_ROLLOUTS}, so each epoch's PPO update (same "
+        head += (f"{FEW_ROLLOUTS_MARK}: run with {', '.join(map(str, few))} rollouts per epoch (`--rollouts`) "
+                 f"instead of the default {DEFAULT_ROLLOUTS}, so each epoch's PPO update (same "
                  "passes and minibatch count) sees that many start states' rollouts, not "
                  f"{DEFAULT_ROLLOUTS}.\n\n")
     runs = ["", "Runs (seeds, device, commit, wall time, command):", ""]

@@ -12,17 +12,17 @@ Runs the rest. Writes experiments/results/rollouts.{json,md}. Finished cells are
 
 from __future__ import annotations
 
-from common import Cell, cell_result, execute, fmt, parser, write_results
+from common import DEFAULT_ROLLOUTS, Cell, cell_result, execute, fmt, parser, write_results
 
-from mboil_jax.config import DEFAULT_PENALTY_COEF, TrainConfig
+from mboil_jax.config import DEFAULT_PENALTY_COEF
 
-ROLLOUTS = [1000, TrainConfig.rollouts]
+ROLLOUTS = [1000, DEFAULT_ROLLOUTS]
 ENVS = ["hopper", "halfcheetah", "walker2d"]
 
 
 def cell_of(env: str, algo: str, r: int, seeds: tuple[int, ...]) -> Cell:
     """The cell that holds (env, algo, R): an existing record's name where one has it."""
-    if algo == "alg2" and r == TrainConfig.rollouts:  # the horizon study's H = 10 cell
+    if algo == "alg2" and r == DEFAULT_ROLLOUTS:  # the horizon study's H = 10 cell
         lam = DEFAULT_PENALTY_COEF[("aleatoric", "data")]
         return Cell(env, "alg2", "w", 3, seeds, extra=("--penalty", "aleatoric", "--penalty-coef", str(lam)))
     if algo == "advil" and r == 1000:  # Table 1's advil cell (--rollouts 1000 in its command)

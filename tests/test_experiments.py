@@ -82,8 +82,8 @@ def test_rows_mark_cells_run_with_the_raw_penalty():
 
 def test_rows_mark_cells_run_with_fewer_rollouts():
     """The rollout count comes from the record, or from an older record's command (its
-    ``--rollouts`` flag, else the default): fewer than the default marks the cell, and the
-    results file says what the mark means."""
+    ``--rollouts`` flag, else the default): fewer than the default marks the cell; bc rows,
+    which roll nothing out, are never marked."""
     base = {"algo": "advil", "mean": 0.74, "std": 0.16, "command": "train.py --env hopper --algo advil"}
     few_cmd = dict(base, command=base["command"] + " --rollouts 1000 --eval-episodes 5")
     few_key = dict(base, rollouts=1000)
