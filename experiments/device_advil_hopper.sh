@@ -10,8 +10,8 @@ cd "$(dirname "$0")/.."
 LOG=${LOG:-/tmp/core}
 mkdir -p "$LOG"
 TA=${1:-}
-data() { JAX_PLATFORMS=cpu python3 -m mboil_jax.data make --env hopper --kind "$1" >> "$LOG/data_hopper_$1.log" 2>&1; }
-data expert & data w & wait
+. experiments/device_lib.sh
+data hopper expert & data hopper w & wait
 python3 experiments/table1.py --train-args "$TA" --envs hopper --algos advil > "$LOG/B_advil_hopper.log" 2>&1
 echo "table1 advil hopper: exit $?" >> "$LOG/B_advil_hopper.log"
 python3 experiments/table1.py --plan-only > "$LOG/table1_plan.log" 2>&1

@@ -17,7 +17,7 @@ TA=${1:-}
 BC=${BC-bc}  # BC=  leaves the bc cells out (e.g. run on a CPU instead)
 # ADVIL_ARGS: extra flags for the advil cells only (e.g. --rollouts 1000 where device time is short)
 export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the GPU
-data() { JAX_PLATFORMS=cpu python3 -m mboil_jax.data make --env "$1" --kind "$2" >> "$LOG/data_$1.log" 2>&1; }
+. experiments/device_lib.sh
 t1() { python3 experiments/table1.py --train-args "$TA" "$@"; echo "table1 $*: exit $?"; }
 { data hopper expert && data hopper w && touch "$LOG/.hopper_w"; data hopper n && touch "$LOG/.hopper_n"; } &
 { data walker2d expert && data walker2d w && touch "$LOG/.walker2d_w"; } &
@@ -48,7 +48,6 @@ fig1_run() { python3 -m mboil_jax.train --env "$1" --algo alg2 --behaviour w --e
 # EXTRAS=1 (default): once the core alg2 w cells of walker2d and halfcheetah are done (so they
 # do not slow them down), Table 3's alg2_expert cells on the three tasks and Table 2's hopper
 # start states in one stream, the hopper rollout-length / penalty study in another (3 seeds)
-xa() { python3 "experiments/$1.py" --train-args "$TA" "${@:2}"; echo "$* : exit $?"; }
 if [ "${EXTRAS:-1}" = 1 ]; then
   ( ready walker2d_alg2w; ready halfcheetah_alg2w
     xa table3 --algos alg2_expert > "$LOG/E_table3.log" 2>&1

@@ -24,8 +24,8 @@ for f in sorted(glob.glob("experiments/results/cells/hopper-alg2-[wn]-e*-behavio
         os.replace(f, f.replace("/cells/", "/cells_raw_penalty/"))
         print("superseded (raw penalty):", f)
 PY
-data() { JAX_PLATFORMS=cpu python3 -m mboil_jax.data make --env hopper --kind "$1" >> "$LOG/data_hopper_$1.log" 2>&1; }
-data expert & data w & data n & wait
+. experiments/device_lib.sh
+data hopper expert & data hopper w & data hopper n & wait
 if [ -n "${AFTER:-}" ]; then until [ -f "$AFTER" ]; do sleep 3; done; fi
 models=${MBOIL_CACHE:-$HOME/.cache/mboil_jax}/datasets/models
 wsha=$(python3 -c "
@@ -36,7 +36,6 @@ for line in open(sys.argv[1]):
 print(sha)" "$LOG/data_hopper_w.log")
 # the shared model's info file names its data; without a checksum, do not wait (each fits its own)
 shared_model() { [ -n "$wsha" ] || return 0; until grep -qs "\"data_sha256\": \"$wsha\"" "$models"/*.json; do sleep 5; done; }
-xa() { python3 "experiments/$1.py" --train-args "$TA" "${@:2}"; echo "$* : exit $?"; }
 ( xa table1 --envs hopper --algos alg2_w --seeds 5 > "$LOG/A_alg2w_hopper.log" 2>&1 ) &
 ( xa table1 --envs hopper --algos alg2_n > "$LOG/A_alg2n_hopper.log" 2>&1 ) &
 ( shared_model; xa table2 --envs hopper --starts initial expert arbitrary > "$LOG/E_table2.log" 2>&1 ) &
