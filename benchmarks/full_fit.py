@@ -8,6 +8,7 @@ without the 30-epoch cap the device runs use. Not cached: it always fits.
 Builds the dataset first if it is not cached (not timed). Last line: JSON with
 ``fit_wall_s`` (the fit alone, compile included), ``epochs``, ``grad_steps``,
 ``steps_per_s``, ``stop``, ``holdout_mse_elites`` (normalised units) and the dataset checksum.
+The fit's per-epoch progress bar (holdout metrics) goes to stderr.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ def main():
     dyn = Dynamics(d, a, cfg, task=get_task(args.env))
     trans = Transitions(ds.observations, ds.actions, ds.next_observations)
     t = time.perf_counter()
-    model, info = dyn.fit(trans, jax.random.PRNGKey(0), progress=False)
+    model, info = dyn.fit(trans, jax.random.PRNGKey(0), progress=True)  # per-epoch bar on stderr
     jax.block_until_ready(model)
     wall = time.perf_counter() - t
     out = {"env": args.env, "kind": args.kind, "transitions": int(ds.observations.shape[0]),
