@@ -13,7 +13,10 @@ critic 2x64, 5 full-batch PPO epochs over the 50k samples. ``--ablate`` adds
 some of its stages (rollout; rollout + discriminator; rollout + PPO), to locate a gap
 between ``epoch_s`` and the sum of the parts jitted alone.
 
-    python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest] [--ablate]
+    python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest] [--ablate] [--trace DIR]
+
+``--trace DIR`` profiles 3 warm 1-seed epochs (benchmarks/trace_summary.py DIR sums the
+device time per kernel).
 
 Last line: JSON.
 """
@@ -168,12 +171,28 @@ def time_parts(algo, data, keys):
     return t(roll_fn, state, d1, key), t(disc_j, state, d1, roll, key), t(ppo_j, state, d1, roll, rewards, key)
 
 
+def trace_epochs(algo, data, keys, log_dir, epochs=3):
+    """Profile one warm chunk of ``epochs`` 1-seed epochs into ``log_dir`` (TensorBoard
+    profile plus ``perfetto_trace.json.gz``; summarise with benchmarks/trace_summary.py)."""
+    import chex
+
+    chex.clear_trace_counter()
+    run = make_chunk_fn(algo)
+    states = jax.vmap(algo.init)(keys)
+    states, _ = run(states, data, epoch_keys(keys, 0, epochs))
+    jax.block_until_ready(states)
+    with jax.profiler.trace(log_dir, create_perfetto_trace=True):
+        states, _ = run(states, data, epoch_keys(keys, epochs, epochs))
+        jax.block_until_ready(states)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, nargs="*", default=[1, 4])
     ap.add_argument("--precision", default="default", choices=["default", "highest"])
     ap.add_argument("--skip-reference", action="store_true")
     ap.add_argument("--ablate", action="store_true", help="also time the 1-seed epoch with only some stages")
+    ap.add_argument("--trace", default=None, help="write a profiler trace (with a Perfetto JSON) of 3 warm 1-seed epochs here")
     args = ap.parse_args()
     out = {"device": str(jax.devices()[0]), "precision": args.precision}
     with jax.default_matmul_precision(None if args.precision == "default" else args.precision):
@@ -196,6 +215,8 @@ def main():
                         "+".join(("rollout",) + st): round(time_epochs(AblatedEpoch(algo, st), data, keys)[0], 4)
                         for st in ((), ("disc",), ("ppo",))}
                     print("ablated:", out["epoch_s_ablated"], flush=True)
+                if args.trace:
+                    trace_epochs(algo, data, keys, args.trace)
         if not args.skip_reference:
             ref = (DynamicsConfig(hidden=(256,) * 4, weight_decay=(0.0,) * 5),
                    PolicyConfig(actor_hidden=(256, 256), critic_hidden=(64, 64)),

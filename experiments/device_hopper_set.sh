@@ -4,7 +4,9 @@
 # current penalty default (their records from before `--penalty-scale data`, which used the
 # raw penalty, move to experiments/results/cells_raw_penalty/ in this working copy first),
 # Table 2's initial / expert / arbitrary start states, and the rollout-length / penalty
-# study's remaining cells (H = 15, 25; lambda 0 and 4 x default). The hopper datasets are
+# study's remaining cells (H = 15, 25; lambda 0 and 4 x default), and Table 3's alg2_expert
+# on halfcheetah and walker2d (models fitted on the 3 given expert trajectories only; their
+# expert datasets are built here too). The hopper datasets are
 # built first on the CPU (as in device_core_set.sh, so their checksums match the other
 # hopper cells); the streams that use the shared behaviour-w model wait until the first
 # one has fitted it, so it is fitted once. AFTER=FILE: the streams wait for FILE after the
@@ -13,6 +15,7 @@
 #   bash experiments/device_hopper_set.sh ["extra train flags"]
 set -u
 cd "$(dirname "$0")/.."
+export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the GPU
 LOG=${LOG:-/tmp/core}
 mkdir -p "$LOG"
 TA=${1:-}
@@ -25,7 +28,7 @@ for f in sorted(glob.glob("experiments/results/cells/hopper-alg2-[wn]-e*-behavio
         print("superseded (raw penalty):", f)
 PY
 . experiments/device_lib.sh
-data hopper expert & data hopper w & data hopper n & wait
+data hopper expert & data hopper w & data hopper n & data halfcheetah expert & data walker2d expert & wait
 if [ -n "${AFTER:-}" ]; then until [ -f "$AFTER" ]; do sleep 3; done; fi
 models=${MBOIL_CACHE:-$HOME/.cache/mboil_jax}/datasets/models
 wsha=$(python3 -c "
@@ -40,6 +43,7 @@ shared_model() { [ -n "$wsha" ] || return 0; until grep -qs "\"data_sha256\": \"
 ( xa table1 --envs hopper --algos alg2_n > "$LOG/A_alg2n_hopper.log" 2>&1 ) &
 ( shared_model; xa table2 --envs hopper --starts initial expert arbitrary > "$LOG/E_table2.log" 2>&1 ) &
 ( shared_model; xa horizon --envs hopper > "$LOG/F_horizon.log" 2>&1 ) &
+( xa table3 --envs halfcheetah walker2d --algos alg2_expert > "$LOG/G_table3.log" 2>&1 ) &
 wait
-for t in table1 table2 horizon; do python3 "experiments/$t.py" --plan-only > "$LOG/${t}_plan.log" 2>&1; done
+for t in table1 table2 horizon table3; do python3 "experiments/$t.py" --plan-only > "$LOG/${t}_plan.log" 2>&1; done
 echo "done" > "$LOG/.all_done"
