@@ -4,18 +4,19 @@ Defaults: 7x(4x200) ensemble (5 elites), N=5000, H=10, discriminator 2x64 (5 ste
 1024), actor 2x256 / critic 2x256, 2 PPO passes x 10 minibatches. Synthetic data and an
 unfitted (randomly initialised) ensemble: the cost does not depend on the values.
 
-Reports ``epoch_s`` (1 seed, a chunk of epochs / epochs), ``epoch_s_4_seeds``, the split
+Reports ``epoch_s`` (1 seed, a chunk of epochs / epochs, through ``make_chunk_fn`` as the
+trainer runs it: one lane runs without the seed vmap), ``epoch_s_4_seeds``, the split
 ``rollout_s`` / ``discriminator_s`` / ``ppo_s`` (each part jitted alone), the FLOP count
-per epoch (matmuls only), and ``epoch_s_1_seed_no_vmap`` (the same epoch without the seed vmap) and
-``epoch_s_reference_sizes``: ensemble 4x256, actor 2x256,
+per epoch (matmuls only), ``epoch_s_1_seed_vmapped`` (the 1-seed chunk with the seed vmap
+kept) and ``epoch_s_reference_sizes``: ensemble 4x256, actor 2x256,
 critic 2x64, 5 full-batch PPO epochs over the 50k samples. ``--ablate`` adds
-``epoch_s_ablated``: the 1-seed epoch, inside the same jitted chunk of epochs, with only
-some of its stages (rollout; rollout + discriminator; rollout + PPO), to locate a gap
-between ``epoch_s`` and the sum of the parts jitted alone.
+``epoch_s_ablated``: the vmapped 1-seed epoch, inside the same jitted chunk of epochs, with
+only some of its stages (rollout; rollout + discriminator; rollout + PPO), to locate a gap
+between ``epoch_s_1_seed_vmapped`` and the sum of the parts jitted alone.
 
     python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest] [--ablate] [--trace DIR]
 
-``--trace DIR`` profiles 3 warm 1-seed epochs (benchmarks/trace_summary.py DIR sums the
+``--trace DIR`` profiles 3 warm vmapped 1-seed epochs (benchmarks/trace_summary.py DIR sums the
 device time per kernel).
 
 Last line: JSON.
@@ -78,11 +79,11 @@ def build(dyn_cfg, pol_cfg, ppo_cfg, disc_cfg, seeds):
     return algo, data, keys
 
 
-def time_epochs(algo, data, keys, epochs=3, reps=2):
+def time_epochs(algo, data, keys, epochs=3, reps=2, plain_single_lane=True):
     import chex
 
     chex.clear_trace_counter()
-    run = make_chunk_fn(algo)
+    run = make_chunk_fn(algo, plain_single_lane=plain_single_lane)
     states = jax.vmap(algo.init)(keys)
     t = time.perf_counter()
     states, _ = run(states, data, epoch_keys(keys, 0, epochs))
@@ -95,25 +96,6 @@ def time_epochs(algo, data, keys, epochs=3, reps=2):
         jax.block_until_ready(states)
         ts.append((time.perf_counter() - t) / epochs)
     return float(np.median(ts)), compile_s
-
-
-def time_epochs_unbatched(algo, data, keys, epochs=3, reps=2):
-    """1 seed without the seed vmap: ``jit(scan over epochs)`` of the plain epoch. Its gap
-    to ``epoch_s`` is what vmapping a single seed costs (batched gathers, sorts)."""
-    d1 = jax.tree_util.tree_map(lambda x: None if x is None else x[0], data, is_leaf=lambda x: x is None)
-    d1 = d1.replace(start_shared=data.start_shared)
-    run = jax.jit(lambda s, d, ks: jax.lax.scan(lambda c, k: algo.epoch(c, d, k), s, ks))
-    state = algo.init(keys[0])
-    ks = epoch_keys(keys[:1], 0, epochs)[0]
-    state, _ = run(state, d1, ks)
-    jax.block_until_ready(state)
-    ts = []
-    for r in range(reps):
-        t = time.perf_counter()
-        state, _ = run(state, d1, epoch_keys(keys[:1], (r + 1) * epochs, epochs)[0])
-        jax.block_until_ready(state)
-        ts.append((time.perf_counter() - t) / epochs)
-    return float(np.median(ts))
 
 
 class AblatedEpoch:
@@ -177,7 +159,7 @@ def trace_epochs(algo, data, keys, log_dir, epochs=3):
     import chex
 
     chex.clear_trace_counter()
-    run = make_chunk_fn(algo)
+    run = make_chunk_fn(algo, plain_single_lane=False)
     states = jax.vmap(algo.init)(keys)
     states, _ = run(states, data, epoch_keys(keys, 0, epochs))
     jax.block_until_ready(states)
@@ -205,14 +187,14 @@ def main():
             out[f"compile_s_{s}_seeds"] = round(c, 1)
             print(s, "seeds:", e, flush=True)
             if s == 1:
-                out["epoch_s_1_seed_no_vmap"] = round(time_epochs_unbatched(algo, data, keys), 4)
-                print("1 seed, no vmap:", out["epoch_s_1_seed_no_vmap"], flush=True)
+                out["epoch_s_1_seed_vmapped"] = round(time_epochs(algo, data, keys, plain_single_lane=False)[0], 4)
+                print("1 seed, vmapped:", out["epoch_s_1_seed_vmapped"], flush=True)
                 r, d, p = time_parts(algo, data, keys)
                 out.update(rollout_s=round(r, 4), discriminator_s=round(d, 4), ppo_s=round(p, 4))
                 print("parts (rollout, discriminator, ppo):", r, d, p, flush=True)
                 if args.ablate:
                     out["epoch_s_ablated"] = {
-                        "+".join(("rollout",) + st): round(time_epochs(AblatedEpoch(algo, st), data, keys)[0], 4)
+                        "+".join(("rollout",) + st): round(time_epochs(AblatedEpoch(algo, st), data, keys, plain_single_lane=False)[0], 4)
                         for st in ((), ("disc",), ("ppo",))}
                     print("ablated:", out["epoch_s_ablated"], flush=True)
                 if args.trace:

@@ -240,16 +240,35 @@ def epoch_keys(seed_keys, start_epoch: int, num_epochs: int):
     return jax.vmap(lambda k: jax.vmap(lambda e: jax.random.fold_in(k, e))(epochs))(seed_keys)
 
 
-def make_chunk_fn(algo, data_axes=PER_SEED_AXES, max_traces: int = 1):
+def _take_lane(tree, axes):
+    """Lane 0 of ``tree`` along ``axes`` (a prefix tree of ints / None, as vmap's in_axes)."""
+
+    def take(ax, sub):
+        if ax is None or sub is None:
+            return sub
+        return jax.tree_util.tree_map(lambda x: jnp.squeeze(x, ax), sub)
+
+    return jax.tree_util.tree_map(take, axes, tree, is_leaf=lambda x: x is None)
+
+
+def make_chunk_fn(algo, data_axes=PER_SEED_AXES, max_traces: int = 1, plain_single_lane: bool = True):
     """``jit(vmap over seeds)(scan over epochs)``: ``(states [S], data, keys [S, E]) ->
-    (states, metrics [S, E])``. Guarded against silent recompiles."""
+    (states, metrics [S, E])``. Guarded against silent recompiles.
+
+    With one lane (S = 1) the scan runs without the vmap and the seed axis is restored
+    on the outputs: the same numbers (tests/test_algorithms.py), and on a GPU the vmapped
+    single-seed epoch measured 3x slower than the plain one (52 vs 16.5 ms, H200,
+    benchmarks/RESULTS.md). ``plain_single_lane=False`` keeps the vmap at S = 1 (timing)."""
+
+    def one_seed(state, d, ks):
+        return jax.lax.scan(lambda s, k: algo.epoch(s, d, k), state, ks)
 
     @jax.jit
     @chex.assert_max_traces(n=max_traces)
     def run_chunk(states, data, keys):
-        def one_seed(state, d, ks):
-            return jax.lax.scan(lambda s, k: algo.epoch(s, d, k), state, ks)
-
+        if plain_single_lane and keys.shape[0] == 1:
+            out = one_seed(_take_lane(states, 0), _take_lane(data, data_axes), keys[0])
+            return jax.tree_util.tree_map(lambda x: x[None], out)
         return jax.vmap(one_seed, in_axes=(0, data_axes, 0))(states, data, keys)
 
     return run_chunk

@@ -40,6 +40,7 @@ def setup():
 
 
 def test_vmapped_seed_equals_single_run(setup):
+    """Lane 1 of a 3-seed (vmapped) chunk equals a 1-seed chunk (which runs without the vmap)."""
     algo, data_for = setup
     with jax.default_matmul_precision("highest"):
         keys3 = jax.vmap(jax.random.PRNGKey)(jnp.arange(3))
