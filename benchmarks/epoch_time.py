@@ -166,6 +166,13 @@ def trace_epochs(algo, data, keys, log_dir, epochs=3):
     with jax.profiler.trace(log_dir, create_perfetto_trace=True):
         states, _ = run(states, data, epoch_keys(keys, epochs, epochs))
         jax.block_until_ready(states)
+    import glob
+    import shutil
+
+    # also at the top of log_dir: the profiler nests it in plugins/profile/<date>/
+    found = sorted(glob.glob(os.path.join(log_dir, "plugins", "profile", "*", "perfetto_trace.json.gz")))
+    if found:
+        shutil.copy(found[-1], os.path.join(log_dir, "perfetto_trace.json.gz"))
 
 
 def main():
