@@ -240,11 +240,13 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
                  f"instead of the default {DEFAULT_ROLLOUTS}, so each epoch's PPO update (same "
                  "passes and minibatch count) sees that many start states' rollouts, not "
                  f"{DEFAULT_ROLLOUTS}.\n\n")
-    runs = ["", "Runs (seeds, device, commit, wall time, command):", ""]
+    runs = ["", "Runs (seeds, device, commit, wall time, dataset checksums, command):", ""]
     for r in rows:
         if r.get("command"):
+            data = ", ".join(f"{k} data {str(r[f'{k}_sha256'])[:8]}" for k in ("behaviour", "expert") if r.get(f"{k}_sha256"))
             runs.append(f"* {r['env']} {r.get('column', r['algo'])} e{r['expert_trajs']} {r['start_states']} H{r['horizon']}: "
                         f"seeds {r['seeds']}, {r['device']}, commit {str(r['commit'])[:12]}, {r['wall_s']} s, "
+                        + (f"{data}, " if data else "")
                         + (f"penalty {r['penalty']} lambda {r['penalty_coef']} scale {r['penalty_scale']}, "
                            if r.get("penalty_scale") and r.get("algo") in PENALISED else "") +
                         f"`{r['command']}`")

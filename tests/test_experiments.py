@@ -93,3 +93,15 @@ def test_rows_mark_cells_run_with_fewer_rollouts():
     assert common.ours_vs_paper(common.row(base), [0.95, 0.03]) == "0.74 ± 0.16 | 0.95 ± 0.03"
     bc = {"algo": "bc", "mean": 0.27, "std": 0.10, "command": "train.py --algo bc --rollouts 1000"}
     assert common.ours_vs_paper(common.row(bc), [0.14, 0.18]) == "0.27 ± 0.10 | 0.14 ± 0.18"
+
+
+def test_results_markdown_lists_each_runs_dataset_checksums(monkeypatch, tmp_path):
+    """Each run line of a results file names the checksums of the data the cell trained on."""
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    rec = {"env": "hopper", "algo": "alg2", "expert_trajs": 3, "start_states": "behaviour", "horizon": 10,
+           "seeds": [0, 1, 2], "device": "cpu", "commit": "abc", "wall_s": 1.0, "mean": 0.5, "std": 0.1,
+           "command": "train.py --env hopper", "behaviour_sha256": "375f5392" + "0" * 56, "expert_sha256": "903477cb" + "1" * 56}
+    common.write_results("t", [common.row(rec), common.row(dict(rec, algo="bc", behaviour_sha256=None))], "", False)
+    lines = [ln for ln in open(tmp_path / "t.md").read().splitlines() if ln.startswith("* hopper")]
+    assert "behaviour data 375f5392, expert data 903477cb" in lines[0]
+    assert "behaviour data" not in lines[1] and "expert data 903477cb" in lines[1]
