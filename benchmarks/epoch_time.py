@@ -11,7 +11,8 @@ per epoch (matmuls only), ``epoch_s_1_seed_vmapped`` (the 1-seed chunk with the 
 kept) and ``epoch_s_reference_sizes``: ensemble 4x256, actor 2x256,
 critic 2x64, 5 full-batch PPO epochs over the 50k samples. ``--ablate`` adds
 ``epoch_s_ablated``: the vmapped 1-seed epoch, inside the same jitted chunk of epochs, with
-only some of its stages (rollout; rollout + discriminator; rollout + PPO), to locate a gap
+only some of its stages (rollout; + discriminator; + PPO; + both; + both with PPO's rewards
+from the incoming discriminator instead of the updated one), to locate a gap
 between ``epoch_s_1_seed_vmapped`` and the sum of the parts jitted alone.
 
     python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest] [--ablate] [--trace DIR]
@@ -100,7 +101,10 @@ def time_epochs(algo, data, keys, epochs=3, reps=2, plain_single_lane=True):
 
 class AblatedEpoch:
     """``algo``'s epoch with only the named stages ("disc", "ppo"; the rollout always runs):
-    what the chunk's ``lax.scan`` costs with the others left out. Timing only."""
+    what the chunk's ``lax.scan`` costs with the others left out. With both, PPO's rewards
+    come from the discriminator just updated, as in the real epoch, unless "old_rewards"
+    is named too (then from the epoch's incoming discriminator, so the two updates are
+    independent). Timing only."""
 
     def __init__(self, algo, stages: tuple[str, ...]):
         self.algo, self.stages = algo, stages
@@ -118,7 +122,7 @@ class AblatedEpoch:
             disc, disc_opt, dm = a.discriminator_step(state, data, roll, k_disc)
             metrics.update(dm)
         if "ppo" in self.stages:
-            rewards, _ = a.rewards(disc, roll, data)
+            rewards, _ = a.rewards(state.disc if "old_rewards" in self.stages else disc, roll, data)
             policy, policy_opt, pm = a.ppo_update(state, data, roll, rewards, k_ppo)
             metrics.update(pm)
         return TrainState(policy, policy_opt, disc, disc_opt, state.epoch + 1), metrics
@@ -202,7 +206,7 @@ def main():
                 if args.ablate:
                     out["epoch_s_ablated"] = {
                         "+".join(("rollout",) + st): round(time_epochs(AblatedEpoch(algo, st), data, keys, plain_single_lane=False)[0], 4)
-                        for st in ((), ("disc",), ("ppo",))}
+                        for st in ((), ("disc",), ("ppo",), ("disc", "ppo"), ("disc", "ppo", "old_rewards"))}
                     print("ablated:", out["epoch_s_ablated"], flush=True)
                 if args.trace:
                     trace_epochs(algo, data, keys, args.trace)
