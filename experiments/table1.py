@@ -96,19 +96,22 @@ def _plot(rows):
     from common import RESULTS
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.5))
+    # one colour per algorithm on every panel (a panel without some algorithm keeps the others' colours)
+    colour = {col: f"C{i}" for i, col in enumerate(COLUMNS)}
     for ax, env in zip(axes, ["hopper", "halfcheetah", "walker2d"]):
         for col in COLUMNS:
             pts = [(r["expert_trajs"], r["mean"], r["std"]) for r in rows if r["env"] == env and r["column"] == col
                    and r["mean"] is not None]
             if pts:
                 x, m, s = zip(*sorted(pts))
-                ax.errorbar(x, m, yerr=s, marker="o", capsize=3, label=col)
+                ax.errorbar(x, m, yerr=s, marker="o", capsize=3, label=col, color=colour[col])
         ax.set_xscale("log")
         ax.set_xticks([1, 3, 10, 30], ["1", "3", "10", "30"])
         ax.set_title(env)
         ax.set_xlabel("expert trajectories")
         ax.set_ylabel("normalised score")
-    axes[0].legend()
+    for ax in axes:
+        ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(os.path.join(RESULTS, "table1.png"), dpi=100)
 
