@@ -4,7 +4,8 @@ mean U along the training rollouts (last chunk) beside the score.
 
     python experiments/horizon.py [--envs hopper] [--horizons 1 5 10] [--preset paper]
 
-Writes experiments/results/horizon.{json,md}. Finished cells are skipped.
+Writes experiments/results/horizon.{json,md,png} (the PNG: score against H, and score
+against lambda, per task with recorded cells). Finished cells are skipped.
 """
 
 from __future__ import annotations
@@ -46,6 +47,43 @@ def main():
             md.append(f"| {env} | {study} | {h} | {c:g} | {fmt(r['mean'], r['std'])} | {u_txt} |")
     # H = 10 at the default lambda is one cell of both studies: listed once, under 'horizon'
     write_results("horizon", rows, "\n".join(md) + "\n", partial)
+    _plot(rows, lam)
+
+
+def _plot(rows, lam):
+    import os
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from common import RESULTS
+
+    done = [r for r in rows if r["mean"] is not None]
+    if not done:
+        return
+    fig, (ax_h, ax_l) = plt.subplots(1, 2, figsize=(10, 3.5))
+    for i, env in enumerate(ENVS):
+        hs = sorted((r["horizon"], r["mean"], r["std"]) for r in done if r["env"] == env and r["study"] == "horizon")
+        # the lambda axis: the penalty cells plus the H = 10 cell at the default lambda
+        ls = sorted([(r["penalty_coef"], r["mean"], r["std"]) for r in done if r["env"] == env and r["study"] == "penalty"]
+                    + [(lam, r["mean"], r["std"]) for r in done if r["env"] == env and r["study"] == "horizon"
+                       and r["horizon"] == 10])
+        for ax, pts in ((ax_h, hs), (ax_l, ls)):
+            if pts:
+                x, m, sd = zip(*pts)
+                ax.errorbar(x, m, yerr=sd, marker="o", capsize=3, label=env, color=f"C{i}")
+    ax_h.set_xlabel("rollout length H")
+    ax_h.set_title("score vs H (lambda default)")
+    ax_l.set_xlabel("lambda (U / U_ref)")
+    ax_l.set_title("score vs lambda (H = 10)")
+    for ax in (ax_h, ax_l):
+        ax.set_ylabel("normalised score")
+        ax.set_ylim(min(0.0, ax.get_ylim()[0]), max(1.05, ax.get_ylim()[1]))  # the whole score range, not a zoom
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(os.path.join(RESULTS, "horizon.png"), dpi=100)
 
 
 if __name__ == "__main__":
