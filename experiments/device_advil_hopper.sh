@@ -7,10 +7,7 @@
 #   bash experiments/device_advil_hopper.sh ["extra train flags"]
 set -u
 cd "$(dirname "$0")/.."
-LOG=${LOG:-/tmp/core}
-mkdir -p "$LOG"
-TA=${1:-}
-. experiments/device_lib.sh
+. experiments/device_lib.sh "$@"
 data hopper expert & data hopper w & wait
 python3 experiments/table1.py --train-args "$TA" --envs hopper --algos advil > "$LOG/B_advil_hopper.log" 2>&1
 echo "table1 advil hopper: exit $?" >> "$LOG/B_advil_hopper.log"

@@ -11,13 +11,9 @@
 #   bash experiments/device_core_set.sh ["extra train flags"]
 set -u
 cd "$(dirname "$0")/.."
-LOG=${LOG:-/tmp/core}
-mkdir -p "$LOG"
-TA=${1:-}
+. experiments/device_lib.sh "$@"
 BC=${BC-bc}  # BC=  leaves the bc cells out (e.g. run on a CPU instead)
 # ADVIL_ARGS: extra flags for the advil cells only (e.g. --rollouts 1000 where device time is short)
-export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the GPU
-. experiments/device_lib.sh
 t1() { python3 experiments/table1.py --train-args "$TA" "$@"; echo "table1 $*: exit $?"; }
 { data hopper expert && data hopper w && touch "$LOG/.hopper_w"; data hopper n && touch "$LOG/.hopper_n"; } &
 { data walker2d expert && data walker2d w && touch "$LOG/.walker2d_w"; } &

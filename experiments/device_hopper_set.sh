@@ -15,10 +15,7 @@
 #   bash experiments/device_hopper_set.sh ["extra train flags"]
 set -u
 cd "$(dirname "$0")/.."
-export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the GPU
-LOG=${LOG:-/tmp/core}
-mkdir -p "$LOG"
-TA=${1:-}
+. experiments/device_lib.sh "$@"
 python3 - <<'PY'
 import glob, json, os
 os.makedirs("experiments/results/cells_raw_penalty", exist_ok=True)
@@ -27,7 +24,6 @@ for f in sorted(glob.glob("experiments/results/cells/hopper-alg2-[wn]-e*-behavio
         os.replace(f, f.replace("/cells/", "/cells_raw_penalty/"))
         print("superseded (raw penalty):", f)
 PY
-. experiments/device_lib.sh
 data hopper expert & data hopper w & data hopper n & data halfcheetah expert & data walker2d expert & wait
 if [ -n "${AFTER:-}" ]; then until [ -f "$AFTER" ]; do sleep 3; done; fi
 models=${MBOIL_CACHE:-$HOME/.cache/mboil_jax}/datasets/models

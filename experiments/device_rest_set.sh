@@ -10,11 +10,7 @@
 #   bash experiments/device_rest_set.sh ["extra train flags"]
 set -u
 cd "$(dirname "$0")/.."
-export XLA_PYTHON_CLIENT_PREALLOCATE=false  # several processes share the GPU
-LOG=${LOG:-/tmp/core}
-mkdir -p "$LOG"
-TA=${1:-}
-. experiments/device_lib.sh
+. experiments/device_lib.sh "$@"
 for e in hopper halfcheetah walker2d; do data $e expert & data $e w & done; wait
 if [ -n "${AFTER:-}" ]; then until [ -f "$AFTER" ]; do sleep 3; done; fi
 ( xa horizon --envs hopper > "$LOG/F_horizon.log" 2>&1 ) &
