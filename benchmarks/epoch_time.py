@@ -26,8 +26,10 @@ Last line: JSON.
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import os
+import shutil
 import time
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
@@ -80,7 +82,11 @@ def build(dyn_cfg, pol_cfg, ppo_cfg, disc_cfg, seeds):
     return algo, data, keys
 
 
-def time_epochs(algo, data, keys, epochs=3, reps=2, plain_single_lane=True):
+def time_epochs(algo, data, keys, epochs=3, reps=2, plain_single_lane=True, trace_dir=None):
+    """Median seconds per epoch over ``reps`` warm chunks of ``epochs``, and the first
+    (compiling) chunk's seconds. ``trace_dir``: afterwards, profile one more warm chunk
+    there (TensorBoard profile plus ``perfetto_trace.json.gz``, also copied to the top of
+    ``trace_dir``; summarise with benchmarks/trace_summary.py)."""
     import chex
 
     chex.clear_trace_counter()
@@ -96,6 +102,14 @@ def time_epochs(algo, data, keys, epochs=3, reps=2, plain_single_lane=True):
         states, _ = run(states, data, epoch_keys(keys, (r + 1) * epochs, epochs))
         jax.block_until_ready(states)
         ts.append((time.perf_counter() - t) / epochs)
+    if trace_dir:
+        with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
+            states, _ = run(states, data, epoch_keys(keys, (reps + 1) * epochs, epochs))
+            jax.block_until_ready(states)
+        # the profiler nests it in plugins/profile/<date>/
+        found = sorted(glob.glob(os.path.join(trace_dir, "plugins", "profile", "*", "perfetto_trace.json.gz")))
+        if found:
+            shutil.copy(found[-1], os.path.join(trace_dir, "perfetto_trace.json.gz"))
     return float(np.median(ts)), compile_s
 
 
@@ -157,35 +171,13 @@ def time_parts(algo, data, keys):
     return t(roll_fn, state, d1, key), t(disc_j, state, d1, roll, key), t(ppo_j, state, d1, roll, rewards, key)
 
 
-def trace_epochs(algo, data, keys, log_dir, epochs=3):
-    """Profile one warm chunk of ``epochs`` 1-seed epochs into ``log_dir`` (TensorBoard
-    profile plus ``perfetto_trace.json.gz``; summarise with benchmarks/trace_summary.py)."""
-    import chex
-
-    chex.clear_trace_counter()
-    run = make_chunk_fn(algo, plain_single_lane=False)
-    states = jax.vmap(algo.init)(keys)
-    states, _ = run(states, data, epoch_keys(keys, 0, epochs))
-    jax.block_until_ready(states)
-    with jax.profiler.trace(log_dir, create_perfetto_trace=True):
-        states, _ = run(states, data, epoch_keys(keys, epochs, epochs))
-        jax.block_until_ready(states)
-    import glob
-    import shutil
-
-    # also at the top of log_dir: the profiler nests it in plugins/profile/<date>/
-    found = sorted(glob.glob(os.path.join(log_dir, "plugins", "profile", "*", "perfetto_trace.json.gz")))
-    if found:
-        shutil.copy(found[-1], os.path.join(log_dir, "perfetto_trace.json.gz"))
-
-
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, nargs="*", default=[1, 4])
     ap.add_argument("--precision", default="default", choices=["default", "highest"])
     ap.add_argument("--skip-reference", action="store_true")
     ap.add_argument("--ablate", action="store_true", help="also time the 1-seed epoch with only some stages")
-    ap.add_argument("--trace", default=None, help="write a profiler trace (with a Perfetto JSON) of 3 warm 1-seed epochs here")
+    ap.add_argument("--trace", default=None, help="write a profiler trace (with a Perfetto JSON) of 3 warm vmapped 1-seed epochs here")
     args = ap.parse_args()
     out = {"device": str(jax.devices()[0]), "precision": args.precision}
     with jax.default_matmul_precision(None if args.precision == "default" else args.precision):
@@ -198,7 +190,8 @@ def main():
             out[f"compile_s_{s}_seeds"] = round(c, 1)
             print(s, "seeds:", e, flush=True)
             if s == 1:
-                out["epoch_s_1_seed_vmapped"] = round(time_epochs(algo, data, keys, plain_single_lane=False)[0], 4)
+                out["epoch_s_1_seed_vmapped"] = round(
+                    time_epochs(algo, data, keys, plain_single_lane=False, trace_dir=args.trace)[0], 4)
                 print("1 seed, vmapped:", out["epoch_s_1_seed_vmapped"], flush=True)
                 r, d, p = time_parts(algo, data, keys)
                 out.update(rollout_s=round(r, 4), discriminator_s=round(d, 4), ppo_s=round(p, 4))
@@ -208,8 +201,6 @@ def main():
                         "+".join(("rollout",) + st): round(time_epochs(AblatedEpoch(algo, st), data, keys, plain_single_lane=False)[0], 4)
                         for st in ((), ("disc",), ("ppo",), ("disc", "ppo"), ("disc", "ppo", "old_rewards"))}
                     print("ablated:", out["epoch_s_ablated"], flush=True)
-                if args.trace:
-                    trace_epochs(algo, data, keys, args.trace)
         if not args.skip_reference:
             ref = (DynamicsConfig(hidden=(256,) * 4, weight_decay=(0.0,) * 5),
                    PolicyConfig(actor_hidden=(256, 256), critic_hidden=(64, 64)),

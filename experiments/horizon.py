@@ -10,6 +10,7 @@ against lambda, per task with recorded cells). Finished cells are skipped.
 
 from __future__ import annotations
 
+import os
 
 import numpy as np
 from common import Cell, cell_result, execute, fmt, parser, write_results
@@ -51,8 +52,6 @@ def main():
 
 
 def _plot(rows, lam):
-    import os
-
     import matplotlib
 
     matplotlib.use("Agg")
