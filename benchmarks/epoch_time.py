@@ -15,10 +15,13 @@ only some of its stages (rollout; + discriminator; + PPO; + both; + both with PP
 from the incoming discriminator instead of the updated one), to locate a gap
 between ``epoch_s_1_seed_vmapped`` and the sum of the parts jitted alone.
 
-    python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest] [--ablate] [--trace DIR]
+    python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest] [--ablate] [--trace DIR] [--recompile]
 
-``--trace DIR`` profiles 3 warm vmapped 1-seed epochs (benchmarks/trace_summary.py DIR sums the
-device time per kernel).
+``--trace DIR`` profiles one more warm chunk of 3 epochs of each 1-seed variant, into
+``DIR/plain`` and ``DIR/vmapped`` (benchmarks/trace_summary.py DIR/plain sums the device time
+per kernel). ``--recompile`` adds ``epoch_s_recompiled``: the plain 1-seed chunk built and
+compiled once more in the same process (a fresh ``jit``) and timed again, after the others:
+whether a figure depends on the program or on the order in which programs were compiled.
 
 Last line: JSON.
 """
@@ -177,7 +180,8 @@ def main():
     ap.add_argument("--precision", default="default", choices=["default", "highest"])
     ap.add_argument("--skip-reference", action="store_true")
     ap.add_argument("--ablate", action="store_true", help="also time the 1-seed epoch with only some stages")
-    ap.add_argument("--trace", default=None, help="write a profiler trace (with a Perfetto JSON) of 3 warm vmapped 1-seed epochs here")
+    ap.add_argument("--trace", default=None, help="write profiler traces (with a Perfetto JSON) of 3 warm 1-seed epochs, plain and vmapped, under DIR/plain and DIR/vmapped")
+    ap.add_argument("--recompile", action="store_true", help="time the plain 1-seed chunk again, freshly compiled, after the others")
     args = ap.parse_args()
     out = {"device": str(jax.devices()[0]), "precision": args.precision}
     with jax.default_matmul_precision(None if args.precision == "default" else args.precision):
@@ -185,13 +189,15 @@ def main():
         out["gflop_per_epoch"] = round(epoch_flops(*cfgs) / 1e9, 1)
         for s in args.seeds:
             algo, data, keys = build(*cfgs, s)
-            e, c = time_epochs(algo, data, keys)
+            tr = os.path.join(args.trace, "plain") if args.trace and s == 1 else None
+            e, c = time_epochs(algo, data, keys, trace_dir=tr)
             out["epoch_s" if s == 1 else f"epoch_s_{s}_seeds"] = round(e, 4)
             out[f"compile_s_{s}_seeds"] = round(c, 1)
             print(s, "seeds:", e, flush=True)
             if s == 1:
                 out["epoch_s_1_seed_vmapped"] = round(
-                    time_epochs(algo, data, keys, plain_single_lane=False, trace_dir=args.trace)[0], 4)
+                    time_epochs(algo, data, keys, plain_single_lane=False,
+                                trace_dir=os.path.join(args.trace, "vmapped") if args.trace else None)[0], 4)
                 print("1 seed, vmapped:", out["epoch_s_1_seed_vmapped"], flush=True)
                 r, d, p = time_parts(algo, data, keys)
                 out.update(rollout_s=round(r, 4), discriminator_s=round(d, 4), ppo_s=round(p, 4))
@@ -201,6 +207,11 @@ def main():
                         "+".join(("rollout",) + st): round(time_epochs(AblatedEpoch(algo, st), data, keys, plain_single_lane=False)[0], 4)
                         for st in ((), ("disc",), ("ppo",), ("disc", "ppo"), ("disc", "ppo", "old_rewards"))}
                     print("ablated:", out["epoch_s_ablated"], flush=True)
+        if args.recompile and 1 in args.seeds:
+            algo, data, keys = build(*cfgs, 1)
+            e, c = time_epochs(algo, data, keys)
+            out["epoch_s_recompiled"], out["compile_s_recompiled"] = round(e, 4), round(c, 1)
+            print("1 seed, plain, compiled again:", e, flush=True)
         if not args.skip_reference:
             ref = (DynamicsConfig(hidden=(256,) * 4, weight_decay=(0.0,) * 5),
                    PolicyConfig(actor_hidden=(256, 256), critic_hidden=(64, 64)),
