@@ -15,10 +15,10 @@ only some of its stages (rollout; + discriminator; + PPO; + both; + both with PP
 from the incoming discriminator instead of the updated one), to locate a gap
 between ``epoch_s_1_seed_vmapped`` and the sum of the parts jitted alone.
 
-    python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest] [--ablate] [--trace DIR] [--recompile]
+    python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest] [--ablate] [--trace DIR] [--recompile] [--skip-vmapped]
 
-``--trace DIR`` profiles one more warm chunk of 3 epochs of each 1-seed variant, into
-``DIR/plain`` and ``DIR/vmapped`` (benchmarks/trace_summary.py DIR/plain sums the device time
+``--trace DIR`` profiles one more warm chunk of 3 epochs of each variant, into
+``DIR/plain``, ``DIR/vmapped`` and ``DIR/<S>_seeds`` (benchmarks/trace_summary.py DIR/plain sums the device time
 per kernel). ``--recompile`` adds ``epoch_s_recompiled``: the plain 1-seed chunk built and
 compiled once more in the same process (a fresh ``jit``) and timed again, after the others:
 whether a figure depends on the program or on the order in which programs were compiled.
@@ -85,9 +85,13 @@ def build(dyn_cfg, pol_cfg, ppo_cfg, disc_cfg, seeds):
     return algo, data, keys
 
 
-def time_epochs(algo, data, keys, epochs=3, reps=2, plain_single_lane=True, trace_dir=None):
-    """Median seconds per epoch over ``reps`` warm chunks of ``epochs``, and the first
-    (compiling) chunk's seconds. ``trace_dir``: afterwards, profile one more warm chunk
+def time_epochs(algo, data, keys, epochs=3, reps=3, plain_single_lane=True, trace_dir=None):
+    """Median seconds per epoch over ``reps`` warm chunks of ``epochs`` (after the first,
+    compiling chunk and one more untimed chunk), and the compiling chunk's seconds. The
+    untimed chunk matters on a GPU: there the first program run in a process paid a
+    one-time cost of about 0.1-0.2 s in its first executions after compiling (H100 and
+    H200, benchmarks/RESULTS.md), which a median of two chunks of 3 epochs turned into
+    tens of ms per epoch. ``trace_dir``: afterwards, profile one more warm chunk
     there (TensorBoard profile plus ``perfetto_trace.json.gz``, also copied to the top of
     ``trace_dir``; summarise with benchmarks/trace_summary.py)."""
     import chex
@@ -99,15 +103,20 @@ def time_epochs(algo, data, keys, epochs=3, reps=2, plain_single_lane=True, trac
     states, _ = run(states, data, epoch_keys(keys, 0, epochs))
     jax.block_until_ready(states)
     compile_s = time.perf_counter() - t
+    t = time.perf_counter()
+    states, _ = run(states, data, epoch_keys(keys, epochs, epochs))
+    jax.block_until_ready(states)
+    untimed = (time.perf_counter() - t) / epochs
     ts = []
     for r in range(reps):
         t = time.perf_counter()
-        states, _ = run(states, data, epoch_keys(keys, (r + 1) * epochs, epochs))
+        states, _ = run(states, data, epoch_keys(keys, (r + 2) * epochs, epochs))
         jax.block_until_ready(states)
         ts.append((time.perf_counter() - t) / epochs)
+    print(f"  s/epoch: untimed warm chunk {untimed:.4f}, timed chunks {[round(x, 4) for x in ts]}", flush=True)
     if trace_dir:
         with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
-            states, _ = run(states, data, epoch_keys(keys, (reps + 1) * epochs, epochs))
+            states, _ = run(states, data, epoch_keys(keys, (reps + 2) * epochs, epochs))
             jax.block_until_ready(states)
         # the profiler nests it in plugins/profile/<date>/
         found = sorted(glob.glob(os.path.join(trace_dir, "plugins", "profile", "*", "perfetto_trace.json.gz")))
@@ -181,6 +190,7 @@ def main():
     ap.add_argument("--skip-reference", action="store_true")
     ap.add_argument("--ablate", action="store_true", help="also time the 1-seed epoch with only some stages")
     ap.add_argument("--trace", default=None, help="write profiler traces (with a Perfetto JSON) of 3 warm 1-seed epochs, plain and vmapped, under DIR/plain and DIR/vmapped")
+    ap.add_argument("--skip-vmapped", action="store_true", help="leave out epoch_s_1_seed_vmapped")
     ap.add_argument("--recompile", action="store_true", help="time the plain 1-seed chunk again, freshly compiled, after the others")
     args = ap.parse_args()
     out = {"device": str(jax.devices()[0]), "precision": args.precision}
@@ -189,16 +199,17 @@ def main():
         out["gflop_per_epoch"] = round(epoch_flops(*cfgs) / 1e9, 1)
         for s in args.seeds:
             algo, data, keys = build(*cfgs, s)
-            tr = os.path.join(args.trace, "plain") if args.trace and s == 1 else None
+            tr = os.path.join(args.trace, "plain" if s == 1 else f"{s}_seeds") if args.trace else None
             e, c = time_epochs(algo, data, keys, trace_dir=tr)
             out["epoch_s" if s == 1 else f"epoch_s_{s}_seeds"] = round(e, 4)
             out[f"compile_s_{s}_seeds"] = round(c, 1)
             print(s, "seeds:", e, flush=True)
-            if s == 1:
+            if s == 1 and not args.skip_vmapped:
                 out["epoch_s_1_seed_vmapped"] = round(
                     time_epochs(algo, data, keys, plain_single_lane=False,
                                 trace_dir=os.path.join(args.trace, "vmapped") if args.trace else None)[0], 4)
                 print("1 seed, vmapped:", out["epoch_s_1_seed_vmapped"], flush=True)
+            if s == 1:
                 r, d, p = time_parts(algo, data, keys)
                 out.update(rollout_s=round(r, 4), discriminator_s=round(d, 4), ppo_s=round(p, 4))
                 print("parts (rollout, discriminator, ppo):", r, d, p, flush=True)
