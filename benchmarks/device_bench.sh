@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# The GPU benchmark set of issues 2, 4 and 5 in one device call, each script alone on the
+# GPU, in order of importance, each under its own time limit so that a call stopped at its
+# limit still returns what finished: epoch_time (1 / 8 / 32 seeds, matmul precision
+# `highest`, profiler traces of the 1-seed and 32-seed chunks), dynamics_rollout,
+# envs_throughput --gpu (MJX at batch 4096 and 32768, all three tasks). Everything lands
+# in one archive, $OUT/bench.tgz (the device returns few files), rewritten after each step.
+#   bash benchmarks/device_bench.sh [SECONDS]     (default 560: the whole budget of a call)
+set -u
+cd "$(dirname "$0")/.."
+budget=${1:-560}
+LOG=${LOG:-/tmp/bench}
+mkdir -p "$LOG"
+export PYTHONUNBUFFERED=1
+start=$(date +%s)
+left() { echo $(( budget - ($(date +%s) - start) )); }
+pack() { (cd "$LOG" && tar czf "${OUT:-$LOG}/.bench.tmp" --exclude=./trace --exclude='*.tmp' --exclude=./bench.tgz . && mv -f "${OUT:-$LOG}/.bench.tmp" "${OUT:-$LOG}/bench.tgz"); }
+nvidia-smi -L > "$LOG/gpu.txt" 2>&1
+step() {  # step NAME SECONDS CMD...
+  local name=$1 lim=$2; shift 2
+  local l; l=$(left); [ "$l" -lt "$lim" ] && lim=$l
+  [ "$lim" -le 5 ] && { echo "$name: no time left" >> "$LOG/steps.log"; return; }
+  local t0; t0=$(date +%s)
+  timeout "$lim" "$@" > "$LOG/$name.log" 2>&1
+  echo "$name: exit $? after $(( $(date +%s) - t0 )) s (limit $lim)" >> "$LOG/steps.log"
+  pack
+}
+step bench_epoch 330 python3 benchmarks/epoch_time.py --seeds 1 8 32 --precision highest --skip-reference --skip-vmapped --trace "$LOG/trace"
+for v in plain 32_seeds; do
+  [ -d "$LOG/trace/$v" ] && python3 benchmarks/trace_summary.py "$LOG/trace/$v" --top 40 > "$LOG/trace_summary_$v.txt" 2>&1
+done
+pack
+step bench_rollout 90 python3 benchmarks/dynamics_rollout.py
+step bench_envs 300 python3 benchmarks/envs_throughput.py --gpu --steps 100
+cat "$LOG/steps.log"
