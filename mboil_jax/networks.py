@@ -10,15 +10,16 @@ import jax.numpy as jnp
 
 
 def swish(x):
-    """``x * sigmoid(x)`` as ``x / (1 + exp(-x))``: equal to ``jax.nn.swish`` within 1e-6
-    and about twice as fast on XLA:CPU (its logistic is slow). The clamp keeps exp finite
-    (below -30 swish is 0 to float32 precision)."""
-    return x / (1.0 + jnp.exp(-jnp.maximum(x, -30.0)))
+    """``x * sigmoid(x)`` as ``0.5 x (1 + tanh(x / 2))``: equal to ``jax.nn.swish`` to float32
+    precision (within 2e-6 absolute, 3e-7 relative; tested). On XLA:CPU (jaxlib 0.10) this form is the fastest tried: on a [5, 5000, 200]
+    array (the rollout's hidden layer) 2.3 ms against 2.9 ms for ``x / (1 + exp(-x))`` and
+    more for ``x * sigmoid(x)``, its gradient 3.3 ms against 4.7 (benchmarks/RESULTS.md)."""
+    return 0.5 * x * (1.0 + jnp.tanh(0.5 * x))
 
 
 def tanh(x):
-    """``tanh`` as ``2 / (1 + exp(-2x)) - 1``: equal within 1e-6, faster on XLA:CPU."""
-    return 2.0 / (1.0 + jnp.exp(-2.0 * jnp.clip(x, -15.0, 15.0))) - 1.0
+    """``jnp.tanh``: on XLA:CPU (jaxlib 0.10) twice as fast as ``2 / (1 + exp(-2x)) - 1``."""
+    return jnp.tanh(x)
 
 
 def soft_clamp(x, lo, hi):
