@@ -189,7 +189,7 @@ def main():
     ap.add_argument("--precision", default="default", choices=["default", "highest"])
     ap.add_argument("--skip-reference", action="store_true")
     ap.add_argument("--ablate", action="store_true", help="also time the 1-seed epoch with only some stages")
-    ap.add_argument("--trace", default=None, help="write profiler traces (with a Perfetto JSON) of 3 warm 1-seed epochs, plain and vmapped, under DIR/plain and DIR/vmapped")
+    ap.add_argument("--trace", default=None, help="write a profiler trace (with a Perfetto JSON) of one more warm chunk of 3 epochs of each variant under DIR/plain, DIR/vmapped, DIR/<S>_seeds")
     ap.add_argument("--skip-vmapped", action="store_true", help="leave out epoch_s_1_seed_vmapped")
     ap.add_argument("--recompile", action="store_true", help="time the plain 1-seed chunk again, freshly compiled, after the others")
     args = ap.parse_args()

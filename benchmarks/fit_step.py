@@ -24,7 +24,6 @@ import time
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
 
-import flax.linen as nn  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
@@ -32,7 +31,7 @@ import optax  # noqa: E402
 from jax import lax  # noqa: E402
 
 from mboil_jax.dynamics import Dynamics, DynamicsConfig, FitState  # noqa: E402
-from mboil_jax.networks import GaussianMLP, soft_clamp, swish  # noqa: E402
+from mboil_jax.networks import GaussianMLP  # noqa: E402
 
 OBS, ACT, N, STEPS = 17, 6, 50_000, 100
 
@@ -64,22 +63,10 @@ def _bwd(res, g):
 bf16_matmul.defvjp(_fwd, _bwd)
 
 
-def _bf16_dot_general(lhs, rhs, dims, precision=None, preferred_element_type=None):
+def bf16_dot_general(lhs, rhs, dims, precision=None, preferred_element_type=None):
+    """``nn.Dense``'s ``dot_general`` (it contracts the last axis of ``lhs`` with the first of
+    ``rhs``, as ``bf16_matmul`` does) in bfloat16."""
     return bf16_matmul(lhs, rhs)
-
-
-class BF16GaussianMLP(GaussianMLP):
-    """``GaussianMLP`` (same parameters) with its Dense layers' matmuls in bfloat16."""
-
-    @nn.compact
-    def __call__(self, x):
-        for i, h in enumerate(self.hidden):
-            x = swish(nn.Dense(h, name=f"hidden_{i}", dot_general=_bf16_dot_general)(x))
-        y = nn.Dense(2 * self.out_size, name="out", dot_general=_bf16_dot_general)(x)
-        mean, logvar = jnp.split(y, 2, axis=-1)
-        max_logvar = self.param("max_logvar", lambda k: jnp.full((self.out_size,), 0.5))
-        min_logvar = self.param("min_logvar", lambda k: jnp.full((self.out_size,), -10.0))
-        return mean, soft_clamp(logvar, min_logvar, max_logvar)
 
 
 def median_ms(fn, *args, reps=50):
@@ -96,7 +83,7 @@ def measure(bf16: bool) -> dict:
     cfg = DynamicsConfig()
     dyn = Dynamics(OBS, ACT, cfg)
     if bf16:
-        dyn.member = BF16GaussianMLP(out_size=OBS, hidden=tuple(cfg.hidden))
+        dyn.member = GaussianMLP(out_size=OBS, hidden=tuple(cfg.hidden), dot_general=bf16_dot_general)
     rng = np.random.default_rng(0)
     x = jnp.asarray(rng.normal(size=(N, OBS + ACT)), jnp.float32)
     y = jnp.asarray(rng.normal(size=(N, OBS)), jnp.float32)

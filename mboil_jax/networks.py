@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import flax.linen as nn
 import jax
@@ -15,11 +15,6 @@ def swish(x):
     array (the rollout's hidden layer) 2.3 ms against 2.9 ms for ``x / (1 + exp(-x))`` and
     more for ``x * sigmoid(x)``, its gradient 3.3 ms against 4.7 (benchmarks/RESULTS.md)."""
     return 0.5 * x * (1.0 + jnp.tanh(0.5 * x))
-
-
-def tanh(x):
-    """``jnp.tanh``: on XLA:CPU (jaxlib 0.10) twice as fast as ``2 / (1 + exp(-2x)) - 1``."""
-    return jnp.tanh(x)
 
 
 def soft_clamp(x, lo, hi):
@@ -37,12 +32,15 @@ class GaussianMLP(nn.Module):
 
     out_size: int
     hidden: Sequence[int] = (200, 200, 200, 200)
+    dot_general: Callable | None = None
+    """the Dense layers' matmul (None: ``lax.dot_general``; benchmarks/fit_step.py passes a
+    bfloat16 one)"""
 
     @nn.compact
     def __call__(self, x):
         for i, h in enumerate(self.hidden):
-            x = swish(nn.Dense(h, name=f"hidden_{i}")(x))
-        y = nn.Dense(2 * self.out_size, name="out")(x)
+            x = swish(nn.Dense(h, name=f"hidden_{i}", dot_general=self.dot_general)(x))
+        y = nn.Dense(2 * self.out_size, name="out", dot_general=self.dot_general)(x)
         mean, logvar = jnp.split(y, 2, axis=-1)
         max_logvar = self.param("max_logvar", lambda k: jnp.full((self.out_size,), 0.5))
         min_logvar = self.param("min_logvar", lambda k: jnp.full((self.out_size,), -10.0))
@@ -60,7 +58,8 @@ class MLP(nn.Module):
 
     @nn.compact
     def __call__(self, x):
-        act = {"tanh": tanh, "relu": nn.relu, "swish": swish}[self.activation]
+        # jnp.tanh: with jaxlib 0.10 XLA:CPU's own tanh is twice as fast as 2 / (1 + exp(-2x)) - 1
+        act = {"tanh": jnp.tanh, "relu": nn.relu, "swish": swish}[self.activation]
         for h in self.hidden:
             x = act(nn.Dense(h, kernel_init=nn.initializers.orthogonal(self.kernel_init_scale * jnp.sqrt(2.0)))(x))
         return nn.Dense(self.out_size, kernel_init=nn.initializers.orthogonal(self.out_init_scale))(x)

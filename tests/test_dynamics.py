@@ -127,14 +127,13 @@ def dataclass_replace(cfg, **kw):
 
 
 def test_fast_activations_match_reference():
-    from mboil_jax.networks import swish, tanh
+    from mboil_jax.networks import swish
 
     x = jnp.linspace(-60.0, 60.0, 200001)
     # float32 level: two ulps of |x| where swish is large (one ulp at x = 60 is 3.8e-6), and
     # 2e-6 in the negative tail, where 1 + tanh(x / 2) underflows to 0 and swish is about -1e-6
     np.testing.assert_allclose(np.asarray(swish(x)), np.asarray(jax.nn.swish(x)), rtol=3e-7, atol=2e-6)
-    assert float(jnp.max(jnp.abs(tanh(x) - jnp.tanh(x)))) <= 1e-6
-    g = jax.grad(lambda v: jnp.sum(swish(v)) + jnp.sum(tanh(v)))(jnp.asarray([-1e4, -100.0, 0.0, 3.0, 1e4]))
+    g = jax.grad(lambda v: jnp.sum(swish(v)))(jnp.asarray([-1e4, -100.0, 0.0, 3.0, 1e4]))
     assert bool(jnp.all(jnp.isfinite(g)))
     np.testing.assert_allclose(np.asarray(jax.grad(lambda v: jnp.sum(swish(v)))(x[::1000])),
                                np.asarray(jax.grad(lambda v: jnp.sum(jax.nn.swish(v)))(x[::1000])), atol=1e-5)

@@ -36,7 +36,7 @@ def test_bf16_matmul_forward_and_vjp_match_rounded_float64_products():
 
 def test_bf16_member_shares_the_float32_members_parameters_and_stays_close():
     x = jax.random.normal(jax.random.PRNGKey(1), (16, 23))
-    ref, bf = GaussianMLP(out_size=17), fit_step.BF16GaussianMLP(out_size=17)
+    ref, bf = GaussianMLP(out_size=17), GaussianMLP(out_size=17, dot_general=fit_step.bf16_dot_general)
     params = ref.init(jax.random.PRNGKey(0), x)
     assert jax.tree_util.tree_structure(params) == jax.tree_util.tree_structure(bf.init(jax.random.PRNGKey(0), x))
     (m1, v1), (m2, v2) = ref.apply(params, x), bf.apply(params, x)
