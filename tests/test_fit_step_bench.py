@@ -41,3 +41,4 @@ def test_bf16_member_shares_the_float32_members_parameters_and_stays_close():
     assert jax.tree_util.tree_structure(params) == jax.tree_util.tree_structure(bf.init(jax.random.PRNGKey(0), x))
     (m1, v1), (m2, v2) = ref.apply(params, x), bf.apply(params, x)
     assert np.abs(np.asarray(m1 - m2)).max() < 0.05 and np.abs(np.asarray(v1 - v2)).max() < 0.05
+    assert np.abs(np.asarray(m1 - m2)).max() > 0  # the bfloat16 matmul is the one used
