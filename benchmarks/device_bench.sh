@@ -25,11 +25,11 @@ step() {  # step NAME SECONDS CMD...
   echo "$name: exit $? after $(( $(date +%s) - t0 )) s (limit $lim)" >> "$LOG/steps.log"
   pack
 }
-step bench_epoch 330 python3 benchmarks/epoch_time.py --seeds 1 8 32 --precision highest --skip-reference --skip-vmapped --trace "$LOG/trace"
+step bench_epoch 420 python3 benchmarks/epoch_time.py --seeds 1 8 32 --precision highest --skip-reference --skip-vmapped --trace "$LOG/trace"
 for v in plain 32_seeds; do
   [ -d "$LOG/trace/$v" ] && python3 benchmarks/trace_summary.py "$LOG/trace/$v" --top 40 > "$LOG/trace_summary_$v.txt" 2>&1
 done
 pack
-step bench_rollout 90 python3 benchmarks/dynamics_rollout.py
+step bench_rollout 60 python3 benchmarks/dynamics_rollout.py
 step bench_envs 300 python3 benchmarks/envs_throughput.py --gpu --steps 100
 cat "$LOG/steps.log"
