@@ -3,9 +3,10 @@
 CPU: the C-MuJoCo path (``make_cpu``) at batch 1, 64 and 2048 (threaded), and one
 1000-step evaluation episode at batch 1 with a 2x256 numpy policy. ``compile_s`` is the
 compile time of the jitted, vmapped MJX step (the path used inside jitted code).
-GPU (``--gpu``): the MJX path, vmapped, at batch 4096 and 32768.
+GPU (``--gpu``): the MJX path, vmapped, at batch 4096 and 32768 (``--batches``), with the
+library's line-search cap and any ``--ls-iterations`` given (keys ``..._ls<N>``).
 
-    python benchmarks/envs_throughput.py [--gpu] [--envs hopper ...]
+    python benchmarks/envs_throughput.py [--gpu] [--envs hopper ...] [--batches 32768] [--ls-iterations 50 8]
 
 Last line: JSON ``{"hopper": {"batch_1": S, "batch_64": S, "batch_2048": S,
 "compile_s": T, ...}, ...}`` with S in env-steps/s.
@@ -65,14 +66,14 @@ def cpu_eval_episode_s(name: str) -> float:
     return time.perf_counter() - t
 
 
-def mjx_throughput(name: str, batch: int, steps: int) -> tuple[float, float]:
-    """(env-steps/s warm, compile seconds) of ``jit(vmap(step))`` with auto-reset."""
+def mjx_throughput(name: str, batch: int, steps: int, **env_kwargs) -> tuple[float, float]:
+    """(env-steps/s warm, compile seconds) of ``jit(vmap(step))`` of ``make(name,
+    **env_kwargs)``, uniform random actions, no resets (fallen bodies keep simulating)."""
     import jax
-    import jax.numpy as jnp
 
     from mboil_jax.envs import make
 
-    env = make(name)
+    env = make(name, **env_kwargs)
     reset = jax.jit(jax.vmap(env.reset))
 
     @jax.jit
@@ -101,6 +102,9 @@ def main():
     ap.add_argument("--envs", nargs="*", default=["hopper", "halfcheetah", "walker2d"])
     ap.add_argument("--gpu", action="store_true", help="MJX path at batch 4096 and 32768")
     ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--batches", type=int, nargs="*", default=[4096, 32768], help="MJX batch sizes with --gpu")
+    ap.add_argument("--ls-iterations", type=int, nargs="*", default=[],
+                    help="with --gpu: also time these line-search caps (key suffix _ls<N>; the plain keys use the library default)")
     args = ap.parse_args()
     import jax
 
@@ -109,10 +113,13 @@ def main():
     for name in args.envs:
         r = {}
         if args.gpu:
-            for b in (4096, 32768):
-                sps, c = mjx_throughput(name, b, args.steps)
-                r[f"mjx_batch_{b}"] = round(sps)
-                r[f"compile_s_batch_{b}"] = round(c, 2)
+            for b in args.batches:
+                for ls in [None, *args.ls_iterations]:
+                    sfx = "" if ls is None else f"_ls{ls}"
+                    sps, c = mjx_throughput(name, b, args.steps, **({} if ls is None else {"ls_iterations": ls}))
+                    r[f"mjx_batch_{b}{sfx}"] = round(sps)
+                    r[f"compile_s_batch_{b}{sfx}"] = round(c, 2)
+                    print(name, b, sfx, r[f"mjx_batch_{b}{sfx}"], flush=True)
         else:
             r["batch_1"] = round(cpu_throughput(name, 1, 2000))
             r["batch_64"] = round(cpu_throughput(name, 64, 200))

@@ -15,7 +15,7 @@ only some of its stages (rollout; + discriminator; + PPO; + both; + both with PP
 from the incoming discriminator instead of the updated one), to locate a gap
 between ``epoch_s_1_seed_vmapped`` and the sum of the parts jitted alone.
 
-    python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest] [--ablate] [--trace DIR] [--recompile] [--skip-vmapped]
+    python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest] [--ablate] [--trace DIR] [--recompile] [--skip-vmapped] [--parts-seeds 32]
 
 ``--trace DIR`` profiles one more warm chunk of 3 epochs of each variant, into
 ``DIR/plain``, ``DIR/vmapped`` and ``DIR/<S>_seeds`` (benchmarks/trace_summary.py DIR/plain sums the device time
@@ -61,8 +61,9 @@ def epoch_flops(dyn_cfg, pol_cfg, ppo_cfg, disc_cfg, n=5000, h=10):
     disc = mlp_flops([D, *disc_cfg.hidden, 1])
     rollout = n * h * (ens + actor)
     disc_f = disc_cfg.steps * 2 * disc_cfg.batch * 3 * disc + n * h * disc  # updates + reward
-    values = 2 * n * h * critic
-    ppo = ppo_cfg.passes * (n * h + ppo_cfg.minibatches * ppo_cfg.bc_batch) * 3 * (actor + critic)
+    values = n * (h + 1) * critic  # the critic on the H + 1 states of each rollout (GAE)
+    # forward + backward (x3): actor and critic on the rollout samples, the actor alone on BC's expert batch
+    ppo = ppo_cfg.passes * (n * h * 3 * (actor + critic) + ppo_cfg.minibatches * ppo_cfg.bc_batch * 3 * actor)
     return rollout + disc_f + values + ppo
 
 
@@ -155,21 +156,30 @@ class AblatedEpoch:
 
 
 def time_parts(algo, data, keys):
-    """Each stage of one epoch jitted alone (1 seed)."""
-    d1 = jax.tree_util.tree_map(lambda x: None if x is None else x[0], data, is_leaf=lambda x: x is None)
-    d1 = d1.replace(start_shared=data.start_shared)
-    state = algo.init(keys[0])
-    key = keys[0]
-    roll_fn = jax.jit(algo.rollout)
-    roll = roll_fn(state, d1, key)
+    """Each stage of one epoch jitted alone: plain for 1 seed, vmapped over the seeds
+    of ``keys`` otherwise."""
+    from mboil_jax.algorithms import PER_SEED_AXES
 
     def disc_fn(state, d, roll, k):
         return algo.discriminator_step(state, d, roll, k)
 
-    disc_j = jax.jit(disc_fn)
+    if keys.shape[0] == 1:
+        d1 = jax.tree_util.tree_map(lambda x: None if x is None else x[0], data, is_leaf=lambda x: x is None)
+        d1 = d1.replace(start_shared=data.start_shared)
+        state, key = algo.init(keys[0]), keys[0]
+        roll_fn, disc_j, ppo_j = jax.jit(algo.rollout), jax.jit(disc_fn), jax.jit(algo.ppo_update)
+        rewards_fn = algo.rewards
+    else:
+        d1, key = data, keys
+        state = jax.vmap(algo.init)(keys)
+        ax = PER_SEED_AXES
+        roll_fn = jax.jit(jax.vmap(algo.rollout, in_axes=(0, ax, 0)))
+        disc_j = jax.jit(jax.vmap(disc_fn, in_axes=(0, ax, 0, 0)))
+        ppo_j = jax.jit(jax.vmap(algo.ppo_update, in_axes=(0, ax, 0, 0, 0)))
+        rewards_fn = jax.vmap(algo.rewards)
+    roll = roll_fn(state, d1, key)
     disc_params, _, _ = disc_j(state, d1, roll, key)
-    rewards, _ = algo.rewards(disc_params, roll)
-    ppo_j = jax.jit(algo.ppo_update)
+    rewards, _ = rewards_fn(disc_params, roll)
 
     def t(fn, *a):
         jax.block_until_ready(fn(*a))
@@ -192,6 +202,7 @@ def main():
     ap.add_argument("--trace", default=None, help="write a profiler trace (with a Perfetto JSON) of one more warm chunk of 3 epochs of each variant under DIR/plain, DIR/vmapped, DIR/<S>_seeds")
     ap.add_argument("--skip-vmapped", action="store_true", help="leave out epoch_s_1_seed_vmapped")
     ap.add_argument("--recompile", action="store_true", help="time the plain 1-seed chunk again, freshly compiled, after the others")
+    ap.add_argument("--parts-seeds", type=int, nargs="*", default=[], help="also time the parts vmapped over these seed counts (parts_s_<S>_seeds)")
     args = ap.parse_args()
     out = {"device": str(jax.devices()[0]), "precision": args.precision}
     with jax.default_matmul_precision(None if args.precision == "default" else args.precision):
@@ -218,6 +229,11 @@ def main():
                         "+".join(("rollout",) + st): round(time_epochs(AblatedEpoch(algo, st), data, keys, plain_single_lane=False)[0], 4)
                         for st in ((), ("disc",), ("ppo",), ("disc", "ppo"), ("disc", "ppo", "old_rewards"))}
                     print("ablated:", out["epoch_s_ablated"], flush=True)
+        for s in args.parts_seeds:
+            algo, data, keys = build(*cfgs, s)
+            r, d, p = time_parts(algo, data, keys)
+            out[f"parts_s_{s}_seeds"] = {"rollout_s": round(r, 4), "discriminator_s": round(d, 4), "ppo_s": round(p, 4)}
+            print(f"parts at {s} seeds (rollout, discriminator, ppo):", r, d, p, flush=True)
         if args.recompile and 1 in args.seeds:
             algo, data, keys = build(*cfgs, 1)
             e, c = time_epochs(algo, data, keys)

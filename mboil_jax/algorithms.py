@@ -174,8 +174,10 @@ class Algorithm2:
 
     def ppo_update(self, state: TrainState, data: EpochData, roll, rewards, key):
         cfg = self.ppo_cfg
-        values = self.ac.value(state.policy, roll.obs)
-        next_values = self.ac.value(state.policy, roll.next_obs)
+        # a rollout's obs[t + 1] is its next_obs[t] (Rollout's invariant), so the critic runs
+        # on H + 1 rows of states instead of 2H: values [H, N], next_values [H, N]
+        v = self.ac.value(state.policy, jnp.concatenate([roll.obs, roll.next_obs[-1:]], 0))
+        values, next_values = v[:-1], v[1:]
         adv, ret = gae(rewards, values, next_values, roll.terminated, roll.truncated, roll.valid,
                        cfg.gamma, cfg.gae_lambda)
         w = roll.valid.astype(jnp.float32)

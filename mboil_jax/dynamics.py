@@ -116,7 +116,9 @@ class StepOutput(NamedTuple):
 class Rollout(NamedTuple):
     """A model rollout; every field ``[H, N, ...]``.
 
-    ``valid`` is False at steps after a termination (their values are meaningless).
+    ``obs[t + 1]`` equals ``next_obs[t]`` (the trainer evaluates the critic once per
+    state on that basis). ``valid`` is False at steps after a termination (their values
+    are meaningless).
     ``truncated`` is True at the last step for rollouts that did not terminate: a
     rollout that reaches H is truncated, not terminated.
     """

@@ -106,6 +106,9 @@ def test_rollout_shapes_termination_and_truncation():
     out = jax.jit(dyn.rollout, static_argnums=(1, 4))(model, policy, None, start, 5, jax.random.PRNGKey(1))
     assert out.obs.shape == (5, 8, obs_dim) and out.actions.shape == (5, 8, act_dim)
     assert out.uncertainty.shape == (5, 8) and out.policy_aux["logp"].shape == (5, 8)
+    # each step starts where the previous one ended (the trainer's critic relies on it)
+    np.testing.assert_array_equal(np.asarray(out.obs[1:]), np.asarray(out.next_obs[:-1]))
+    np.testing.assert_array_equal(np.asarray(out.obs[0]), np.asarray(start))
     term, valid, trunc = map(np.asarray, (out.terminated, out.valid, out.truncated))
     # a rollout terminates at most once, is invalid after, and is truncated at H only if alive
     assert np.all(term.sum(0) <= 1)

@@ -55,6 +55,23 @@ def test_mjx_path_matches_gymnasium_20_steps(reference):
     assert ok, err
 
 
+def test_mjx_line_search_cap_leaves_hopper_trajectories_unchanged(reference):
+    """The MJX path's only MJCF change (ls_iterations 8 instead of 50) gives bit-identical
+    observations and rewards over the 200 conformance steps."""
+    name, ref = reference
+    if name != "hopper":
+        pytest.skip("checked on hopper (walker2d and halfcheetah: benchmarks/RESULTS.md)")
+    from mboil_jax.envs.mjx_env import LS_ITERATIONS
+
+    assert LS_ITERATIONS == 8 and envs.make(name).mj_model.opt.ls_iterations == 8
+    capped = conformance.mjx_rollouts(name, ref)
+    gym = conformance.mjx_rollouts(name, ref, ls_iterations=50)
+    np.testing.assert_array_equal(capped["obs"], gym["obs"])
+    np.testing.assert_array_equal(capped["reward"], gym["reward"])
+    with pytest.raises(ValueError, match="ls_iterations"):
+        envs.make(name, ls_iterations=0)
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_episode_returns_match_gymnasium(name):
     rets, starts, acts = conformance.gymnasium_episode_returns(name, num_episodes=20)

@@ -13,11 +13,12 @@ from mboil_jax.envs.tasks import TASKS, TaskSpec, get_task, termination_obs, is_
 ENV_NAMES = tuple(sorted(TASKS))
 
 
-def make(name: str):
-    """The MJX environment for ``name`` (Brax ``Env``: ``reset``, ``step``, sizes)."""
+def make(name: str, **kwargs):
+    """The MJX environment for ``name`` (Brax ``Env``: ``reset``, ``step``, sizes);
+    ``kwargs`` go to :class:`MjxEnv` (``ls_iterations``)."""
     from mboil_jax.envs.mjx_env import MjxEnv
 
-    return MjxEnv(name)
+    return MjxEnv(name, **kwargs)
 
 
 def make_cpu(name: str, num_envs: int = 1, num_threads: int | None = None):

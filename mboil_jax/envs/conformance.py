@@ -67,14 +67,15 @@ def cpu_rollouts(name: str, ref: dict):
     return {"obs": np.stack(obs, 1), "reward": np.stack(rew, 1), "terminated": np.stack(term, 1)}
 
 
-def mjx_rollouts(name: str, ref: dict):
-    """Our MJX env from the reference's start states and actions (vmapped, one jit)."""
+def mjx_rollouts(name: str, ref: dict, **env_kwargs):
+    """Our MJX env (``make(name, **env_kwargs)``) from the reference's start states and
+    actions (vmapped, one jit)."""
     import jax
     import jax.numpy as jnp
 
     from mboil_jax.envs import make
 
-    env = make(name)
+    env = make(name, **env_kwargs)
 
     @jax.jit
     def run(qpos0, qvel0, actions):
@@ -128,7 +129,7 @@ def gymnasium_episode_returns(name: str, num_episodes: int, seed: int = 0):
     return np.asarray(rets), starts, np.asarray(actions)
 
 
-def episode_returns(name: str, starts, actions, backend: str) -> np.ndarray:
+def episode_returns(name: str, starts, actions, backend: str, **env_kwargs) -> np.ndarray:
     """Our returns for the same start states/actions (episodes end at termination or 1000)."""
     n = len(starts)
     qpos0 = np.stack([s[0] for s in starts])
@@ -148,7 +149,7 @@ def episode_returns(name: str, starts, actions, backend: str) -> np.ndarray:
         env.close()
         return ret
     ref = {"qpos0": qpos0, "qvel0": qvel0, "actions": actions}
-    out = mjx_rollouts(name, ref)
+    out = mjx_rollouts(name, ref, **env_kwargs)
     done = out["terminated"]
     alive = np.concatenate([np.ones((n, 1), bool), np.cumsum(done, 1)[:, :-1] == 0], 1)
     return (out["reward"] * alive).sum(1)

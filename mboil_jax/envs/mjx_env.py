@@ -1,8 +1,9 @@
 """MJX (float32, jittable, vmappable) environment with Brax's ``Env`` interface.
 
-The same Gymnasium v5 MJCF file is loaded unchanged and put on the device with
-``mjx.put_model``; observation, reward and health rules come from ``tasks`` so both
-simulator paths implement one definition. ``done`` is termination only; the
+The same Gymnasium v5 MJCF file is loaded and put on the device with ``mjx.put_model``,
+with one solver option changed (``LS_ITERATIONS``: the line search's iteration cap);
+observation, reward and health rules come from ``tasks`` so both simulator paths
+implement one definition. ``done`` is termination only; the
 1000-step time limit is reported in ``info["truncation"]`` (Brax's ``EpisodeWrapper``
 convention, which overwrites the same keys identically when it wraps this env).
 """
@@ -18,8 +19,22 @@ from mujoco import mjx
 from mboil_jax.envs import tasks
 
 
+LS_ITERATIONS: int | None = 8
+"""The one change this path makes to the v5 MJCF: the constraint solver's line search
+stops after 8 iterations instead of 50 (``opt.ls_iterations``; the C-MuJoCo path keeps
+50). MJX runs its line search as a ``lax.scan`` over all ``ls_iterations`` with a
+``lax.cond`` inside, which a vmapped batch turns into a select: every Newton iteration
+pays all 50 line-search iterations, converged or not. On the conformance set (10
+Gymnasium start states x 200 steps, and 20 random-action episodes) the capped path gives
+bit-identical observations, rewards and returns to the uncapped one on all three tasks
+(tested for hopper in ``tests/test_envs.py``), and it ran 2.8-3.8x faster vmapped at
+batch 64 and 128 on the 2-core CPU (benchmarks/RESULTS.md). Over
+longer vmapped random-action runs, rare steps whose line search needs more than 8
+iterations make the two paths drift apart the way float32 rounding already does."""
+
+
 class MjxEnv(Env):
-    """A Gymnasium v5 task simulated by ``mujoco.mjx``.
+    """A Gymnasium v5 task simulated by ``mujoco.mjx`` (line search capped: ``LS_ITERATIONS``).
 
     ``reset(key)`` and ``step(state, action)`` act on one copy; wrap with ``jax.vmap``
     (or Brax's training wrappers) for batches. ``reset_to(qpos, qvel)`` starts from
@@ -28,9 +43,15 @@ class MjxEnv(Env):
     ``step`` alike.
     """
 
-    def __init__(self, name: str):
+    def __init__(self, name: str, ls_iterations: int | None = LS_ITERATIONS):
+        """``ls_iterations``: cap on the line-search iterations of each Newton iteration on
+        this path (None: the MJCF's, 50 in the v5 files); see ``LS_ITERATIONS``."""
         self.spec = tasks.get_task(name)
         self.mj_model = mujoco.MjModel.from_xml_path(self.spec.xml_path)
+        if ls_iterations is not None:
+            if ls_iterations < 1:
+                raise ValueError(f"ls_iterations must be >= 1, got {ls_iterations}")
+            self.mj_model.opt.ls_iterations = ls_iterations
         self.sys = mjx.put_model(self.mj_model)
         self.dtype = jnp.zeros(()).dtype  # float32, or float64 under jax_enable_x64
         d = mujoco.MjData(self.mj_model)

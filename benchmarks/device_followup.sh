@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Follow-up GPU measurements in one device call (same conventions as device_bench.sh):
+# 1. MJX throughput at batch 32768 (hopper also 4096) with Gymnasium's line-search cap (50)
+#    and the library's default cap; 2. the 32-seed epoch with its parts vmapped over 32
+#    seeds, a profiler trace and the optimised HLO (to attribute kernels to ops).
+#   bash benchmarks/device_followup.sh [SECONDS] [LS_CAPS...]
+set -u
+cd "$(dirname "$0")/.."
+budget=${1:-560}; shift || true
+caps=${*:-50}
+LOG=${LOG:-/tmp/bench}
+mkdir -p "$LOG"
+export PYTHONUNBUFFERED=1
+start=$(date +%s)
+left() { echo $(( budget - ($(date +%s) - start) )); }
+pack() { (cd "$LOG" && tar czf "${OUT:-$LOG}/.bench.tmp" --exclude=./trace --exclude=./hlo --exclude='*.tmp' --exclude=./bench.tgz . && mv -f "${OUT:-$LOG}/.bench.tmp" "${OUT:-$LOG}/bench.tgz"); }
+nvidia-smi -L > "$LOG/gpu.txt" 2>&1
+step() {  # step NAME SECONDS CMD...
+  local name=$1 lim=$2; shift 2
+  local l; l=$(left); [ "$l" -lt "$lim" ] && lim=$l
+  [ "$lim" -le 5 ] && { echo "$name: no time left" >> "$LOG/steps.log"; return; }
+  local t0; t0=$(date +%s)
+  timeout "$lim" "$@" > "$LOG/$name.log" 2>&1
+  echo "$name: exit $? after $(( $(date +%s) - t0 )) s (limit $lim)" >> "$LOG/steps.log"
+  pack
+}
+step bench_envs_ls 200 python3 benchmarks/envs_throughput.py --gpu --envs hopper --batches 32768 --steps 100 --ls-iterations $caps
+step bench_envs_ls_all 120 python3 benchmarks/envs_throughput.py --gpu --envs walker2d halfcheetah --batches 32768 --steps 100
+saved_flags=${XLA_FLAGS:-}
+export XLA_FLAGS="$saved_flags --xla_dump_to=$LOG/hlo --xla_dump_hlo_module_re=run_chunk"
+step bench_epoch32 240 python3 benchmarks/epoch_time.py --seeds 32 --parts-seeds 32 --precision highest --skip-reference --skip-vmapped --trace "$LOG/trace"
+export XLA_FLAGS="$saved_flags"
+[ -d "$LOG/trace/32_seeds" ] && python3 benchmarks/trace_summary.py "$LOG/trace/32_seeds" --top 60 > "$LOG/trace_summary_32_seeds.txt" 2>&1
+[ -f "$LOG/trace/32_seeds/perfetto_trace.json.gz" ] && cp "$LOG/trace/32_seeds/perfetto_trace.json.gz" "$LOG/perfetto_32_seeds.json.gz"
+f=$(ls -S "$LOG"/hlo/*run_chunk*after_optimizations.txt 2>/dev/null | head -1); [ -n "$f" ] && gzip -c "$f" > "$LOG/hlo_32_seeds_after_optimizations.txt.gz"
+pack
+cat "$LOG/steps.log"
