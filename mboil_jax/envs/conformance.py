@@ -7,7 +7,6 @@ Used by ``tests/test_envs.py`` and printable as a report:
 from __future__ import annotations
 
 import json
-import sys
 
 import numpy as np
 
@@ -155,17 +154,36 @@ def episode_returns(name: str, starts, actions, backend: str, **env_kwargs) -> n
     return (out["reward"] * alive).sum(1)
 
 
-def report(name: str, num_states: int = 10, steps: int = 200, episodes: int = 20) -> dict:
+def report(name: str, num_states: int = 10, steps: int = 200, episodes: int = 20, compare_ls: tuple[int, ...] = ()) -> dict:
+    """Errors of both paths against Gymnasium; ``compare_ls``: also run the MJX path with
+    these line-search caps and report how far each is from the default-cap MJX path."""
     ref = reference_rollouts(name, num_states, steps)
     rets, starts, acts = gymnasium_episode_returns(name, episodes)
     out = {"env": name, "cpu": max_errors(cpu_rollouts(name, ref), ref)}
-    out["mjx_20_steps"] = max_errors(mjx_rollouts(name, ref), ref, steps=20)
+    mjx = mjx_rollouts(name, ref)
+    out["mjx_20_steps"] = max_errors(mjx, ref, steps=20)
+    out["mjx_all_steps"] = max_errors(mjx, ref)
     for backend in ("cpu", "mjx"):
         ours = episode_returns(name, starts, acts, backend)
         out[f"{backend}_return_rel_err"] = float(np.max(np.abs(ours - rets) / np.maximum(np.abs(rets), 1e-8)))
+        if backend == "mjx":
+            mjx_rets = ours
+    for ls in compare_ls:
+        other = mjx_rollouts(name, ref, ls_iterations=ls)
+        r = episode_returns(name, starts, acts, "mjx", ls_iterations=ls)
+        out[f"mjx_ls{ls}_vs_default"] = {"obs": float(np.abs(other["obs"] - mjx["obs"]).max()),
+                                         "reward": float(np.abs(other["reward"] - mjx["reward"]).max()),
+                                         "returns": float(np.abs(r - mjx_rets).max())}
     return out
 
 
 if __name__ == "__main__":
-    for name in sys.argv[1:] or sorted(tasks.TASKS):
-        print(json.dumps(report(name)), flush=True)
+    import argparse
+
+    ap = argparse.ArgumentParser(description="conformance of both simulator paths with Gymnasium's v5 envs")
+    ap.add_argument("names", nargs="*", default=sorted(tasks.TASKS))
+    ap.add_argument("--compare-ls", type=int, nargs="*", default=[],
+                    help="also run MJX with these line-search caps and report the difference from the default")
+    args = ap.parse_args()
+    for name in args.names:
+        print(json.dumps(report(name, compare_ls=tuple(args.compare_ls))), flush=True)
