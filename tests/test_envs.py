@@ -55,12 +55,12 @@ def test_mjx_path_matches_gymnasium_20_steps(reference):
     assert ok, err
 
 
-def test_mjx_line_search_cap_leaves_hopper_trajectories_unchanged(reference):
+def test_mjx_line_search_cap_leaves_hopper_trajectories_unchanged():
     """The MJX path's only MJCF change (ls_iterations 8 instead of 50) gives bit-identical
-    observations and rewards over the 200 conformance steps."""
-    name, ref = reference
-    if name != "hopper":
-        pytest.skip("checked on hopper (walker2d and halfcheetah: benchmarks/RESULTS.md)")
+    observations and rewards over the 200 conformance steps (hopper; walker2d and
+    halfcheetah: benchmarks/RESULTS.md)."""
+    name = "hopper"
+    ref = conformance.reference_rollouts(name, num_states=10, num_steps=200)
     from mboil_jax.envs.mjx_env import LS_ITERATIONS
 
     assert LS_ITERATIONS == 8 and envs.make(name).mj_model.opt.ls_iterations == 8
