@@ -12,19 +12,8 @@ budget=${1:-560}
 LOG=${LOG:-/tmp/bench}
 mkdir -p "$LOG"
 export PYTHONUNBUFFERED=1
-start=$(date +%s)
-left() { echo $(( budget - ($(date +%s) - start) )); }
-pack() { (cd "$LOG" && tar czf "${OUT:-$LOG}/.bench.tmp" --exclude=./trace --exclude='*.tmp' --exclude=./bench.tgz . && mv -f "${OUT:-$LOG}/.bench.tmp" "${OUT:-$LOG}/bench.tgz"); }
+. benchmarks/device_steps.sh
 nvidia-smi -L > "$LOG/gpu.txt" 2>&1
-step() {  # step NAME SECONDS CMD...
-  local name=$1 lim=$2; shift 2
-  local l; l=$(left); [ "$l" -lt "$lim" ] && lim=$l
-  [ "$lim" -le 5 ] && { echo "$name: no time left" >> "$LOG/steps.log"; return; }
-  local t0; t0=$(date +%s)
-  timeout "$lim" "$@" > "$LOG/$name.log" 2>&1
-  echo "$name: exit $? after $(( $(date +%s) - t0 )) s (limit $lim)" >> "$LOG/steps.log"
-  pack
-}
 step bench_epoch 420 python3 benchmarks/epoch_time.py --seeds 1 8 32 --precision highest --skip-reference --skip-vmapped --trace "$LOG/trace"
 for v in plain 32_seeds; do
   [ -d "$LOG/trace/$v" ] && python3 benchmarks/trace_summary.py "$LOG/trace/$v" --top 40 > "$LOG/trace_summary_$v.txt" 2>&1

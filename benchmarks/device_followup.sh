@@ -11,19 +11,8 @@ caps=${*:-50}
 LOG=${LOG:-/tmp/bench}
 mkdir -p "$LOG"
 export PYTHONUNBUFFERED=1
-start=$(date +%s)
-left() { echo $(( budget - ($(date +%s) - start) )); }
-pack() { (cd "$LOG" && tar czf "${OUT:-$LOG}/.bench.tmp" --exclude=./trace --exclude=./hlo --exclude='*.tmp' --exclude=./bench.tgz . && mv -f "${OUT:-$LOG}/.bench.tmp" "${OUT:-$LOG}/bench.tgz"); }
+. benchmarks/device_steps.sh
 nvidia-smi -L > "$LOG/gpu.txt" 2>&1
-step() {  # step NAME SECONDS CMD...
-  local name=$1 lim=$2; shift 2
-  local l; l=$(left); [ "$l" -lt "$lim" ] && lim=$l
-  [ "$lim" -le 5 ] && { echo "$name: no time left" >> "$LOG/steps.log"; return; }
-  local t0; t0=$(date +%s)
-  timeout "$lim" "$@" > "$LOG/$name.log" 2>&1
-  echo "$name: exit $? after $(( $(date +%s) - t0 )) s (limit $lim)" >> "$LOG/steps.log"
-  pack
-}
 step bench_envs_ls 200 python3 benchmarks/envs_throughput.py --gpu --envs hopper --batches 32768 --steps 100 --ls-iterations $caps
 step bench_envs_ls_all 120 python3 benchmarks/envs_throughput.py --gpu --envs walker2d halfcheetah --batches 32768 --steps 100
 saved_flags=${XLA_FLAGS:-}

@@ -1,0 +1,16 @@
+# Shared by the device benchmark sets (device_bench.sh, device_followup.sh); source it after
+# setting budget (seconds for the whole call) and LOG (the folder packed into $OUT/bench.tgz).
+# step NAME SECONDS CMD... runs CMD under min(SECONDS, what is left) into $LOG/NAME.log and
+# re-packs the archive after each step, so a call stopped at its limit still returns what finished.
+start=$(date +%s)
+left() { echo $(( budget - ($(date +%s) - start) )); }
+pack() { (cd "$LOG" && tar czf "${OUT:-$LOG}/.bench.tmp" --exclude=./trace --exclude=./hlo --exclude='*.tmp' --exclude=./bench.tgz . && mv -f "${OUT:-$LOG}/.bench.tmp" "${OUT:-$LOG}/bench.tgz"); }
+step() {
+  local name=$1 lim=$2; shift 2
+  local l; l=$(left); [ "$l" -lt "$lim" ] && lim=$l
+  [ "$lim" -le 5 ] && { echo "$name: no time left" >> "$LOG/steps.log"; return; }
+  local t0; t0=$(date +%s)
+  timeout "$lim" "$@" > "$LOG/$name.log" 2>&1
+  echo "$name: exit $? after $(( $(date +%s) - t0 )) s (limit $lim)" >> "$LOG/steps.log"
+  pack
+}
