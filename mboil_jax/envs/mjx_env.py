@@ -24,13 +24,15 @@ LS_ITERATIONS: int | None = 8
 stops after 8 iterations instead of 50 (``opt.ls_iterations``; the C-MuJoCo path keeps
 50). MJX runs its line search as a ``lax.scan`` over all ``ls_iterations`` with a
 ``lax.cond`` inside, which a vmapped batch turns into a select: every Newton iteration
-pays all 50 line-search iterations, converged or not. On the conformance set (10
-Gymnasium start states x 200 steps, and 20 random-action episodes) the capped path gives
-bit-identical observations, rewards and returns to the uncapped one on all three tasks
-(tested for hopper in ``tests/test_envs.py``), and it ran 2.8-3.8x faster vmapped at
-batch 64 and 128 on the 2-core CPU (benchmarks/RESULTS.md). Over
-longer vmapped random-action runs, rare steps whose line search needs more than 8
-iterations make the two paths drift apart the way float32 rounding already does."""
+pays all 50 line-search iterations, converged or not. On the conformance rollouts (10
+Gymnasium start states x 200 steps) the capped path gives bit-identical observations and
+rewards to the uncapped one on all three tasks (tested for hopper in
+``tests/test_envs.py``), and identical returns over 20 random-action episodes on hopper
+and walker2d; it ran 2.8-3.8x faster vmapped at batch 64 and 128 on the 2-core CPU
+(benchmarks/RESULTS.md). Over longer runs, rare steps whose line search needs more than 8
+iterations make the two paths drift apart the way float32 rounding already does
+(halfcheetah's 1000-step episode returns: up to 93 apart, where float32 MJX is already up
+to 116% from Gymnasium's)."""
 
 
 class MjxEnv(Env):
