@@ -11,8 +11,8 @@ import jax.numpy as jnp
 
 def swish(x):
     """``x * sigmoid(x)`` as ``0.5 x (1 + tanh(x / 2))``: equal to ``jax.nn.swish`` to float32
-    precision (within 2e-6 absolute, 3e-7 relative; tested). On XLA:CPU (jaxlib 0.10) this form is the fastest tried: on a [5, 5000, 200]
-    array (the rollout's hidden layer) 2.3 ms against 2.9 ms for ``x / (1 + exp(-x))`` and
+    precision (within 2e-6 absolute, 3e-7 relative; tested). On XLA:CPU (jaxlib 0.10) this
+    form is the fastest tried: on a [5, 5000, 200] array (the rollout's hidden layer) 2.3 ms against 2.9 ms for ``x / (1 + exp(-x))`` and
     more for ``x * sigmoid(x)``, its gradient 3.3 ms against 4.7 (benchmarks/RESULTS.md)."""
     return 0.5 * x * (1.0 + jnp.tanh(0.5 * x))
 

@@ -154,7 +154,8 @@ def episode_returns(name: str, starts, actions, backend: str, **env_kwargs) -> n
     return (out["reward"] * alive).sum(1)
 
 
-def report(name: str, num_states: int = 10, steps: int = 200, episodes: int = 20, compare_ls: tuple[int, ...] = ()) -> dict:
+def report(name: str, num_states: int = 10, steps: int = 200, episodes: int = 20,
+           compare_ls: tuple[int, ...] = ()) -> dict:
     """Errors of both paths against Gymnasium; ``compare_ls``: also run the MJX path with
     these line-search caps and report how far each is from the default-cap MJX path."""
     ref = reference_rollouts(name, num_states, steps)
@@ -163,17 +164,15 @@ def report(name: str, num_states: int = 10, steps: int = 200, episodes: int = 20
     mjx = mjx_rollouts(name, ref)
     out["mjx_20_steps"] = max_errors(mjx, ref, steps=20)
     out["mjx_all_steps"] = max_errors(mjx, ref)
-    for backend in ("cpu", "mjx"):
-        ours = episode_returns(name, starts, acts, backend)
-        out[f"{backend}_return_rel_err"] = float(np.max(np.abs(ours - rets) / np.maximum(np.abs(rets), 1e-8)))
-        if backend == "mjx":
-            mjx_rets = ours
+    ours = {backend: episode_returns(name, starts, acts, backend) for backend in ("cpu", "mjx")}
+    for backend, r in ours.items():
+        out[f"{backend}_return_rel_err"] = float(np.max(np.abs(r - rets) / np.maximum(np.abs(rets), 1e-8)))
     for ls in compare_ls:
         other = mjx_rollouts(name, ref, ls_iterations=ls)
         r = episode_returns(name, starts, acts, "mjx", ls_iterations=ls)
         out[f"mjx_ls{ls}_vs_default"] = {"obs": float(np.abs(other["obs"] - mjx["obs"]).max()),
                                          "reward": float(np.abs(other["reward"] - mjx["reward"]).max()),
-                                         "returns": float(np.abs(r - mjx_rets).max())}
+                                         "returns": float(np.abs(r - ours["mjx"]).max())}
     return out
 
 
