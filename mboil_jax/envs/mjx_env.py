@@ -28,7 +28,7 @@ pays all 50 line-search iterations, converged or not. On the conformance rollout
 Gymnasium start states x 200 steps) the capped path gives bit-identical observations and
 rewards to the uncapped one on all three tasks (tested for hopper in
 ``tests/test_envs.py``), and identical returns over 20 random-action episodes on hopper
-and walker2d; it ran 2.8-3.8x faster vmapped at batch 64 and 128 on the 2-core CPU
+and walker2d; it ran 2.8-3.9x faster vmapped at batch 64 and 128 on the 2-core CPU
 (benchmarks/RESULTS.md). Over longer runs, rare steps whose line search needs more than 8
 iterations make the two paths drift apart the way float32 rounding already does
 (halfcheetah's 1000-step episode returns: up to 93 apart, where float32 MJX is already up
