@@ -4,9 +4,10 @@ CPU: the C-MuJoCo path (``make_cpu``) at batch 1, 64 and 2048 (threaded), and on
 1000-step evaluation episode at batch 1 with a 2x256 numpy policy. ``compile_s`` is the
 compile time of the jitted, vmapped MJX step (the path used inside jitted code).
 GPU (``--gpu``): the MJX path, vmapped, at batch 4096 and 32768 (``--batches``), with the
-library's line-search cap and any ``--ls-iterations`` given (keys ``..._ls<N>``).
+library's line-search cap and any ``--ls-iterations`` given (keys ``..._ls<N>``), and any
+Newton-iteration caps ``--solver-iterations`` (keys ``..._it<N>``; these change trajectories).
 
-    python benchmarks/envs_throughput.py [--gpu] [--envs hopper ...] [--batches 32768] [--ls-iterations 50 8]
+    python benchmarks/envs_throughput.py [--gpu] [--envs hopper ...] [--batches 32768] [--ls-iterations 50 8] [--solver-iterations 4]
 
 Last line: JSON ``{"hopper": {"batch_1": S, "batch_64": S, "batch_2048": S,
 "compile_s": T, ...}, ...}`` with S in env-steps/s.
@@ -105,6 +106,8 @@ def main():
     ap.add_argument("--batches", type=int, nargs="*", default=[4096, 32768], help="MJX batch sizes with --gpu")
     ap.add_argument("--ls-iterations", type=int, nargs="*", default=[],
                     help="with --gpu: also time these line-search caps (key suffix _ls<N>; the plain keys use the library default)")
+    ap.add_argument("--solver-iterations", type=int, nargs="*", default=[],
+                    help="with --gpu: also time these Newton-iteration caps (key suffix _it<N>; changes trajectories)")
     args = ap.parse_args()
     import jax
 
@@ -114,9 +117,10 @@ def main():
         r = {}
         if args.gpu:
             for b in args.batches:
-                for ls in [None, *args.ls_iterations]:
-                    sfx = "" if ls is None else f"_ls{ls}"
-                    sps, c = mjx_throughput(name, b, args.steps, **({} if ls is None else {"ls_iterations": ls}))
+                variants = [("", {}), *((f"_ls{n}", {"ls_iterations": n}) for n in args.ls_iterations),
+                            *((f"_it{n}", {"solver_iterations": n}) for n in args.solver_iterations)]
+                for sfx, kw in variants:
+                    sps, c = mjx_throughput(name, b, args.steps, **kw)
                     r[f"mjx_batch_{b}{sfx}"] = round(sps)
                     r[f"compile_s_batch_{b}{sfx}"] = round(c, 2)
                     print(name, b, sfx, r[f"mjx_batch_{b}{sfx}"], flush=True)

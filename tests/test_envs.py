@@ -55,6 +55,22 @@ def test_mjx_path_matches_gymnasium_20_steps(reference):
     assert ok, err
 
 
+def test_float32_state_rounding_alone_exceeds_the_mjx_bar_where_mjx_misses_it(reference):
+    """The floor under any float32 simulator: Gymnasium's own float64 physics with its
+    state rounded to float32 after every physics step. On Walker2d and HalfCheetah (the
+    MJX_XFAIL tasks) that rounding alone moves the observations by more than the 1e-4 bar
+    within the 20 steps, so no float32 path can meet it there; on Hopper it stays below."""
+    name, ref = reference
+    floor = conformance.float32_floor_rollouts(name, ref)
+    err = conformance.max_errors(floor, ref, steps=20)
+    assert err["obs"] > 0.0  # the rounding took effect
+    assert err["termination_mismatches"] == 0
+    if name in MJX_XFAIL:
+        assert err["obs"] > 1e-4, err
+    else:
+        assert err["obs"] <= 1e-4 and err["reward"] <= 1e-4, err
+
+
 def test_mjx_line_search_cap_leaves_hopper_trajectories_unchanged():
     """The MJX path's only MJCF change (ls_iterations 8 instead of 50) gives bit-identical
     observations and rewards over the 200 conformance steps (hopper; walker2d and

@@ -15,7 +15,7 @@ ENV_NAMES = tuple(sorted(TASKS))
 
 def make(name: str, **kwargs):
     """The MJX environment for ``name`` (Brax ``Env``: ``reset``, ``step``, sizes);
-    ``kwargs`` go to :class:`MjxEnv` (``ls_iterations``)."""
+    ``kwargs`` go to :class:`MjxEnv` (``ls_iterations``, ``solver_iterations``)."""
     from mboil_jax.envs.mjx_env import MjxEnv
 
     return MjxEnv(name, **kwargs)

@@ -96,6 +96,77 @@ def mjx_rollouts(name: str, ref: dict, **env_kwargs):
     }
 
 
+def _to_float32(x):
+    """``x`` rounded to the nearest float32 values, kept as float64 arrays."""
+    return np.asarray(x, np.float64).astype(np.float32).astype(np.float64)
+
+
+def float32_rounded_env(name: str):
+    """Gymnasium's v5 env whose state is rounded to float32 after every physics step.
+
+    The physics stays Gymnasium's float64 ``mj_step``; only ``qpos``, ``qvel`` and the
+    solver's warm start are stored as float32 would store them. Its distance from
+    Gymnasium is the error any simulator that keeps its state in float32 starts from
+    (the floor under the float32 MJX path's error), before its own float32 arithmetic.
+    """
+    import mujoco
+
+    env = gymnasium_env(name)
+    u = env.unwrapped
+
+    def step_simulation(ctrl, n_frames):
+        u.data.ctrl[:] = ctrl
+        for _ in range(n_frames):
+            mujoco.mj_step(u.model, u.data)
+            for field in (u.data.qpos, u.data.qvel, u.data.qacc_warmstart):
+                field[:] = _to_float32(field)
+        mujoco.mj_rnePostConstraint(u.model, u.data)
+
+    u._step_mujoco_simulation = step_simulation
+    return env
+
+
+def float32_floor_rollouts(name: str, ref: dict):
+    """:func:`float32_rounded_env` from the reference's start states and actions, both
+    rounded to float32 (as a float32 simulator receives them). Same keys as
+    :func:`reference_rollouts`' obs / reward / terminated."""
+    u = float32_rounded_env(name).unwrapped
+    out = {k: [] for k in ("obs", "reward", "terminated")}
+    for qpos0, qvel0, acts in zip(ref["qpos0"], ref["qvel0"], ref["actions"]):
+        u.reset(seed=0)
+        u.set_state(_to_float32(qpos0), _to_float32(qvel0))
+        obs, rew, term = [], [], []
+        for a in _to_float32(acts):
+            o, r, te, _, _ = u.step(a)
+            obs.append(o)
+            rew.append(r)
+            term.append(te)
+        out["obs"].append(obs)
+        out["reward"].append(rew)
+        out["terminated"].append(term)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def float32_floor_returns(name: str, starts, actions) -> np.ndarray:
+    """Returns of :func:`float32_rounded_env` episodes (float32-rounded start states and
+    actions; an episode ends at termination or truncation, as Gymnasium's)."""
+    env = float32_rounded_env(name)
+    u = env.unwrapped
+    rets = []
+    for (qpos0, qvel0), acts in zip(starts, actions):
+        env.reset(seed=0)
+        u.set_state(_to_float32(qpos0), _to_float32(qvel0))
+        ret = 0.0
+        for a in _to_float32(acts):
+            _, r, te, tr, _ = env.step(a)
+            ret += r
+            if te or tr:
+                break
+        rets.append(ret)
+    env.close()
+    return np.asarray(rets)
+
+
 def max_errors(ours: dict, ref: dict, steps: int | None = None) -> dict:
     """Max absolute observation/reward error and count of termination mismatches."""
     sl = slice(None, steps)
@@ -155,9 +226,11 @@ def episode_returns(name: str, starts, actions, backend: str, **env_kwargs) -> n
 
 
 def report(name: str, num_states: int = 10, steps: int = 200, episodes: int = 20,
-           compare_ls: tuple[int, ...] = ()) -> dict:
+           compare_ls: tuple[int, ...] = (), float32_floor: bool = False) -> dict:
     """Errors of both paths against Gymnasium; ``compare_ls``: also run the MJX path with
-    these line-search caps and report how far each is from the default-cap MJX path."""
+    these line-search caps and report how far each is from the default-cap MJX path;
+    ``float32_floor``: also report :func:`float32_rounded_env`'s errors (the floor under
+    any float32 simulator's)."""
     ref = reference_rollouts(name, num_states, steps)
     rets, starts, acts = gymnasium_episode_returns(name, episodes)
     out = {"env": name, "cpu": max_errors(cpu_rollouts(name, ref), ref)}
@@ -167,6 +240,12 @@ def report(name: str, num_states: int = 10, steps: int = 200, episodes: int = 20
     ours = {backend: episode_returns(name, starts, acts, backend) for backend in ("cpu", "mjx")}
     for backend, r in ours.items():
         out[f"{backend}_return_rel_err"] = float(np.max(np.abs(r - rets) / np.maximum(np.abs(rets), 1e-8)))
+    if float32_floor:
+        floor = float32_floor_rollouts(name, ref)
+        out["float32_floor_20_steps"] = max_errors(floor, ref, steps=20)
+        out["float32_floor_all_steps"] = max_errors(floor, ref)
+        r = float32_floor_returns(name, starts, acts)
+        out["float32_floor_return_rel_err"] = float(np.max(np.abs(r - rets) / np.maximum(np.abs(rets), 1e-8)))
     for ls in compare_ls:
         other = mjx_rollouts(name, ref, ls_iterations=ls)
         r = episode_returns(name, starts, acts, "mjx", ls_iterations=ls)
@@ -183,6 +262,10 @@ if __name__ == "__main__":
     ap.add_argument("names", nargs="*", default=sorted(tasks.TASKS))
     ap.add_argument("--compare-ls", type=int, nargs="*", default=[],
                     help="also run MJX with these line-search caps and report the difference from the default")
+    ap.add_argument("--float32-floor", action="store_true",
+                    help="also report the errors of Gymnasium's env with its state rounded to float32 "
+                         "after every physics step (the floor under any float32 simulator's)")
     args = ap.parse_args()
     for name in args.names:
-        print(json.dumps(report(name, compare_ls=tuple(args.compare_ls))), flush=True)
+        print(json.dumps(report(name, compare_ls=tuple(args.compare_ls), float32_floor=args.float32_floor)),
+              flush=True)

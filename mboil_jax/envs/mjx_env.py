@@ -45,15 +45,25 @@ class MjxEnv(Env):
     ``step`` alike.
     """
 
-    def __init__(self, name: str, ls_iterations: int | None = LS_ITERATIONS):
+    def __init__(self, name: str, ls_iterations: int | None = LS_ITERATIONS,
+                 solver_iterations: int | None = None):
         """``ls_iterations``: cap on the line-search iterations of each Newton iteration on
-        this path (None: the MJCF's, 50 in the v5 files); see ``LS_ITERATIONS``."""
+        this path (None: the MJCF's, 50 in the v5 files); see ``LS_ITERATIONS``.
+        ``solver_iterations``: cap on the Newton iterations (None, the default: the MJCF's
+        100, which float32 solves never reach). Unlike the line-search cap this one changes
+        trajectories (a cap of 4 stops ~0.1% of hopper's solves early); it exists to measure
+        that trade (``benchmarks/envs_throughput.py --solver-iterations``), not for tasks
+        that must match Gymnasium."""
         self.spec = tasks.get_task(name)
         self.mj_model = mujoco.MjModel.from_xml_path(self.spec.xml_path)
         if ls_iterations is not None:
             if ls_iterations < 1:
                 raise ValueError(f"ls_iterations must be >= 1, got {ls_iterations}")
             self.mj_model.opt.ls_iterations = ls_iterations
+        if solver_iterations is not None:
+            if solver_iterations < 1:
+                raise ValueError(f"solver_iterations must be >= 1, got {solver_iterations}")
+            self.mj_model.opt.iterations = solver_iterations
         self.sys = mjx.put_model(self.mj_model)
         self.dtype = jnp.zeros(()).dtype  # float32, or float64 under jax_enable_x64
         d = mujoco.MjData(self.mj_model)
