@@ -1,0 +1,34 @@
+import os, collections, sys
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+import jax, jax.numpy as jnp, numpy as np
+from mujoco.mjx._src import solver
+counts = collections.Counter()
+orig_wl = jax.lax.while_loop
+def solve_counting(m, d):
+    out = orig_solve(m, d)
+    return out
+# patch jax.lax.while_loop inside solver module
+class LaxProxy:
+    def __getattr__(self, k): return getattr(jax.lax, k)
+    @staticmethod
+    def while_loop(cond, body, init):
+        out = orig_wl(cond, body, init)
+        jax.debug.callback(lambda it: counts.update(np.asarray(it).ravel().tolist()), out.solver_niter)
+        return out
+import types
+solver.jax = types.SimpleNamespace(**{k: getattr(jax, k) for k in dir(jax) if not k.startswith('__')})
+solver.jax.lax = LaxProxy()
+from mboil_jax.envs import make
+name=sys.argv[1]; batch=64; steps=200
+env = make(name)
+print("iterations", env.mj_model.opt.iterations, "tol", env.mj_model.opt.tolerance, "integrator", env.mj_model.opt.integrator)
+reset = jax.jit(jax.vmap(env.reset)); step = jax.jit(jax.vmap(env.step))
+s = reset(jax.random.split(jax.random.PRNGKey(0), batch))
+acts = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, (steps, batch, env.nu)), jnp.float32)
+for k in range(steps):
+    s = step(s, acts[k])
+jax.block_until_ready(s)
+tot=sum(counts.values()); ks=sorted(counts)
+cum=0
+for k in ks:
+    cum+=counts[k]; print(k, counts[k], "%.4f"%(cum/tot))
