@@ -86,6 +86,11 @@ def test_mjx_line_search_cap_leaves_hopper_trajectories_unchanged():
     np.testing.assert_array_equal(capped["reward"], gym["reward"])
     with pytest.raises(ValueError, match="ls_iterations"):
         envs.make(name, ls_iterations=0)
+    # the Newton-iteration cap is opt-in: the default keeps the MJCF's 100
+    assert envs.make(name).mj_model.opt.iterations == 100
+    assert envs.make(name, solver_iterations=4).mj_model.opt.iterations == 4
+    with pytest.raises(ValueError, match="solver_iterations"):
+        envs.make(name, solver_iterations=0)
 
 
 @pytest.mark.parametrize("name", NAMES)

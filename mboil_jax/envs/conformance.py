@@ -35,18 +35,24 @@ def reference_rollouts(name: str, num_states: int, num_steps: int, seed: int = 0
         out["qpos0"].append(env.data.qpos.copy())
         out["qvel0"].append(env.data.qvel.copy())
         acts = rng.uniform(-1.0, 1.0, size=(num_steps, env.model.nu))
-        obs, rew, term = [], [], []
-        for a in acts:
-            o, r, te, _, _ = env.step(a)
-            obs.append(o)
-            rew.append(r)
-            term.append(te)
         out["actions"].append(acts)
-        out["obs"].append(obs)
-        out["reward"].append(rew)
-        out["terminated"].append(term)
+        _append_steps(out, env, acts)
     env.close()
     return {k: np.asarray(v) for k, v in out.items()}
+
+
+def _append_steps(out: dict, env, actions) -> None:
+    """Steps the unwrapped ``env`` through ``actions`` (on past termination) and appends
+    one episode's obs / reward / terminated lists to ``out``."""
+    obs, rew, term = [], [], []
+    for a in actions:
+        o, r, te, _, _ = env.step(a)
+        obs.append(o)
+        rew.append(r)
+        term.append(te)
+    out["obs"].append(obs)
+    out["reward"].append(rew)
+    out["terminated"].append(term)
 
 
 def cpu_rollouts(name: str, ref: dict):
@@ -135,15 +141,7 @@ def float32_floor_rollouts(name: str, ref: dict):
     for qpos0, qvel0, acts in zip(ref["qpos0"], ref["qvel0"], ref["actions"]):
         u.reset(seed=0)
         u.set_state(_to_float32(qpos0), _to_float32(qvel0))
-        obs, rew, term = [], [], []
-        for a in _to_float32(acts):
-            o, r, te, _, _ = u.step(a)
-            obs.append(o)
-            rew.append(r)
-            term.append(te)
-        out["obs"].append(obs)
-        out["reward"].append(rew)
-        out["terminated"].append(term)
+        _append_steps(out, u, _to_float32(acts))
     return {k: np.asarray(v) for k, v in out.items()}
 
 
