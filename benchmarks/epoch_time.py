@@ -18,8 +18,9 @@ between ``epoch_s_1_seed_vmapped`` and the sum of the parts jitted alone.
     python benchmarks/epoch_time.py [--seeds 1 4] [--precision highest] [--ablate] [--trace DIR] [--recompile] [--skip-vmapped] [--parts-seeds 32]
 
 ``--trace DIR`` profiles one more warm chunk of 3 epochs of each variant, into
-``DIR/plain``, ``DIR/vmapped`` and ``DIR/<S>_seeds`` (benchmarks/trace_summary.py DIR/plain sums the device time
-per kernel). ``--recompile`` adds ``epoch_s_recompiled``: the plain 1-seed chunk built and
+``DIR/plain``, ``DIR/vmapped`` and ``DIR/<S>_seeds``, and with ``--parts-seeds S`` one
+rollout and one PPO update into ``DIR/parts_<S>_seeds/{rollout,ppo}``
+(benchmarks/trace_summary.py DIR/plain sums the device time per kernel). ``--recompile`` adds ``epoch_s_recompiled``: the plain 1-seed chunk built and
 compiled once more in the same process (a fresh ``jit``) and timed again, after the others:
 whether a figure depends on the program or on the order in which programs were compiled.
 
@@ -116,14 +117,19 @@ def time_epochs(algo, data, keys, epochs=3, reps=3, plain_single_lane=True, trac
         ts.append((time.perf_counter() - t) / epochs)
     print(f"  s/epoch: untimed warm chunk {untimed:.4f}, timed chunks {[round(x, 4) for x in ts]}", flush=True)
     if trace_dir:
-        with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
-            states, _ = run(states, data, epoch_keys(keys, (reps + 2) * epochs, epochs))
-            jax.block_until_ready(states)
-        # the profiler nests it in plugins/profile/<date>/
-        found = sorted(glob.glob(os.path.join(trace_dir, "plugins", "profile", "*", "perfetto_trace.json.gz")))
-        if found:
-            shutil.copy(found[-1], os.path.join(trace_dir, "perfetto_trace.json.gz"))
+        profile(trace_dir, run, states, data, epoch_keys(keys, (reps + 2) * epochs, epochs))
     return float(np.median(ts)), compile_s
+
+
+def profile(trace_dir, fn, *args):
+    """Profiles one warm call ``fn(*args)`` into ``trace_dir`` (TensorBoard profile plus
+    ``perfetto_trace.json.gz``, copied to the top of ``trace_dir`` from where the profiler
+    nests it, ``plugins/profile/<date>/``)."""
+    with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
+        jax.block_until_ready(fn(*args))
+    found = sorted(glob.glob(os.path.join(trace_dir, "plugins", "profile", "*", "perfetto_trace.json.gz")))
+    if found:
+        shutil.copy(found[-1], os.path.join(trace_dir, "perfetto_trace.json.gz"))
 
 
 class AblatedEpoch:
@@ -155,9 +161,10 @@ class AblatedEpoch:
         return TrainState(policy, policy_opt, disc, disc_opt, state.epoch + 1), metrics
 
 
-def time_parts(algo, data, keys):
+def time_parts(algo, data, keys, trace_dir=None):
     """Each stage of one epoch jitted alone: plain for 1 seed, vmapped over the seeds
-    of ``keys`` otherwise."""
+    of ``keys`` otherwise. ``trace_dir``: afterwards, profile one more call of the
+    rollout and of the PPO update into ``trace_dir/rollout`` and ``trace_dir/ppo``."""
     from mboil_jax.algorithms import PER_SEED_AXES
 
     def disc_fn(state, d, roll, k):
@@ -190,7 +197,11 @@ def time_parts(algo, data, keys):
             ts.append(time.perf_counter() - s)
         return float(np.median(ts))
 
-    return t(roll_fn, state, d1, key), t(disc_j, state, d1, roll, key), t(ppo_j, state, d1, roll, rewards, key)
+    times = t(roll_fn, state, d1, key), t(disc_j, state, d1, roll, key), t(ppo_j, state, d1, roll, rewards, key)
+    if trace_dir:
+        profile(os.path.join(trace_dir, "rollout"), roll_fn, state, d1, key)
+        profile(os.path.join(trace_dir, "ppo"), ppo_j, state, d1, roll, rewards, key)
+    return times
 
 
 def main():
@@ -199,7 +210,7 @@ def main():
     ap.add_argument("--precision", default="default", choices=["default", "highest"])
     ap.add_argument("--skip-reference", action="store_true")
     ap.add_argument("--ablate", action="store_true", help="also time the 1-seed epoch with only some stages")
-    ap.add_argument("--trace", default=None, help="write a profiler trace (with a Perfetto JSON) of one more warm chunk of 3 epochs of each variant under DIR/plain, DIR/vmapped, DIR/<S>_seeds")
+    ap.add_argument("--trace", default=None, help="write a profiler trace (with a Perfetto JSON) of one more warm chunk of 3 epochs of each variant under DIR/plain, DIR/vmapped, DIR/<S>_seeds, and with --parts-seeds of one rollout and one PPO update under DIR/parts_<S>_seeds/{rollout,ppo}")
     ap.add_argument("--skip-vmapped", action="store_true", help="leave out epoch_s_1_seed_vmapped")
     ap.add_argument("--recompile", action="store_true", help="time the plain 1-seed chunk again, freshly compiled, after the others")
     ap.add_argument("--parts-seeds", type=int, nargs="*", default=[], help="also time the parts vmapped over these seed counts (parts_s_<S>_seeds)")
@@ -231,7 +242,8 @@ def main():
                     print("ablated:", out["epoch_s_ablated"], flush=True)
         for s in args.parts_seeds:
             algo, data, keys = build(*cfgs, s)
-            r, d, p = time_parts(algo, data, keys)
+            r, d, p = time_parts(algo, data, keys,
+                                 trace_dir=os.path.join(args.trace, f"parts_{s}_seeds") if args.trace else None)
             out[f"parts_s_{s}_seeds"] = {"rollout_s": round(r, 4), "discriminator_s": round(d, 4), "ppo_s": round(p, 4)}
             print(f"parts at {s} seeds (rollout, discriminator, ppo):", r, d, p, flush=True)
         if args.recompile and 1 in args.seeds:
