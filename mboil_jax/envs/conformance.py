@@ -154,15 +154,26 @@ def float32_floor_returns(name: str, starts, actions) -> np.ndarray:
     for (qpos0, qvel0), acts in zip(starts, actions):
         env.reset(seed=0)
         u.set_state(_to_float32(qpos0), _to_float32(qvel0))
-        ret = 0.0
-        for a in _to_float32(acts):
-            _, r, te, tr, _ = env.step(a)
-            ret += r
-            if te or tr:
-                break
-        rets.append(ret)
+        rets.append(_episode_return(env, _to_float32(acts)))
     env.close()
     return np.asarray(rets)
+
+
+def _episode_return(env, actions) -> float:
+    """Sum of rewards of the wrapped Gymnasium ``env`` under ``actions`` until it
+    terminates or truncates."""
+    ret = 0.0
+    for a in actions:
+        _, r, te, tr, _ = env.step(a)
+        ret += r
+        if te or tr:
+            break
+    return ret
+
+
+def _max_rel_err(ours, ref) -> float:
+    """Largest relative error of returns ``ours`` against ``ref``."""
+    return float(np.max(np.abs(ours - ref) / np.maximum(np.abs(ref), 1e-8)))
 
 
 def max_errors(ours: dict, ref: dict, steps: int | None = None) -> dict:
@@ -185,13 +196,7 @@ def gymnasium_episode_returns(name: str, num_episodes: int, seed: int = 0):
         u = env.unwrapped
         starts.append((u.data.qpos.copy(), u.data.qvel.copy()))
         acts = rng.uniform(-1.0, 1.0, size=(1000, u.model.nu))
-        ret = 0.0
-        for k, a in enumerate(acts):
-            _, r, te, tr, _ = env.step(a)
-            ret += r
-            if te or tr:
-                break
-        rets.append(ret)
+        rets.append(_episode_return(env, acts))
         actions.append(acts)
     env.close()
     return np.asarray(rets), starts, np.asarray(actions)
@@ -237,13 +242,12 @@ def report(name: str, num_states: int = 10, steps: int = 200, episodes: int = 20
     out["mjx_all_steps"] = max_errors(mjx, ref)
     ours = {backend: episode_returns(name, starts, acts, backend) for backend in ("cpu", "mjx")}
     for backend, r in ours.items():
-        out[f"{backend}_return_rel_err"] = float(np.max(np.abs(r - rets) / np.maximum(np.abs(rets), 1e-8)))
+        out[f"{backend}_return_rel_err"] = _max_rel_err(r, rets)
     if float32_floor:
         floor = float32_floor_rollouts(name, ref)
         out["float32_floor_20_steps"] = max_errors(floor, ref, steps=20)
         out["float32_floor_all_steps"] = max_errors(floor, ref)
-        r = float32_floor_returns(name, starts, acts)
-        out["float32_floor_return_rel_err"] = float(np.max(np.abs(r - rets) / np.maximum(np.abs(rets), 1e-8)))
+        out["float32_floor_return_rel_err"] = _max_rel_err(float32_floor_returns(name, starts, acts), rets)
     for ls in compare_ls:
         other = mjx_rollouts(name, ref, ls_iterations=ls)
         r = episode_returns(name, starts, acts, "mjx", ls_iterations=ls)

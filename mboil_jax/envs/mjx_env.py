@@ -56,14 +56,12 @@ class MjxEnv(Env):
         that must match Gymnasium."""
         self.spec = tasks.get_task(name)
         self.mj_model = mujoco.MjModel.from_xml_path(self.spec.xml_path)
-        if ls_iterations is not None:
-            if ls_iterations < 1:
-                raise ValueError(f"ls_iterations must be >= 1, got {ls_iterations}")
-            self.mj_model.opt.ls_iterations = ls_iterations
-        if solver_iterations is not None:
-            if solver_iterations < 1:
-                raise ValueError(f"solver_iterations must be >= 1, got {solver_iterations}")
-            self.mj_model.opt.iterations = solver_iterations
+        for arg, opt_field, cap in (("ls_iterations", "ls_iterations", ls_iterations),
+                                    ("solver_iterations", "iterations", solver_iterations)):
+            if cap is not None:
+                if cap < 1:
+                    raise ValueError(f"{arg} must be >= 1, got {cap}")
+                setattr(self.mj_model.opt, opt_field, cap)
         self.sys = mjx.put_model(self.mj_model)
         self.dtype = jnp.zeros(()).dtype  # float32, or float64 under jax_enable_x64
         d = mujoco.MjData(self.mj_model)
