@@ -204,10 +204,27 @@ def time_parts(algo, data, keys, trace_dir=None):
     return times
 
 
+PRECISIONS = ["default", "highest", "F32_F32_F32", "TF32_TF32_F32", "TF32_TF32_F32_X3",
+              "BF16_BF16_F32", "BF16_BF16_F32_X3", "BF16_BF16_F32_X6", "BF16_BF16_F32_X9"]
+
+
+def matmul_rel_err(n=5000, k=200, m=200, seed=0):
+    """Max |x @ w - exact| / max |exact| of one [n, k] x [k, m] product (the ensemble's hidden
+    layer) under the current default matmul precision, against a float64 product on the host."""
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal((n, k)).astype(np.float32)
+    w = (rng.standard_normal((k, m)) / np.sqrt(k)).astype(np.float32)
+    got = np.asarray(jax.jit(jnp.matmul)(x, w), np.float64)
+    exact = x.astype(np.float64) @ w.astype(np.float64)
+    return float(f"{np.abs(got - exact).max() / np.abs(exact).max():.3g}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, nargs="*", default=[1, 4])
-    ap.add_argument("--precision", default="default", choices=["default", "highest"])
+    ap.add_argument("--precision", default="default", choices=PRECISIONS,
+                    help="matmul precision: a level, or a jax.lax.DotAlgorithmPreset name (e.g. BF16_BF16_F32_X9: "
+                         "float32 from bfloat16 tensor-core passes); the JSON's matmul_rel_err says how close to float64")
     ap.add_argument("--skip-reference", action="store_true")
     ap.add_argument("--ablate", action="store_true", help="also time the 1-seed epoch with only some stages")
     ap.add_argument("--trace", default=None, help="write a profiler trace (with a Perfetto JSON) of one more warm chunk of 3 epochs of each variant under DIR/plain, DIR/vmapped, DIR/<S>_seeds, and with --parts-seeds of one rollout and one PPO update under DIR/parts_<S>_seeds/{rollout,ppo}")
@@ -217,6 +234,8 @@ def main():
     args = ap.parse_args()
     out = {"device": str(jax.devices()[0]), "precision": args.precision}
     with jax.default_matmul_precision(None if args.precision == "default" else args.precision):
+        out["matmul_rel_err"] = matmul_rel_err()
+        print("matmul relative error against float64:", out["matmul_rel_err"], flush=True)
         cfgs = (DynamicsConfig(), PolicyConfig(), PPOConfig(), DiscConfig())
         out["gflop_per_epoch"] = round(epoch_flops(*cfgs) / 1e9, 1)
         for s in args.seeds:

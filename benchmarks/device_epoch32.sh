@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# The 32-seed epoch on one GPU in one device call (same conventions as device_bench.sh):
+# with TRACE=1 first a profiler trace of the epoch and of its rollout and PPO parts at matmul
+# precision `highest` (summed per kernel by trace_summary.py), then the 1- and 32-seed epoch
+# under each named matmul precision (a level or a jax.lax.DotAlgorithmPreset name).
+#   TRACE=1 bash benchmarks/device_epoch32.sh [SECONDS] [PRECISIONS...]
+set -u
+cd "$(dirname "$0")/.."
+budget=${1:-560}; shift || true
+precisions=${*:-highest}
+LOG=${LOG:-/tmp/bench}
+mkdir -p "$LOG"
+export PYTHONUNBUFFERED=1
+. benchmarks/device_steps.sh
+nvidia-smi -L > "$LOG/gpu.txt" 2>&1
+if [ "${TRACE:-0}" = 1 ]; then
+  step epoch32_trace 200 python3 benchmarks/epoch_time.py --seeds 32 --parts-seeds 32 --precision highest --skip-reference --skip-vmapped --trace "$LOG/trace"
+  for d in 32_seeds parts_32_seeds/rollout parts_32_seeds/ppo; do
+    [ -d "$LOG/trace/$d" ] && python3 benchmarks/trace_summary.py "$LOG/trace/$d" --top 60 > "$LOG/trace_summary_${d//\//_}.txt" 2>&1
+  done
+  pack
+fi
+for p in $precisions; do
+  step "epoch_$p" 150 python3 benchmarks/epoch_time.py --seeds 1 32 --parts-seeds 32 --precision "$p" --skip-reference --skip-vmapped
+done
+cat "$LOG/steps.log"
