@@ -68,10 +68,13 @@ def epoch_flops(dyn_cfg, pol_cfg, ppo_cfg, disc_cfg, n=5000, h=10):
     return rollout + disc_f + values + ppo
 
 
-def build(dyn_cfg, pol_cfg, ppo_cfg, disc_cfg, seeds):
-    dyn = Dynamics(D, A, dyn_cfg, task=get_task("halfcheetah"))
+def build(dyn_cfg, pol_cfg, ppo_cfg, disc_cfg, seeds, env="halfcheetah", obs_size=D, act_size=A,
+          epoch_cfg=EpochConfig()):
+    """Synthetic epoch inputs for ``seeds`` seeds at ``env``'s dimensions: (algo, EpochData, keys [S, 2])."""
+    D, A = obs_size, act_size  # noqa: N806
+    dyn = Dynamics(D, A, dyn_cfg, task=get_task(env))
     ac = ActorCritic(D, A, pol_cfg)
-    algo = Algorithm2(D, A, dyn, ac, EpochConfig(), ppo_cfg, disc_cfg)
+    algo = Algorithm2(D, A, dyn, ac, epoch_cfg, ppo_cfg, disc_cfg)
     rng = np.random.default_rng(0)
     params = dyn.init_params(jax.random.PRNGKey(0))
     norm = Normaliser(jnp.zeros(D + A), jnp.ones(D + A), jnp.zeros(D), 0.1 * jnp.ones(D))
