@@ -104,24 +104,26 @@ def time_epochs(algo, data, keys, epochs=3, reps=3, plain_single_lane=True, trac
     chex.clear_trace_counter()
     run = make_chunk_fn(algo, plain_single_lane=plain_single_lane)
     states = jax.vmap(algo.init)(keys)
-    t = time.perf_counter()
-    states, _ = run(states, data, epoch_keys(keys, 0, epochs))
-    jax.block_until_ready(states)
-    compile_s = time.perf_counter() - t
-    t = time.perf_counter()
-    states, _ = run(states, data, epoch_keys(keys, epochs, epochs))
-    jax.block_until_ready(states)
-    untimed = (time.perf_counter() - t) / epochs
-    ts = []
-    for r in range(reps):
-        t = time.perf_counter()
-        states, _ = run(states, data, epoch_keys(keys, (r + 2) * epochs, epochs))
-        jax.block_until_ready(states)
-        ts.append((time.perf_counter() - t) / epochs)
-    print(f"  s/epoch: untimed warm chunk {untimed:.4f}, timed chunks {[round(x, 4) for x in ts]}", flush=True)
+    median, compile_s, states = time_chunks(lambda st, start: run(st, data, epoch_keys(keys, start, epochs))[0],
+                                            states, epochs, reps)
     if trace_dir:
         profile(trace_dir, run, states, data, epoch_keys(keys, (reps + 2) * epochs, epochs))
-    return float(np.median(ts)), compile_s
+    return median, compile_s
+
+
+def time_chunks(chunk, states, epochs: int, reps: int, label: str = ""):
+    """Times ``chunk(states, start_epoch) -> states`` (one jitted chunk of ``epochs`` epochs):
+    a compiling chunk, an untimed warm chunk, then ``reps`` timed ones. Returns (median
+    seconds per epoch, the compiling chunk's seconds, the final states)."""
+    walls = []
+    for i in range(reps + 2):
+        t = time.perf_counter()
+        states = jax.block_until_ready(chunk(states, i * epochs))
+        walls.append(time.perf_counter() - t)
+    ts = [w / epochs for w in walls[2:]]
+    print(f"  {label}s/epoch: untimed warm chunk {walls[1] / epochs:.4f}, timed chunks {[round(x, 4) for x in ts]}",
+          flush=True)
+    return float(np.median(ts)), walls[0], states
 
 
 def profile(trace_dir, fn, *args):
@@ -217,9 +219,13 @@ def matmul_rel_err(n=5000, k=200, m=200, seed=0):
     rng = np.random.default_rng(seed)
     x = rng.standard_normal((n, k)).astype(np.float32)
     w = (rng.standard_normal((k, m)) / np.sqrt(k)).astype(np.float32)
-    got = np.asarray(jax.jit(jnp.matmul)(x, w), np.float64)
-    exact = x.astype(np.float64) @ w.astype(np.float64)
-    return float(f"{np.abs(got - exact).max() / np.abs(exact).max():.3g}")
+    return float(f"{rel_err_vs_float64(jax.jit(jnp.matmul)(x, w), x, w):.3g}")
+
+
+def rel_err_vs_float64(got, x, w):
+    """Max |got - x @ w| / max |x @ w|, the product taken in float64 on the host."""
+    exact = np.asarray(x, np.float64) @ np.asarray(w, np.float64)
+    return float(np.abs(np.asarray(got, np.float64) - exact).max() / np.abs(exact).max())
 
 
 def main():

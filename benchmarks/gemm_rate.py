@@ -25,6 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from epoch_time import rel_err_vs_float64
+
 
 def shapes(seeds: int):
     return {
@@ -43,9 +45,7 @@ def rate(b, m, k, n, precision, reps=20):
     w = (rng.standard_normal((b, k, n)) / np.sqrt(k)).astype(np.float32)
     f = jax.jit(lambda x, w: jnp.einsum("bmk,bkn->bmn", x, w, precision=precision))
     xd, wd = jax.device_put(x), jax.device_put(w)
-    got = np.asarray(f(xd, wd)[0], np.float64)
-    exact = x[0].astype(np.float64) @ w[0].astype(np.float64)
-    err = float(np.abs(got - exact).max() / np.abs(exact).max())
+    err = rel_err_vs_float64(f(xd, wd)[0], x[0], w[0])
     jax.block_until_ready(f(xd, wd))
     ts = []
     for _ in range(3):

@@ -24,14 +24,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from epoch_time import build  # noqa: E402
+from epoch_time import build, time_chunks  # noqa: E402
 from mboil_jax.algorithms import PER_SEED_AXES, EpochConfig, epoch_keys, make_chunk_fn  # noqa: E402
 from mboil_jax.discriminator import DiscConfig  # noqa: E402
 from mboil_jax.dynamics import DynamicsConfig  # noqa: E402
@@ -53,21 +52,12 @@ def timed_run(cfgs, epoch_cfg, seeds: int, devices, epochs: int, reps: int):
     data = shard_epoch_data(data, mesh, PER_SEED_AXES)
     run = make_chunk_fn(algo)
 
-    def chunk(states, i):
-        states, _ = run(states, data, shard_seeds(epoch_keys(keys, i * epochs, epochs), mesh))
-        return jax.block_until_ready(states)
+    def chunk(states, start):
+        return run(states, data, shard_seeds(epoch_keys(keys, start, epochs), mesh))[0]
 
-    t = time.perf_counter()
-    states = chunk(states, 0)
-    compile_s = time.perf_counter() - t
-    states = chunk(states, 1)
-    ts = []
-    for r in range(reps):
-        t = time.perf_counter()
-        states = chunk(states, r + 2)
-        ts.append((time.perf_counter() - t) / epochs)
-    print(f"  {seeds} seeds over {mesh.size} device(s): s/epoch {[round(x, 4) for x in ts]}", flush=True)
-    return float(np.median(ts)), compile_s, mesh.size, states
+    median, compile_s, states = time_chunks(chunk, states, epochs, reps,
+                                            label=f"{seeds} seeds over {mesh.size} device(s): ")
+    return median, compile_s, mesh.size, states
 
 
 def main():
