@@ -50,6 +50,8 @@ class TuneConfig:
     bc_steps: int = 20000
     start_states: str = "behaviour"
     horizon: int = 10
+    model_step: str = "sample"
+    """as the trainer's --model-step (a separate process per value: it is static)"""
     data_dir: str | None = None
     out: str = "experiments/results/tune_alg2.json"
 
@@ -77,7 +79,8 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a) -> dict:
         expert_count=tile(data.expert_count), start_seed=tile(data.start_seed),
         start_seed_count=tile(data.start_seed_count), box_lo=tile(data.box_lo), box_hi=tile(data.box_hi),
         # lambda / U_ref per lane under --penalty-scale data (as the trainer does)
-        penalty_coef=jnp.asarray([g[0] / fit_infos[i].get("penalty_ref", 1.0) for g in grid for i in range(S)],
+        penalty_coef=jnp.asarray([g[0] / (fit_infos[i]["penalty_ref"] if tc.penalty_scale == "data" else 1.0)
+                                  for g in grid for i in range(S)],
                                  jnp.float32),
         bc_coef=jnp.asarray([g[1] for g in grid for _ in range(S)], jnp.float32))
 
@@ -133,6 +136,7 @@ def main(tc: TuneConfig) -> dict:
                       penalty_scale=tc.penalty_scale, preset=tc.preset,
                       epochs=tc.epochs, model_max_epochs=tc.model_max_epochs, horizon=tc.horizon,
                       model_steps_per_epoch=tc.model_steps_per_epoch, start_states=tc.start_states,
+                      model_step=tc.model_step,
                       data_dir=tc.data_dir, progress=False).resolved()
     expert, behaviour, _, _ = train.load_data(cfg)
     subsets = [select_trajectories(expert, cfg.expert_trajs, s) for s in cfg.seeds]

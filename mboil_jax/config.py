@@ -27,7 +27,9 @@ PRESETS: dict[str, dict] = {
 # --penalty-scale none, U is in state units, so lambda belongs to the estimator and the
 # task (the paper's public grid {0.05, 0.1, 0.4} was for raw 'disagreement').
 DEFAULT_PENALTY_COEF = {("aleatoric", "data"): 0.05, ("disagreement", "data"): 0.05,
-                        ("aleatoric", "none"): 1.0, ("disagreement", "none"): 0.1}
+                        ("aleatoric_norm", "data"): 0.05, ("disagreement_norm", "data"): 0.05,
+                        ("aleatoric", "none"): 1.0, ("disagreement", "none"): 0.1,
+                        ("aleatoric_norm", "none"): 0.05, ("disagreement_norm", "none"): 0.05}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,7 +57,10 @@ class TrainConfig:
     epochs: int | None = None
     horizon: int = 10
     rollouts: int = 5000
-    penalty: Literal["aleatoric", "disagreement"] = "aleatoric"
+    penalty: Literal["aleatoric", "aleatoric_norm", "disagreement", "disagreement_norm"] = "aleatoric"
+    """U(s, a) (``dynamics.UNCERTAINTY``): aleatoric = max_i ||sigma_i||_2 (the paper's);
+    disagreement = max_i ||mu_i - mean mu||_2 over the elites (the authors' public code);
+    _norm: each output dimension in units of its std over the fit's data"""
     penalty_coef: float | None = None
     """lambda; default 0.05 with --penalty-scale data; with none: aleatoric 1.0, disagreement 0.1"""
     penalty_scale: Literal["data", "none"] = "data"
@@ -76,6 +81,14 @@ class TrainConfig:
     eval_episodes: int = 10
     final_eval_episodes: int = 50
     model_max_epochs: int | None = None
+    model_step: Literal["sample", "elite_mean", "ensemble_mean"] = "sample"
+    """a model rollout's next state: sample = a random elite's Gaussian sample (MBPO/MOPO,
+    the paper's "random sample from the ensemble"); elite_mean = a random elite's mean (the
+    authors' public code); ensemble_mean = the mean over elites"""
+    model_logvar_bounds: Literal["fixed", "learned"] = "fixed"
+    """T_l's log-variance bounds: fixed at 0.5 / -10 (normalised units; the authors' public
+    code never optimises them) or learned with MBPO's 0.01 bound term, which collapses the
+    predicted variances onto the bounds in long fits"""
     model_fit: Literal["finetune", "per_subset"] = "finetune"
     """with behaviour data: 'finetune' fits T_l once on the behaviour data (cached, shared by
     every run and seed on that data) and fine-tunes it per expert subset on behaviour +

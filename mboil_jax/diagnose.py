@@ -1,16 +1,25 @@
-"""``python -m mboil_jax.diagnose --run-dir R``: where does T_l mislead the policy?
+"""``python -m mboil_jax.diagnose``: where does T_l mislead the policy, and does U say so?
 
-Rolls the run's policy (one seed, deterministic) out in the true env (C MuJoCo) from N
-behaviour-data states (restored exactly from their stored qpos/qvel) and measures, per
-step t of the horizon:
+Both reports use true-env transitions (C MuJoCo) started from behaviour-data states
+restored exactly from their stored qpos/qvel.
 
-* ``one_step_error``: ||mean T_l(s_t, a_t) - s_{t+1}||_2 on the true trajectory;
-* ``open_loop_error``: ||s_hat_t - s_t||_2 where s_hat follows T_l's mean under the same
-  actions (the compounding error of a model rollout);
-* ``uncertainty``: the run's U(s_t, a_t) along the true trajectory;
+* **Rollout report** (``--run-dir`` only): the run's policy (one seed, deterministic) for
+  the run's horizon from ``--n`` states; per step t ``one_step_error`` ||mean T_l(s_t, a_t)
+  - s_{t+1}||_2, ``open_loop_error`` ||s_hat_t - s_t||_2 (s_hat follows T_l's mean under
+  the same actions) and ``uncertainty`` U(s_t, a_t); the discriminator's mean logit on
+  expert vs these states. ``diagnose.json``, ``diagnose.png``.
+* **Uncertainty report** (always): per sample, does U(s, a) rank T_l's true one-step
+  error? For the BC policy, the trained policy (where there is one) and uniform random
+  actions, ``--check-horizon`` steps from ``--n`` behaviour states: Spearman rho(U, error)
+  and U's 10th / 50th / 90th percentiles for every estimator; per output dimension the
+  fraction of inputs whose log-variance is within 0.1 of a bound; U on held-out behaviour
+  transitions vs the same states with uniform random actions vs held-out expert
+  transitions. ``uncertainty.json``, ``uncertainty.png`` (U against the true error).
 
-and the discriminator's mean logit on expert states vs these rollout states.
-Writes ``diagnose.json`` and ``diagnose.png`` into the run directory.
+Sources: ``--run-dir R`` (the run's models and policies), or ``--env E --behaviour B
+--expert-trajs N --seed S``: the model ``train`` fits for that setting and seed (loaded from
+the model cache, fitted first if absent), BC trained here, or BC and the trained policy
+from an exported ``--policy-file``.
 """
 
 from __future__ import annotations
@@ -19,29 +28,66 @@ import dataclasses
 import json
 import os
 import sys
+from typing import Literal
 
 import numpy as np
+
+HELD_OUT_SIZE = 56_000
+"""transitions of the held-out behaviour dataset (built with seed 1: the same policies and
+share per policy as the training data, other episodes)"""
 
 
 @dataclasses.dataclass(frozen=True)
 class DiagnoseArgs:
-    run_dir: str
+    run_dir: str | None = None
+    """a finished run: its models, BC and final policies (seed ``--seed-index``)"""
     seed_index: int = 0
+    env: Literal["hopper", "halfcheetah", "walker2d"] | None = None
+    """instead of --run-dir: the model that train fits for (env, behaviour, expert-trajs, seed)"""
+    behaviour: Literal["w", "n"] = "w"
+    expert_trajs: int = 3
+    seed: int = 0
+    """with --env: the run seed (it selects the expert subset, as in train)"""
+    preset: Literal["quick", "paper"] = "paper"
+    model_max_epochs: int | None = None
+    model_finetune_epochs: int | None = None
+    model_logvar_bounds: Literal["fixed", "learned"] = "fixed"
+    penalty: str | None = None
+    """the estimator called the default in the report (default: the run's, or train's)"""
+    policy_file: str | None = None
+    """with --env: an exported policy file (experiments/export_policies.py) holding this seed's
+    BC and trained actors; without it BC is trained here and no trained policy is measured"""
     n: int = 256
     """start states (from the behaviour data)"""
     horizon: int | None = None
-    """default: the run's horizon"""
-    seed: int = 0
+    """rollout report: steps (default: the run's horizon)"""
+    check_horizon: int = 25
+    """uncertainty report: steps of each policy's true-env rollouts"""
+    heldout_size: int = HELD_OUT_SIZE
+    """transitions in the held-out behaviour dataset built for the report"""
+    sample_seed: int = 0
+    """start-state draw and random actions"""
+    data_dir: str | None = None
+    out_dir: str | None = None
+    """default: the run directory, or runs/diagnose-ENV-BEHAVIOUR-eN-sS"""
 
 
-def diagnose(args: DiagnoseArgs) -> dict:
+class Source:
+    """What the reports measure: env, datasets, one lane's model and policies."""
+
+    def __init__(self, env, dyn, model, behaviour, expert, subset_episodes, policies, penalty, horizon, disc=None):
+        self.env, self.dyn, self.model = env, dyn, model
+        self.behaviour, self.expert, self.subset_episodes = behaviour, expert, subset_episodes
+        self.policies, self.penalty, self.horizon, self.disc = policies, penalty, horizon, disc
+
+
+def source_from_run(args: DiagnoseArgs) -> Source:
     import jax
-    import jax.numpy as jnp
 
     from mboil_jax.data import load_dataset
     from mboil_jax.dynamics import Dynamics, DynamicsConfig
-    from mboil_jax.envs import get_task, make_cpu
-    from mboil_jax.load import _restore_raw, load_policy, run_config
+    from mboil_jax.envs import get_task
+    from mboil_jax.load import lane, load_models, load_policy, run_config
 
     cfg = run_config(args.run_dir)
     summary_path = os.path.join(args.run_dir, "summary.json")
@@ -49,99 +95,340 @@ def diagnose(args: DiagnoseArgs) -> dict:
         raise FileNotFoundError(f"{args.run_dir}: no summary.json (diagnose a finished run)")
     with open(summary_path) as f:
         summary = json.load(f)
-    env_name = cfg["env"]
-    task = get_task(env_name)
-    src = summary.get("behaviour_data") or summary["expert_data"]
-    ds = load_dataset(src, env=env_name)
+    env = cfg["env"]
+    if not summary.get("behaviour_data"):
+        raise ValueError(f"{args.run_dir}: the run has no behaviour data to start the true env from")
+    behaviour = load_dataset(summary["behaviour_data"], env=env)
+    expert = load_dataset(summary["expert_data"], env=env)
+    if not os.path.isdir(os.path.join(args.run_dir, "models")):
+        raise FileNotFoundError(f"{args.run_dir}: no models/ (a model-based run is needed)")
+    model = lane(load_models(args.run_dir), args.seed_index)
+    from mboil_jax.data import select_trajectories
+
+    seed = cfg["seeds"][args.seed_index]
+    subset = select_trajectories(expert, cfg["expert_trajs"], seed).meta["selected_episodes"]
+    d, a = expert.observations.shape[1], expert.actions.shape[1]
+    penalty = args.penalty or cfg["penalty"]
+    dyn = Dynamics(d, a, DynamicsConfig(penalty=penalty), task=get_task(env))
+    policies = {"bc": jax.jit(load_policy(args.run_dir, args.seed_index, which="bc"))}
+    if cfg["algo"] != "bc":
+        policies[cfg["algo"]] = jax.jit(load_policy(args.run_dir, args.seed_index))
+    return Source(env, dyn, model, behaviour, expert, subset, policies, penalty, args.horizon or cfg["horizon"],
+                  disc=_discriminator(args.run_dir, args.seed_index, cfg))
+
+
+def source_from_setting(args: DiagnoseArgs) -> Source:
+    import jax
+
+    from mboil_jax import train
+    from mboil_jax.config import TrainConfig
+    from mboil_jax.data import select_trajectories
+    from mboil_jax.dynamics import Dynamics
+    from mboil_jax.envs import get_task
+
+    cfg = TrainConfig(env=args.env, behaviour=args.behaviour, expert_trajs=args.expert_trajs, seeds=(args.seed,),
+                      preset=args.preset, model_max_epochs=args.model_max_epochs,
+                      model_finetune_epochs=args.model_finetune_epochs, model_logvar_bounds=args.model_logvar_bounds,
+                      penalty=args.penalty or TrainConfig.penalty, data_dir=args.data_dir, progress=False).resolved()
+    train.validate(cfg)
+    expert, behaviour, _, _ = train.load_data(cfg)
+    subset = select_trajectories(expert, cfg.expert_trajs, args.seed)
+    d, a = expert.observations.shape[1], expert.actions.shape[1]
+    dyn = Dynamics(d, a, train.dynamics_config(cfg), task=get_task(cfg.env))
+    models, _ = train.fit_lane_models(cfg, dyn, behaviour, [subset], say=lambda m: print(m, file=sys.stderr))
+    if args.policy_file:
+        policies = _exported(args.policy_file, args.seed, cfg)
+    else:
+        from mboil_jax.ppo import ActorCritic, PolicyConfig
+
+        ac = ActorCritic(d, a, PolicyConfig(std_init=cfg.policy_std))
+        params, _ = train.train_bc_seeds(ac, [subset], [args.seed], cfg.bc_steps)
+        p0 = jax.tree_util.tree_map(lambda x: x[0], params)
+        policies = {"bc": jax.jit(lambda o, k=None: ac.act_deterministic(p0, o))}
+    return Source(cfg.env, dyn, models[0], behaviour, expert, subset.meta["selected_episodes"], policies, cfg.penalty,
+                  args.horizon or cfg.horizon)
+
+
+def _exported(path: str, seed: int, cfg) -> dict:
+    import jax
+
+    from mboil_jax.load import exported_policy
+
+    with np.load(path) as z:
+        seeds = z["seeds"].tolist()
+        rec = json.loads(bytes(z["config_json"]).decode())
+    if seed not in seeds:
+        raise ValueError(f"{path}: no policy for seed {seed} (the file holds seeds {seeds})")
+    for k in ("env", "behaviour", "expert_trajs"):
+        if rec.get(k) != getattr(cfg, k):
+            raise ValueError(f"{path}: field '{k}': expected {getattr(cfg, k)!r}, the file's run used {rec.get(k)!r}")
+    i = seeds.index(seed)
+    return {"bc": jax.jit(exported_policy(path, i, which="bc")), rec["algo"]: jax.jit(exported_policy(path, i))}
+
+
+def _discriminator(run_dir: str, seed_index: int, cfg: dict):
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.load import restore_tree
+
+    ck = os.path.join(run_dir, "checkpoints")
+    if not os.path.isdir(ck) or cfg["algo"] == "offline_rl":
+        return None
+    steps = [int(x) for x in os.listdir(ck) if x.isdigit()]
+    if not steps:
+        return None
+    states = restore_tree(os.path.join(ck, str(max(steps)), "default"))["states"]
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x)[seed_index], states["disc"])
+
+
+def start_states(src: Source, n: int, rng: np.random.Generator):
+    ds = src.behaviour
     if ds.qpos is None:
-        raise ValueError(f"{src} has no qpos/qvel: true states cannot be rebuilt")
-    expert = load_dataset(summary["expert_data"], env=env_name)
-    horizon = args.horizon or cfg["horizon"]
-    rng = np.random.default_rng(args.seed)
-    idx = rng.choice(len(ds), size=args.n, replace=False)
-    env = make_cpu(env_name, num_envs=args.n)
-    obs = env.reset_to(ds.qpos[idx], ds.qvel[idx])
-    act_fn = jax.jit(load_policy(args.run_dir, args.seed_index))
-    traj_obs, traj_act = [obs], []
-    for _ in range(horizon):
-        a = np.asarray(act_fn(jnp.asarray(obs, jnp.float32), None))
-        obs = env.step(a).obs
-        traj_act.append(a)
-        traj_obs.append(obs)
-    env.close()
-    s = np.stack(traj_obs).astype(np.float32)  # [H+1, N, d]
-    acts = np.stack(traj_act).astype(np.float32)  # [H, N, a]
+        raise ValueError(f"the {src.env} behaviour data have no qpos/qvel: true states cannot be rebuilt")
+    idx = rng.choice(len(ds), size=min(n, len(ds)), replace=False)
+    return ds.qpos[idx], ds.qvel[idx]
 
-    d, a_dim = s.shape[-1], acts.shape[-1]
-    dyn = Dynamics(d, a_dim, DynamicsConfig(penalty=cfg["penalty"]), task=task)
-    models = _restore_raw(os.path.join(args.run_dir, "models"))["models"]
-    from mboil_jax.dynamics import EnsembleModel, Normaliser
 
-    pick = lambda x: jnp.asarray(x)[args.seed_index]  # noqa: E731
-    norm = Normaliser(**{k: pick(v) for k, v in models["norm"].items()})
-    model = EnsembleModel(params=jax.tree_util.tree_map(pick, models["params"]), norm=norm,
-                          elites=pick(models["elites"]), holdout_mse=pick(models["holdout_mse"]))
-    pred_fn = jax.jit(lambda o, x: dyn.predict(model, o, x))
+# --------------------------------------------------------------------------- rollout report
+def rollout_report(src: Source, policy, n: int, sample_seed: int) -> dict:
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.model_error import true_transitions
+
+    rng = np.random.default_rng(sample_seed)
+    qpos, qvel = start_states(src, n, rng)
+    tr = true_transitions(src.env, policy, qpos, qvel, src.horizon, rng)
+    pred_fn = jax.jit(lambda o, x: src.dyn.predict(src.model, o, x))
     one_step, open_loop, unc = [], [], []
-    s_hat = s[0]
-    for t in range(horizon):
-        p = pred_fn(jnp.asarray(s[t]), jnp.asarray(acts[t]))
-        one_step.append(float(np.linalg.norm(s[t] + np.asarray(p.mean).mean(0) - s[t + 1], axis=-1).mean()))
-        unc.append(float(np.asarray(dyn.uncertainty(p, cfg["penalty"])).mean()))
-        ph = pred_fn(jnp.asarray(s_hat), jnp.asarray(acts[t]))
-        s_hat = s_hat + np.asarray(ph.mean).mean(0)
-        open_loop.append(float(np.linalg.norm(s_hat - s[t + 1], axis=-1).mean()))
-
-    out = {"run_dir": args.run_dir, "env": env_name, "seed_index": args.seed_index, "n": args.n, "horizon": horizon,
-           "one_step_error": one_step, "open_loop_error": open_loop, "uncertainty": unc, "penalty": cfg["penalty"]}
-    ck = os.path.join(args.run_dir, "checkpoints")
-    if os.path.isdir(ck) and cfg["algo"] != "offline_rl":
+    # open loop: follow the start states that stay alive for the whole horizon
+    full = np.flatnonzero(np.bincount(_start_index(tr), minlength=len(qpos)) == src.horizon)
+    s_hat = None
+    for t in range(src.horizon):
+        at = tr.step == t
+        p = pred_fn(jnp.asarray(tr.obs[at]), jnp.asarray(tr.actions[at]))
+        one_step.append(float(np.linalg.norm(tr.obs[at] + np.asarray(p.mean).mean(0) - tr.next_obs[at], axis=-1).mean()))
+        unc.append(float(np.asarray(src.dyn.uncertainty(p, src.penalty)).mean()))
+        rows = np.flatnonzero(at)[full] if len(full) else None
+        if rows is not None:
+            s_hat = tr.obs[rows] if s_hat is None else s_hat
+            ph = pred_fn(jnp.asarray(s_hat), jnp.asarray(tr.actions[rows]))
+            s_hat = s_hat + np.asarray(ph.mean).mean(0)
+            open_loop.append(float(np.linalg.norm(s_hat - tr.next_obs[rows], axis=-1).mean()))
+    out = {"n": int(len(qpos)), "horizon": src.horizon, "one_step_error": one_step, "open_loop_error": open_loop,
+           "open_loop_starts": int(len(full)), "uncertainty": unc, "penalty": src.penalty}
+    if src.disc is not None:
         from mboil_jax.discriminator import Discriminator
 
-        step = max(int(x) for x in os.listdir(ck) if x.isdigit())
-        disc = jax.tree_util.tree_map(pick, _restore_raw(os.path.join(ck, str(step), "default"))["states"]["disc"])
-        in_size = np.asarray(disc["params"]["Dense_0"]["kernel"]).shape[0]
-        if in_size == d:
+        d = src.expert.observations.shape[1]
+        if np.asarray(src.disc["params"]["Dense_0"]["kernel"]).shape[0] == d:
             net = Discriminator(d)
-            out["disc_logit_expert"] = float(np.asarray(net.logits(disc, jnp.asarray(expert.observations))).mean())
-            out["disc_logit_rollout"] = float(np.asarray(net.logits(disc, jnp.asarray(s[1:].reshape(-1, d)))).mean())
-    from mboil_jax.io import atomic_write_json
-
-    atomic_write_json(os.path.join(args.run_dir, "diagnose.json"), out)
-    _plot(out, os.path.join(args.run_dir, "diagnose.png"))
+            out["disc_logit_expert"] = float(np.asarray(net.logits(src.disc, jnp.asarray(src.expert.observations))).mean())
+            out["disc_logit_rollout"] = float(np.asarray(net.logits(src.disc, jnp.asarray(tr.next_obs))).mean())
     return out
 
 
-def _plot(out: dict, path: str) -> None:
-    import matplotlib
+def _start_index(tr) -> np.ndarray:
+    """The start state of each transition (transitions are stacked step by step over the
+    start states still alive)."""
+    idx, alive = [], None
+    for t in range(int(tr.step.max()) + 1):
+        m = int((tr.step == t).sum())
+        alive = np.arange(m) if alive is None else alive[:m]
+        idx.append(alive)
+    return np.concatenate(idx)
 
-    matplotlib.use("Agg")
+
+# --------------------------------------------------------------------------- uncertainty report
+def heldout_behaviour(src: Source, size: int, data_dir: str | None):
+    """Behaviour transitions T_l was not fitted on: for a generated dataset (ours), a fresh
+    build of the same kind with the next seed (same policies, same share per policy, other
+    episodes); for any other file, its own rows (then not held out: the note says so)."""
+    from mboil_jax.data.generate import ensure_dataset
+
+    meta = src.behaviour.meta
+    if meta.get("kind") in ("w", "n") and meta.get("sources") and "seed" in meta:
+        held, path = ensure_dataset(src.env, meta["kind"], size, int(meta["seed"]) + 1, data_dir, progress=False)
+        return held, {"path": path, "kind": meta["kind"], "seed": int(meta["seed"]) + 1, "held_out": True}
+    return src.behaviour, {"path": None, "held_out": False,
+                           "note": "the behaviour file is not a generated dataset: its own (training) rows are used"}
+
+
+def uncertainty_report(src: Source, n: int, check_horizon: int, sample_seed: int, data_dir: str | None = None,
+                       heldout_size: int = HELD_OUT_SIZE) -> dict:
+    """Per-sample U vs true error (``model_error``) for each policy and data set; the
+    ``samples`` entry keeps the BC policy's (U, error) pairs for the plot."""
+    from mboil_jax.dynamics import UNCERTAINTY
+    from mboil_jax.model_error import bound_fractions, per_sample, rank_summary, true_transitions
+
+    rng = np.random.default_rng(sample_seed)
+    qpos, qvel = start_states(src, n, rng)
+    out = {"env": src.env, "default_estimator": src.penalty, "estimators": list(UNCERTAINTY), "n_starts": int(len(qpos)),
+           "check_horizon": check_horizon, "policies": {}, "sets": {}}
+    samples = {}
+    for name, pol in [*src.policies.items(), ("random", None)]:
+        tr = true_transitions(src.env, pol, qpos, qvel, check_horizon, np.random.default_rng([sample_seed, 1]))
+        r = per_sample(src.dyn, src.model, tr.obs, tr.actions, tr.next_obs)
+        out["policies"][name] = {
+            "transitions": int(len(tr.obs)), "error": _percentiles(r["error"]),
+            "u": {k: rank_summary(u, r["error"]) for k, u in r["u"].items()},
+            "bounds": _bounds(bound_fractions(src.dyn, src.model, tr.obs, tr.actions))}
+        samples[name] = {"error": r["error"], "u": r["u"][src.penalty]}
+
+    held, held_note = heldout_behaviour(src, heldout_size, data_dir)
+    idx = np.random.default_rng([sample_seed, 2]).choice(len(held), size=min(4000, len(held)), replace=False)
+    from mboil_jax.envs import make_cpu
+
+    env = make_cpu(src.env, num_envs=len(idx))
+    env.reset_to(held.qpos[idx], held.qvel[idx])
+    rand_act = np.random.default_rng([sample_seed, 3]).uniform(-1, 1, (len(idx), env.action_size)).astype(np.float32)
+    rand_next = env.step(rand_act).obs.astype(np.float32)
+    env.close()
+    others = np.flatnonzero(~np.isin(src.expert.episode, np.asarray(src.subset_episodes)))
+    e_idx = np.random.default_rng([sample_seed, 4]).choice(others, size=min(4000, len(others)), replace=False)
+    sets = {"behaviour_heldout": (held.observations[idx], held.actions[idx], held.next_observations[idx]),
+            "behaviour_states_random_actions": (held.observations[idx], rand_act, rand_next),
+            "expert_heldout": (src.expert.observations[e_idx], src.expert.actions[e_idx],
+                               src.expert.next_observations[e_idx])}
+    out["heldout_behaviour_data"] = held_note
+    for name, (o, a, o2) in sets.items():
+        r = per_sample(src.dyn, src.model, o, a, o2)
+        out["sets"][name] = {"transitions": int(len(o)), "error": _percentiles(r["error"]),
+                             "u": {k: rank_summary(u, r["error"]) for k, u in r["u"].items()}}
+    out["acceptance"] = acceptance(out)
+    out["samples"] = {k: {kk: vv.tolist() for kk, vv in v.items()} for k, v in samples.items()}
+    return out
+
+
+def _percentiles(x) -> dict:
+    p10, p50, p90 = (float(v) for v in np.percentile(x, [10, 50, 90]))
+    return {"p10": p10, "p50": p50, "p90": p90, "mean": float(np.mean(x))}
+
+
+def _bounds(b: dict) -> dict:
+    return {"either_per_dim": b["either"].tolist(), "upper_per_dim": b["upper"].tolist(),
+            "lower_per_dim": b["lower"].tolist(), "max_fraction": float(b["either"].max()),
+            "dims_over_half": int((b["either"] > 0.5).sum()), "max_logvar_mean": b["max_logvar_mean"],
+            "min_logvar_mean": b["min_logvar_mean"]}
+
+
+ACCEPT = {"spearman": 0.5, "p90_p10": 2.0, "bound_fraction": 0.5}
+"""the bars a useful U meets on the BC policy's true-env states (see ``acceptance``)"""
+
+
+def acceptance(rep: dict) -> dict:
+    """The default estimator on the BC policy's rollout states: rho >= 0.5, p90/p10 >= 2;
+    median U on random actions above that on held-out behaviour transitions; no output
+    dimension at a log-variance bound on more than half of the inputs."""
+    k = rep["default_estimator"]
+    bc = rep["policies"]["bc"]
+    u = bc["u"][k]
+    rand_med = rep["sets"]["behaviour_states_random_actions"]["u"][k]["p50"]
+    held_med = rep["sets"]["behaviour_heldout"]["u"][k]["p50"]
+    checks = {"spearman": u["spearman"] >= ACCEPT["spearman"], "p90_p10": u["p90_p10"] >= ACCEPT["p90_p10"],
+              "random_above_behaviour": rand_med > held_med,
+              "no_dim_at_bound": bc["bounds"]["max_fraction"] <= ACCEPT["bound_fraction"]}
+    return {"estimator": k, "spearman": u["spearman"], "p90_p10": u["p90_p10"], "median_random_actions": rand_med,
+            "median_behaviour_heldout": held_med, "max_bound_fraction": bc["bounds"]["max_fraction"],
+            "checks": checks, "all": all(checks.values())}
+
+
+# --------------------------------------------------------------------------- plots
+def _save(fig, path: str) -> None:
     import matplotlib.pyplot as plt
 
-    t = np.arange(1, out["horizon"] + 1)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
-    for ax, key, title in zip(axes, ("one_step_error", "open_loop_error", "uncertainty"),
-                              ("one-step model error", "open-loop model error", f"U ({out['penalty']})")):
-        ax.plot(t, out[key], marker="o")
-        ax.set_title(title)
-        ax.set_xlabel("step t")
-    fig.suptitle(f"{out['env']}: {out['run_dir']} (seed index {out['seed_index']})")
-    fig.tight_layout()
     tmp = path + ".tmp.png"
     fig.savefig(tmp, dpi=100)
     plt.close(fig)
     os.replace(tmp, path)
 
 
+def plot_rollout(out: dict, title: str, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+    for ax, key, name in zip(axes, ("one_step_error", "open_loop_error", "uncertainty"),
+                             ("one-step model error", "open-loop model error", f"U ({out['penalty']})")):
+        ax.plot(np.arange(1, len(out[key]) + 1), out[key], marker="o")
+        ax.set_title(name)
+        ax.set_xlabel("step t")
+    fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_uncertainty(reps: list[dict], path: str) -> None:
+    """One panel per report: U (default estimator) against the true one-step error, per
+    sample, for each policy's true-env transitions (log-log)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(reps), figsize=(4.2 * len(reps), 3.6), squeeze=False)
+    for ax, rep in zip(axes[0], reps):
+        for name, s in rep["samples"].items():
+            rho = rep["policies"][name]["u"][rep["default_estimator"]]["spearman"]
+            ax.scatter(np.maximum(s["error"], 1e-6), s["u"], s=2, alpha=0.3, label=f"{name} (rho {rho:.2f})")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("true one-step error ||mean T_l - s'||")
+        ax.set_ylabel(f"U ({rep['default_estimator']})")
+        ax.set_title(rep.get("title", rep["env"]), fontsize=9)
+        ax.legend(fontsize=7, markerscale=4)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+# --------------------------------------------------------------------------- entry
+def diagnose(args: DiagnoseArgs) -> dict:
+    from mboil_jax.io import atomic_write_json
+
+    if (args.run_dir is None) == (args.env is None):
+        raise ValueError("give either --run-dir or --env (with --behaviour, --expert-trajs, --seed)")
+    src = source_from_run(args) if args.run_dir else source_from_setting(args)
+    out_dir = args.out_dir or args.run_dir or os.path.join(
+        "runs", f"diagnose-{args.env}-{args.behaviour}-e{args.expert_trajs}-s{args.seed}")
+    os.makedirs(out_dir, exist_ok=True)
+    title = (f"{src.env}: {args.run_dir} (seed index {args.seed_index})" if args.run_dir
+             else f"{src.env} {args.behaviour} e{args.expert_trajs} seed {args.seed}")
+    result = {}
+    if args.run_dir:
+        main_policy = [p for k, p in src.policies.items() if k != "bc"]
+        roll = rollout_report(src, main_policy[0] if main_policy else src.policies["bc"], args.n, args.sample_seed)
+        roll.update(run_dir=args.run_dir, env=src.env, seed_index=args.seed_index)
+        atomic_write_json(os.path.join(out_dir, "diagnose.json"), roll)
+        plot_rollout(roll, title, os.path.join(out_dir, "diagnose.png"))
+        result["rollout"] = roll
+    rep = uncertainty_report(src, args.n, args.check_horizon, args.sample_seed, args.data_dir, args.heldout_size)
+    rep["title"] = title
+    rep["source"] = {"run_dir": args.run_dir} if args.run_dir else {
+        k: getattr(args, k) for k in ("env", "behaviour", "expert_trajs", "seed", "preset", "model_max_epochs",
+                                      "model_finetune_epochs", "model_logvar_bounds", "policy_file")}
+    plot_uncertainty([rep], os.path.join(out_dir, "uncertainty.png"))
+    atomic_write_json(os.path.join(out_dir, "uncertainty.json"), rep)
+    result["uncertainty"] = {k: v for k, v in rep.items() if k != "samples"}
+    result["out_dir"] = out_dir
+    return result
+
+
 def main(argv=None):
     import tyro
 
     args = tyro.cli(DiagnoseArgs, args=argv)
+    from mboil_jax.train import UserError
+
     try:
-        print(json.dumps(diagnose(args)))
-    except (FileNotFoundError, ValueError) as e:
+        out = diagnose(args)
+    except (FileNotFoundError, ValueError, UserError) as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+    acc = out["uncertainty"]["acceptance"]
+    print(json.dumps({"out_dir": out["out_dir"], "acceptance": acc}))
 
 
 if __name__ == "__main__":

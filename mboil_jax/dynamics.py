@@ -54,12 +54,20 @@ class DynamicsConfig:
     improvement: float = 0.01
     weight_decay: tuple[float, ...] = (2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4)
     """L2 coefficient per layer (hidden layers then output; MBPO's values)"""
+    logvar_bounds: str = "fixed"
+    """'fixed': the log-variance bounds stay at their initial 0.5 / -10 (normalised units), as
+    in the paper authors' public code, where they are never optimised; 'learned': MBPO's
+    trainable bounds with the ``logvar_bound_coef`` term. Learned bounds collapse in long
+    fits: Adam moves each bound by about ``lr`` per step against the constant 0.01 pull, so
+    over ~10^5 steps they close in on the predicted log-variances until those sit at a bound
+    on every input, and the aleatoric U becomes a constant (experiments/results/uncertainty.md)"""
     logvar_bound_coef: float = 0.01
+    """weight of MBPO's ``sum(max_logvar) - sum(min_logvar)`` term (``logvar_bounds='learned'``)"""
     step_mode: str = "sample"
     """next state: 'sample' (random elite, Gaussian sample), 'elite_mean' (random elite's
     mean), 'ensemble_mean' (mean over elites)"""
     penalty: str = "aleatoric"
-    """U(s, a): 'aleatoric' = max_i ||sigma_i||_2, 'disagreement' = max_i ||mu_i - mean mu||_2"""
+    """U(s, a), a key of ``UNCERTAINTY``"""
     terminate: bool = True
     """apply the task's termination rule to predicted states"""
 
@@ -68,8 +76,10 @@ class DynamicsConfig:
             raise ValueError(f"num_elites must be in [1, num_members], got {self.num_elites}/{self.num_members}")
         if self.step_mode not in ("sample", "elite_mean", "ensemble_mean"):
             raise ValueError(f"unknown step_mode {self.step_mode!r}")
-        if self.penalty not in ("aleatoric", "disagreement"):
-            raise ValueError(f"unknown penalty {self.penalty!r}: expected 'aleatoric' or 'disagreement'")
+        if self.penalty not in UNCERTAINTY:
+            raise ValueError(f"unknown penalty {self.penalty!r}: expected one of {sorted(UNCERTAINTY)}")
+        if self.logvar_bounds not in ("fixed", "learned"):
+            raise ValueError(f"unknown logvar_bounds {self.logvar_bounds!r}: expected 'fixed' or 'learned'")
         if len(self.weight_decay) != len(self.hidden) + 1:
             raise ValueError("weight_decay needs one value per hidden layer plus the output layer")
 
@@ -101,10 +111,29 @@ class Transitions(NamedTuple):
 
 
 class Prediction(NamedTuple):
-    """Elite predictions in state units: ``mean``, ``std`` ``[E, N, d]`` of s' - s."""
+    """Elite predictions in state units: ``mean``, ``std`` ``[E, N, d]`` of s' - s;
+    ``scale`` ``[d]`` the fit's per-dimension std of s' - s (its output normaliser)."""
 
     mean: jax.Array
     std: jax.Array
+    scale: jax.Array
+
+
+def _spread(pred: Prediction):
+    return pred.mean - pred.mean.mean(0, keepdims=True)
+
+
+# U(s, a) [N] from elite predictions: each estimator is max over elites of a vector norm.
+# '_norm' variants measure each output dimension in units of its std over the fit's data,
+# so the high-variance velocity dimensions do not decide U alone.
+UNCERTAINTY: dict[str, Callable[[Prediction], jax.Array]] = {
+    "aleatoric": lambda p: jnp.max(jnp.linalg.norm(p.std, axis=-1), axis=0),
+    "aleatoric_norm": lambda p: jnp.max(jnp.linalg.norm(p.std / p.scale, axis=-1), axis=0),
+    "disagreement": lambda p: jnp.max(jnp.linalg.norm(_spread(p), axis=-1), axis=0),
+    "disagreement_norm": lambda p: jnp.max(jnp.linalg.norm(_spread(p) / p.scale, axis=-1), axis=0),
+}
+"""'aleatoric' = max_i ||sigma_i||_2 (the paper's, after MOPO); 'disagreement' = max_i
+||mu_i - mean_j mu_j||_2 over the elites (the paper authors' public code, over all members)"""
 
 
 class StepOutput(NamedTuple):
@@ -168,10 +197,15 @@ class Dynamics:
     def loss(self, params, x, y):
         """Training loss on per-member batches ``x [K, B, in]``, ``y [K, B, out]`` (normalised)."""
         cfg = self.config
+        p = params["params"]
+        if cfg.logvar_bounds == "fixed":  # constants: zero gradient, so Adam never moves them
+            frozen = {k: jax.lax.stop_gradient(p[k]) for k in ("max_logvar", "min_logvar")}
+            params = dict(params, params=dict(p, **frozen))
         mean, logvar = self.apply_members(params, x)
         nll = jax.vmap(gaussian_nll)(mean, logvar, y)  # [K]
-        p = params["params"]
-        bounds = cfg.logvar_bound_coef * (jnp.sum(p["max_logvar"]) - jnp.sum(p["min_logvar"]))
+        bounds = 0.0
+        if cfg.logvar_bounds == "learned":
+            bounds = cfg.logvar_bound_coef * (jnp.sum(p["max_logvar"]) - jnp.sum(p["min_logvar"]))
         layers = [f"hidden_{i}" for i in range(len(cfg.hidden))] + ["out"]
         l2 = sum(wd * 0.5 * jnp.sum(p[name]["kernel"] ** 2) for wd, name in zip(cfg.weight_decay, layers))
         return jnp.sum(nll) + bounds + l2, nll
@@ -296,31 +330,32 @@ class Dynamics:
         params = jax.tree_util.tree_map(lambda p: p[model.elites], model.params) if elites_only else model.params
         x = (jnp.concatenate([obs, act], -1) - norm.in_mean) / norm.in_std
         mean, logvar = self.apply_members(params, x)
-        return Prediction(mean=mean * norm.out_std + norm.out_mean, std=jnp.exp(0.5 * logvar) * norm.out_std)
+        return Prediction(mean=mean * norm.out_std + norm.out_mean, std=jnp.exp(0.5 * logvar) * norm.out_std,
+                          scale=norm.out_std)
 
     @staticmethod
     def uncertainty(pred: Prediction, kind: str):
-        """U(s, a) ``[N]`` from elite predictions (state units)."""
-        if kind == "aleatoric":
-            return jnp.max(jnp.linalg.norm(pred.std, axis=-1), axis=0)
-        if kind == "disagreement":
-            return jnp.max(jnp.linalg.norm(pred.mean - pred.mean.mean(0, keepdims=True), axis=-1), axis=0)
-        raise ValueError(f"unknown uncertainty {kind!r}")
+        """U(s, a) ``[N]`` from elite predictions: ``UNCERTAINTY[kind]``."""
+        if kind not in UNCERTAINTY:
+            raise ValueError(f"unknown uncertainty {kind!r}: expected one of {sorted(UNCERTAINTY)}")
+        return UNCERTAINTY[kind](pred)
 
-    def reference_uncertainty(self, model: EnsembleModel, obs, act, n: int = 10_000, seed: int = 0) -> float:
-        """U_ref: the mean of U(s, a) (``config.penalty``, state units) over ``n`` rows of
-        ``obs [N, d]``, ``act [N, a]`` drawn without replacement with ``seed`` (all rows if
-        N <= n): the model's uncertainty on the data it was fitted on. The trainer divides
-        the penalty by it (``--penalty-scale data``)."""
+    def reference_uncertainty(self, model: EnsembleModel, obs, act, n: int = 10_000, seed: int = 0) -> dict:
+        """U(s, a) (``config.penalty``, state units) over ``n`` rows of ``obs [N, d]``, ``act
+        [N, a]`` drawn without replacement with ``seed`` (all rows if N <= n): the model's
+        uncertainty on the data it was fitted on. ``{"mean", "p10", "p50", "p90"}``; the
+        trainer divides the penalty by the mean, U_ref (``--penalty-scale data``), and warns
+        when p90 / p10 shows U is nearly constant."""
         idx = np.sort(np.random.default_rng(seed).choice(len(obs), min(n, len(obs)), replace=False))
-        if not hasattr(self, "_mean_uncertainty"):  # one compile per instance, not one per model
-            self._mean_uncertainty = jax.jit(
-                lambda m, o, a: jnp.mean(self.uncertainty(self.predict(m, o, a), self.config.penalty)))
-        ref = float(self._mean_uncertainty(model, jnp.asarray(obs[idx]), jnp.asarray(act[idx])))
+        if not hasattr(self, "_uncertainty_fn"):  # one compile per instance, not one per model
+            self._uncertainty_fn = jax.jit(lambda m, o, a: self.uncertainty(self.predict(m, o, a), self.config.penalty))
+        u = np.asarray(self._uncertainty_fn(model, jnp.asarray(obs[idx]), jnp.asarray(act[idx])), np.float64)
+        ref = float(u.mean())
         if not np.isfinite(ref) or ref <= 0:
             raise FloatingPointError(f"reference uncertainty U_ref = {ref} (expected a positive number): the "
                                      "model's uncertainty on its own training data is degenerate")
-        return ref
+        p10, p50, p90 = (float(v) for v in np.percentile(u, [10, 50, 90]))
+        return {"mean": ref, "p10": p10, "p50": p50, "p90": p90}
 
     def step(self, model: EnsembleModel, obs, act, key) -> StepOutput:
         """One model step for ``obs [N, d]``, ``act [N, a]``."""

@@ -25,7 +25,6 @@ import os
 import subprocess
 import sys
 import time
-from typing import Literal
 
 import numpy as np
 

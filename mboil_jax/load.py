@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 
-def _restore_raw(path: str):
+def restore_tree(path: str):
     """Restores an orbax pytree onto this process's first device, whatever the topology
     it was saved from (e.g. seeds sharded over several GPUs)."""
     import orbax.checkpoint as ocp
@@ -31,6 +31,24 @@ def _restore_raw(path: str):
     out = ck.restore(path, target)
     ck.close()
     return out
+
+
+def load_models(run_dir: str):
+    """The run's fitted dynamics models as one ``EnsembleModel`` stacked over seeds
+    (every leaf ``[S, ...]``; ``lane(models, i)`` takes seed index i)."""
+    from mboil_jax.dynamics import EnsembleModel, Normaliser
+
+    path = os.path.join(run_dir, "models")
+    if not os.path.isdir(path):
+        raise FileNotFoundError(f"{run_dir} has no models/ (only model-based runs save their T_l)")
+    raw = restore_tree(path)["models"]
+    return EnsembleModel(params=raw["params"], norm=Normaliser(**raw["norm"]), elites=raw["elites"],
+                         holdout_mse=raw["holdout_mse"])
+
+
+def lane(tree, i: int):
+    """Index ``i`` of the leading (seed) axis of every leaf of ``tree``."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x)[i], tree)
 
 
 def run_config(run_dir: str) -> dict:
@@ -50,15 +68,15 @@ def policy_params(run_dir: str, which: str | None = None):
     cfg = run_config(run_dir)
     algo = which or cfg["algo"]
     if algo == "bc":
-        raw = _restore_raw(os.path.join(run_dir, "bc_policy"))["policy"]
+        raw = restore_tree(os.path.join(run_dir, "bc_policy"))["policy"]
     elif os.path.isdir(os.path.join(run_dir, "final_policy")):  # a cell of a batch run (mboil_jax.batch)
-        raw = _restore_raw(os.path.join(run_dir, "final_policy"))["policy"]
+        raw = restore_tree(os.path.join(run_dir, "final_policy"))["policy"]
     else:
         ck_dir = os.path.join(run_dir, "checkpoints")
         steps = sorted(int(s) for s in os.listdir(ck_dir) if s.isdigit()) if os.path.isdir(ck_dir) else []
         if not steps:
             raise FileNotFoundError(f"{run_dir} has no complete checkpoint")
-        raw = _restore_raw(os.path.join(ck_dir, str(steps[-1]), "default"))["states"]["policy"]
+        raw = restore_tree(os.path.join(ck_dir, str(steps[-1]), "default"))["states"]["policy"]
     return PolicyParams(actor=raw["actor"], critic=raw["critic"], log_std=jnp.asarray(raw["log_std"]))
 
 

@@ -8,7 +8,6 @@ events, ``checkpoints/`` and, at the end, ``summary.json``.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import os
@@ -110,6 +109,11 @@ def load_data(cfg: TrainConfig):
 
 
 # --------------------------------------------------------------------------- model
+PREDICTION_ONLY = ("penalty", "step_mode", "terminate")
+"""``DynamicsConfig`` fields that do not change a fit: runs that differ only in them share
+one cached model"""
+
+
 def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: bool, log=print, init=None,
                       init_tag: str = "", max_epochs: int | None = None):
     """Fits T_l on ``data_ds`` or loads the cached fit (keyed by data checksum, config, and
@@ -123,6 +127,8 @@ def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: boo
     from mboil_jax.dynamics import Transitions
 
     fit_cfg = dataclasses.asdict(dyn.config)
+    for name in PREDICTION_ONLY:  # how a fitted model is used, not how it is fitted
+        fit_cfg.pop(name)
     if not fit_cfg.get("min_steps_per_epoch"):  # unset: the same tag as before the field existed
         fit_cfg.pop("min_steps_per_epoch", None)
     tag = hashlib.sha256((data_ds.checksum() + json.dumps(fit_cfg, sort_keys=True)
@@ -306,9 +312,9 @@ def run_batch(cfgs: list[TrainConfig], batch_dir: str | None = None) -> list[dic
     wall = time.time() - t_start
     batch_models = None  # the batch's fitted models (all lanes), split per cell below
     if multi and os.path.exists(os.path.join(work_dir, "models")):
-        from mboil_jax.load import _restore_raw
+        from mboil_jax.load import restore_tree
 
-        batch_models = _restore_raw(os.path.join(work_dir, "models"))["models"]
+        batch_models = restore_tree(os.path.join(work_dir, "models"))["models"]
     summaries = []
     for ci, (c, rd) in enumerate(zip(cfgs, run_dirs)):
         idx = [j for j, (i, _) in enumerate(lanes) if i == ci]
@@ -373,7 +379,59 @@ def dynamics_config(cfg):
     from mboil_jax.dynamics import DynamicsConfig
 
     return DynamicsConfig(penalty=cfg.penalty, max_epochs=cfg.model_max_epochs, steps_per_epoch=cfg.model_steps_per_epoch,
-                          min_steps_per_epoch=cfg.model_min_steps_per_epoch or 0)
+                          min_steps_per_epoch=cfg.model_min_steps_per_epoch or 0, step_mode=cfg.model_step,
+                          logvar_bounds=cfg.model_logvar_bounds)
+
+
+FLAT_U = 1.2
+"""U's p90 / p10 on a model's training data below which the trainer warns that the penalty
+is (nearly) a constant"""
+
+
+def fit_lane_models(cfg, dyn, behaviour, subsets, say=print):
+    """T_l for each lane's expert subset (fitted, or loaded from the model cache): one list
+    of ``EnsembleModel`` and one of fit records (epochs, stop reason, holdout MSE, U_ref).
+    With behaviour data and ``--model-fit finetune``, one shared fit on the behaviour data,
+    then a fine-tune per distinct subset on behaviour + subset."""
+    from mboil_jax.data.generate import default_data_dir
+    from mboil_jax.data.schema import concat
+
+    cache = os.path.join(cfg.data_dir or default_data_dir(), "models")
+    models, fit_infos, seen = [], [], {}
+    base = None
+    if subsets and behaviour is not None and cfg.model_fit == "finetune":
+        # one fit on the behaviour data (shared by every run on it), then per expert subset a
+        # short fine-tune on behaviour + that subset: no model sees trajectories its run lacks
+        base = fit_or_load_model(dyn, behaviour, 0, cache, cfg.progress, log=say)
+        say(f"dynamics: shared fit on the behaviour data: {base[1]['epochs']} epochs, holdout MSE "
+            f"{base[1]['holdout_mse_elites']:.4f}; fine-tuning per expert subset ({cfg.model_finetune_epochs} epochs)")
+    for sub in subsets:
+        fit_ds = sub if behaviour is None else concat([behaviour, sub])
+        key = tuple(sub.meta["selected_episodes"])
+        if key not in seen:
+            if base is None:
+                seen[key] = fit_or_load_model(dyn, fit_ds, 0, cache, cfg.progress, log=say)
+            else:
+                seen[key] = fit_or_load_model(dyn, fit_ds, 0, cache, cfg.progress, log=say, init=base[0],
+                                              init_tag=base[1]["tag"], max_epochs=cfg.model_finetune_epochs)
+        m, info = seen[key]
+        if "penalty_ref" not in info:
+            ref = dyn.reference_uncertainty(m, fit_ds.observations, fit_ds.actions)
+            info = dict(info, penalty_ref=ref["mean"], penalty_ref_p90_p10=ref["p90"] / ref["p10"])
+            seen[key] = (m, info)
+            if ref["p90"] / ref["p10"] < FLAT_U:
+                say(f"warning: U ({cfg.penalty}) is nearly constant on the model's own training data (p10 "
+                    f"{ref['p10']:.5g}, p90 {ref['p90']:.5g}): the penalty will not tell states apart; "
+                    "`python -m mboil_jax.diagnose` measures whether U tracks the model's error")
+        models.append(m)
+        rec = {k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps", "penalty_ref",
+                                    "penalty_ref_p90_p10") if k in info}
+        rec["fit_wall_s"] = info.get("fit_wall_s")
+        if base is not None:
+            rec["shared_fit"] = {k: base[1].get(k) for k in ("tag", "epochs", "stop", "holdout_mse_elites",
+                                                              "grad_steps", "fit_wall_s")}
+        fit_infos.append(rec)
+    return models, fit_infos
 
 
 def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=None):
@@ -384,46 +442,14 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
 
     from mboil_jax import envs
     from mboil_jax.algorithms import Algorithm2, EpochConfig, EpochData
-    from mboil_jax.data.schema import concat
     from mboil_jax.discriminator import DiscConfig
     from mboil_jax.dynamics import Dynamics
     from mboil_jax.ppo import PPOConfig
 
-    seeds = list(cfg.seeds)
-    S = len(seeds)
+    S = len(cfg.seeds)
     d, a = expert.observations.shape[1], expert.actions.shape[1]
     dyn = Dynamics(d, a, dynamics_config(cfg), task=task)
-    from mboil_jax.data.generate import default_data_dir
-
-    cache = os.path.join(cfg.data_dir or default_data_dir(), "models")
-    models, fit_infos, seen = [], [], {}
-    base = None
-    if cfg.algo != "advil" and behaviour is not None and cfg.model_fit == "finetune":
-        # one fit on the behaviour data (shared by every run on it), then per expert subset a
-        # short fine-tune on behaviour + that subset: no model sees trajectories its run lacks
-        base = fit_or_load_model(dyn, behaviour, 0, cache, cfg.progress, log=say)
-        say(f"dynamics: shared fit on the behaviour data: {base[1]['epochs']} epochs, holdout MSE "
-            f"{base[1]['holdout_mse_elites']:.4f}; fine-tuning per expert subset ({cfg.model_finetune_epochs} epochs)")
-    for s, sub in zip(seeds, [] if cfg.algo == "advil" else subsets):
-        fit_ds = sub if behaviour is None else concat([behaviour, sub])
-        key = tuple(sub.meta["selected_episodes"])
-        if key not in seen:
-            if base is None:
-                seen[key] = fit_or_load_model(dyn, fit_ds, 0, cache, cfg.progress, log=say)
-            else:
-                seen[key] = fit_or_load_model(dyn, fit_ds, 0, cache, cfg.progress, log=say, init=base[0],
-                                              init_tag=base[1]["tag"], max_epochs=cfg.model_finetune_epochs)
-        m, info = seen[key]
-        if cfg.penalty_scale == "data" and "penalty_ref" not in info:
-            info = dict(info, penalty_ref=dyn.reference_uncertainty(m, fit_ds.observations, fit_ds.actions))
-            seen[key] = (m, info)
-        models.append(m)
-        rec = {k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps", "penalty_ref") if k in info}
-        rec["fit_wall_s"] = info.get("fit_wall_s")
-        if base is not None:
-            rec["shared_fit"] = {k: base[1].get(k) for k in ("tag", "epochs", "stop", "holdout_mse_elites",
-                                                              "grad_steps", "fit_wall_s")}
-        fit_infos.append(rec)
+    models, fit_infos = fit_lane_models(cfg, dyn, behaviour, subsets if cfg.algo != "advil" else [], say)
     if models and run_dir is not None:
         from mboil_jax.checkpoint import save_tree
 
@@ -472,8 +498,8 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
         expert_count=expert_count,
         start_seed=start_seed, start_seed_count=start_seed_count, start_shared=jnp.asarray(shared),
         box_lo=stack([o.min(0) for o in all_obs]), box_hi=stack([o.max(0) for o in all_obs]),
-        penalty_coef=jnp.asarray([0.0 if cfg.algo == "advil" else cfg.penalty_coef / f.get("penalty_ref", 1.0)
-                                  for f in (fit_infos or [{}] * S)], jnp.float32),
+        penalty_coef=jnp.asarray([0.0 if cfg.algo == "advil" else cfg.penalty_coef / (
+            f["penalty_ref"] if cfg.penalty_scale == "data" else 1.0) for f in (fit_infos or [{}] * S)], jnp.float32),
         bc_coef=jnp.full((S,), 0.0 if cfg.algo in ("alg1", "offline_rl") else cfg.bc_coef, jnp.float32),
     )
     epoch_cfg = EpochConfig(horizon=cfg.horizon, rollouts=cfg.rollouts,
@@ -596,9 +622,30 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     loop_wall = time.time() - t_loop
     rets = evaluate_seeds(cfg.env, act_fn, states.policy, S, cfg.final_eval_episodes, seed=99_991)
     scores = normalise(rets.mean(1), ref)
+    signal = penalty_signal(last_u, fit_infos) if cfg.algo != "advil" else None
+    if signal and not signal["tracks_state"]:
+        say(f"warning: {signal['note']}")
     return {"scores": scores.tolist(), "returns": rets.mean(1).tolist(), "eval_episodes": cfg.final_eval_episodes,
             "model_fits": fit_infos, "train_loop_wall_s": round(loop_wall, 1), "evals": evals[-5:],
-            "uncertainty_mean": None if last_u is None else last_u.tolist()}, states.policy
+            "uncertainty_mean": None if last_u is None else last_u.tolist(), "penalty_signal": signal}, states.policy
+
+
+def penalty_signal(last_u, fit_infos) -> dict | None:
+    """Does the penalty carry information? Per lane, the mean U along the last chunk's rollouts
+    over U_ref (U's mean on the model's own training data): a ratio within 1% of 1 in every
+    lane, with U nearly constant on the training data, means U did not tell the policy's
+    states from the data's."""
+    if last_u is None or not fit_infos or any("penalty_ref" not in f for f in fit_infos):
+        return None
+    ratio = [float(u) / f["penalty_ref"] for u, f in zip(last_u, fit_infos)]
+    spread = [f.get("penalty_ref_p90_p10") for f in fit_infos]
+    tracks = any(abs(r - 1.0) > 0.01 for r in ratio)
+    note = ("U along the rollouts differs from U_ref by more than 1% in at least one lane" if tracks else
+            "U along the training rollouts equals U_ref within 1% in every lane"
+            + (f" and is nearly constant on the training data (p90/p10 {min(x for x in spread if x):.4f})"
+               if all(spread) and min(spread) < FLAT_U else
+               ": the policy stays where the model's uncertainty is as on its training data"))
+    return {"u_over_ref": ratio, "ref_p90_p10": spread, "tracks_state": tracks, "note": note}
 
 
 def train_bc_seeds(ac, subsets, seeds, steps: int):

@@ -196,13 +196,17 @@ def test_reference_uncertainty_is_the_noise_norm_on_the_data(fitted):
     the reference is exactly the mean of U over the drawn rows."""
     dyn, model, _, _ = fitted
     data, _ = linear_system(3000, 4)
-    ref = dyn.reference_uncertainty(model, data.obs, data.actions, n=1000, seed=3)
+    stats = dyn.reference_uncertainty(model, data.obs, data.actions, n=1000, seed=3)
+    ref = stats["mean"]
     assert abs(ref / (NOISE * math.sqrt(OBS)) - 1.0) <= 0.2, ref
     idx = np.sort(np.random.default_rng(3).choice(3000, 1000, replace=False))
     pred = dyn.predict(model, jnp.asarray(data.obs[idx]), jnp.asarray(data.actions[idx]))
     by_hand = np.mean(np.max(np.linalg.norm(np.asarray(pred.std), axis=-1), axis=0))
     assert abs(ref - by_hand) <= 1e-6 * by_hand
-    assert dyn.reference_uncertainty(model, data.obs[:50], data.actions[:50], n=1000) > 0  # n > rows: all rows
+    per_row = np.max(np.linalg.norm(np.asarray(pred.std), axis=-1), axis=0)
+    assert abs(stats["p90"] - np.percentile(per_row, 90)) <= 1e-5 * stats["p90"]
+    assert stats["p10"] <= stats["p50"] <= stats["p90"]
+    assert dyn.reference_uncertainty(model, data.obs[:50], data.actions[:50], n=1000)["mean"] > 0  # n > rows: all rows
 
 
 def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, monkeypatch):

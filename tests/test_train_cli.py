@@ -328,4 +328,5 @@ def test_penalty_coefficient_is_lambda_over_each_lanes_reference(assets, tmp_pat
     _, data_raw, fits_raw = train.prepare_model_based(raw, expert, behaviour, subsets, ac, get_task(cfg.env),
                                                       lambda m: None)
     np.testing.assert_allclose(np.asarray(data_raw.penalty_coef), [1.0, 1.0])
-    assert all("penalty_ref" not in f for f in fits_raw)
+    # U_ref is still measured (the record's penalty_signal compares U along the rollouts with it)
+    assert all(f["penalty_ref"] > 0 and f["penalty_ref_p90_p10"] >= 1.0 for f in fits_raw)

@@ -1,0 +1,82 @@
+#!/usr/bin/env bash
+# The uncertainty-penalty fix on one GPU, unattended, in four stages:
+#   1. datasets (CPU cores), T_l fitted to early stopping and the per-sample uncertainty
+#      report (experiments/uncertainty.py) on hopper, halfcheetah and walker2d;
+#   2. the estimator chosen from those reports (select_penalty.py estimator);
+#   3. lambda tuned per task on tuning seeds 10-12 (tune_alg2.py; on hopper and walker2d
+#      also with --model-step elite_mean), then chosen (select_penalty.py lambda);
+#   4. Table 1's alg2 w cells (1, 3, 10 expert trajectories, seeds 0-4) with that penalty.
+# A stage starts only while the time budget left covers its estimated cost. The repository
+# is copied to OUT_DIR/repo first, so the run is independent of later edits; results land
+# in OUT_DIR/results (cell records in OUT_DIR/results/cells), logs in OUT_DIR/logs.
+#   bash experiments/gpu_penalty_fix.sh OUT_DIR BUDGET_S
+set -u
+OUT=${1:?usage: gpu_penalty_fix.sh OUT_DIR BUDGET_S}
+BUDGET=${2:?usage: gpu_penalty_fix.sh OUT_DIR BUDGET_S}
+T0=$(date +%s)
+left() { echo $(( BUDGET - ($(date +%s) - T0) )); }
+LOG=$OUT/logs; R=$OUT/results
+mkdir -p "$LOG" "$R/cells"
+rm -rf "$OUT/repo"; cp -r "$(cd "$(dirname "$0")/.." && pwd)" "$OUT/repo"; cd "$OUT/repo" || exit 2
+export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
+ENVS="hopper halfcheetah walker2d"
+stage() { echo "$(( $(date +%s) - T0 )) s: $*" | tee -a "$LOG/stages.txt"; }
+
+stage "1: datasets and uncertainty reports (budget ${BUDGET} s)"
+for e in $ENVS; do
+  ( { for k in expert w; do JAX_PLATFORMS=cpu python3 -m mboil_jax.data make --env "$e" --kind "$k"; done
+      JAX_PLATFORMS=cpu python3 -m mboil_jax.data make --env "$e" --kind w --size 56000 --seed 1; } \
+      > "$LOG/data_$e.log" 2>&1
+    python3 experiments/uncertainty.py --variant default --envs "$e" --results "$R/unc_$e" > "$LOG/unc_$e.log" 2>&1
+    stage "uncertainty $e: exit $?" ) &
+done
+wait
+python3 - "$R" $ENVS <<'EOF'
+import json, os, sys
+root, envs = sys.argv[1], sys.argv[2:]
+merged = {}
+for e in envs:
+    p = os.path.join(root, f"unc_{e}", "uncertainty.json")
+    if os.path.exists(p):
+        for variant, reps in json.load(open(p)).items():
+            merged.setdefault(variant, {}).update(reps)
+json.dump(merged, open(os.path.join(root, "uncertainty.json"), "w"), indent=1)
+EOF
+EST=$(python3 experiments/select_penalty.py estimator --uncertainty "$R/uncertainty.json" \
+      --out "$R/penalty_selection.json" 2>>"$LOG/select.log" | tail -n 1)
+stage "2: estimator '$EST'"
+[ -n "$EST" ] && [ "$EST" != none ] || { stage "no estimator passes on every task: stopping"; exit 1; }
+
+if [ "$(left)" -lt 900 ]; then stage "3: skipped (budget left $(left) s)"; exit 0; fi
+stage "3: lambda tuning"
+GRID="0 0.05 0.2 0.5"
+tune() {  # ENV MODEL_STEP
+  python3 experiments/tune_alg2.py --env "$1" --penalty "$EST" --penalty-coefs $GRID --epochs 300 --eval-every 100 \
+    --policy-stds 0.3 --model-step "$2" --out "$R/tune_penalty_$1_$2.json" > "$LOG/tune_$1_$2.log" 2>&1
+  stage "tune $1 $2: exit $?"; }
+for e in $ENVS; do tune "$e" sample & done
+for e in hopper walker2d; do tune "$e" elite_mean & done
+wait
+LAMS=$(python3 experiments/select_penalty.py lambda --tune-files "$R"/tune_penalty_*_sample.json \
+       --out "$R/penalty_selection.json" 2>>"$LOG/select.log" | tail -n 1)
+python3 experiments/select_penalty.py lambda --tune-files "$R"/tune_penalty_*_elite_mean.json \
+  --out "$R/penalty_selection.json" >> "$LOG/select.log" 2>&1
+stage "3: lambda per task: $LAMS"
+
+if [ "$(left)" -lt 660 ]; then stage "4: skipped (budget left $(left) s)"; exit 0; fi
+stage "4: Table 1 alg2 w cells"
+for e in walker2d hopper halfcheetah; do
+  lam=$(echo "$LAMS" | tr ' ' '\n' | sed -n "s/^$e=//p")
+  [ -n "$lam" ] || { stage "table1 $e: no lambda"; continue; }
+  # the records run before the fix make table1.py skip these cells: set them aside in this copy
+  mkdir -p experiments/results/cells_collapsed_u
+  for n in 1 3 10; do
+    f="experiments/results/cells/$e-alg2-w-e$n-behaviour-h10.json"; [ -f "$f" ] && mv "$f" experiments/results/cells_collapsed_u/
+  done
+  ( python3 experiments/table1.py --envs "$e" --trajs 1 3 10 --algos alg2_w --seeds 5 \
+      --train-args "--penalty $EST --penalty-coef $lam" > "$LOG/table1_$e.log" 2>&1
+    stage "table1 $e: exit $?"
+    cp experiments/results/cells/"$e"-alg2-w-e*-behaviour-h10.json "$R/cells/" 2>/dev/null ) &
+done
+wait
+stage "done"

@@ -1,0 +1,109 @@
+"""The penalty's two choices, made by one written procedure on every task:
+
+1. **Estimator** (from ``experiments/results/uncertainty.json``, variant ``default``: the
+   model train fits, no policy training involved): a candidate passes a task when, on the
+   BC policy's true-env rollout states, Spearman rho(U, true one-step error) >= 0.5 and U's
+   p90 / p10 >= 2, and its median on uniform-random actions exceeds its median on held-out
+   behaviour transitions. Among the estimators that pass on every task, the one with the
+   largest smallest rho over the tasks; ties (within 0.02) go to ``aleatoric``, the paper's.
+2. **lambda per task** (from ``tune_alg2.py`` records on tuning seeds 10, 11, 12, disjoint
+   from the reported seeds' expert subsets): the grid value with the highest mean final
+   score; a value within 0.01 of the best that is smaller wins (less pessimism for equal
+   score).
+
+    python experiments/select_penalty.py estimator
+    python experiments/select_penalty.py lambda --tune-files results/tune_penalty_hopper.json ...
+
+Prints the choice (one word / number on the last line) and writes
+``experiments/results/penalty_selection.json`` with every candidate's numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+RESULTS = os.path.join(HERE, "results")
+PAPER_ESTIMATOR = "aleatoric"
+TIE_RHO = 0.02
+TIE_SCORE = 0.01
+
+
+def estimator_table(unc: dict) -> dict:
+    """Per estimator and task: rho, p90/p10, medians on random actions / held-out behaviour, pass."""
+    out = {}
+    for env, rep in unc.items():
+        for k in rep["estimators"]:
+            u = rep["policies"]["bc"]["u"][k]
+            rand = rep["sets"]["behaviour_states_random_actions"]["u"][k]["p50"]
+            held = rep["sets"]["behaviour_heldout"]["u"][k]["p50"]
+            ok = u["spearman"] >= 0.5 and u["p90_p10"] >= 2.0 and rand > held
+            out.setdefault(k, {})[env] = {"spearman": u["spearman"], "p90_p10": u["p90_p10"],
+                                          "median_random_actions": rand, "median_behaviour_heldout": held, "pass": ok}
+    return out
+
+
+def choose_estimator(table: dict) -> tuple[str | None, str]:
+    passing = {k: min(t["spearman"] for t in v.values()) for k, v in table.items() if all(t["pass"] for t in v.values())}
+    if not passing:
+        return None, "no estimator passes on every task"
+    best = max(passing.values())
+    near = [k for k, r in passing.items() if r >= best - TIE_RHO]
+    pick = PAPER_ESTIMATOR if PAPER_ESTIMATOR in near else max(near, key=lambda k: passing[k])
+    return pick, f"passing on every task (smallest rho): {passing}; within {TIE_RHO} of the best: {near}"
+
+
+def choose_lambda(tune: dict) -> tuple[float, list[dict]]:
+    rows = [r for r in tune["summary"]]
+    best = max(r["final_mean"] for r in rows)
+    near = sorted((r for r in rows if r["final_mean"] >= best - TIE_SCORE), key=lambda r: r["penalty_coef"])
+    return float(near[0]["penalty_coef"]), rows
+
+
+def main(argv=None):
+    from mboil_jax.io import atomic_write_json
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("what", choices=["estimator", "lambda"])
+    ap.add_argument("--uncertainty", default=os.path.join(RESULTS, "uncertainty.json"))
+    ap.add_argument("--variant", default="default")
+    ap.add_argument("--tune-files", nargs="*", default=[])
+    ap.add_argument("--out", default=os.path.join(RESULTS, "penalty_selection.json"))
+    args = ap.parse_args(argv)
+    sel = {}
+    if os.path.exists(args.out):
+        with open(args.out) as f:
+            sel = json.load(f)
+    if args.what == "estimator":
+        with open(args.uncertainty) as f:
+            unc = json.load(f)[args.variant]
+        table = estimator_table(unc)
+        pick, why = choose_estimator(table)
+        sel["estimator"] = {"choice": pick, "why": why, "table": table, "source": os.path.relpath(args.uncertainty, HERE),
+                            "variant": args.variant}
+        answer = pick or "none"
+    else:
+        sel.setdefault("lambda", {})
+        answers = []
+        for path in args.tune_files:
+            with open(path) as f:
+                tune = json.load(f)
+            env = tune["config"]["env"]
+            lam, rows = choose_lambda(tune)
+            sel["lambda"][f"{env}/{tune['config']['penalty']}/{tune['config'].get('model_step', 'sample')}"] = {
+                "choice": lam, "grid": rows, "bc_scores": tune["bc_scores"], "source": os.path.basename(path),
+                "seeds": tune["config"]["seeds"], "epochs": tune["config"]["epochs"], "commit": tune.get("commit"),
+                "device": tune.get("device"), "wall_s": tune.get("wall_s")}
+            answers.append(f"{env}={lam}")
+        answer = " ".join(answers)
+    atomic_write_json(args.out, sel)
+    print(answer)
+    return answer
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, os.path.dirname(HERE))
+    main()
