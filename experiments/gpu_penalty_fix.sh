@@ -16,17 +16,20 @@ BUDGET=${2:?usage: gpu_penalty_fix.sh OUT_DIR BUDGET_S}
 T0=$(date +%s)
 left() { echo $(( BUDGET - ($(date +%s) - T0) )); }
 LOG=$OUT/logs; R=$OUT/results
-mkdir -p "$LOG" "$R/cells"
+mkdir -p "$LOG" "$R/cells"; : > "$LOG/stages.txt"
 rm -rf "$OUT/repo"; cp -r "$(cd "$(dirname "$0")/.." && pwd)" "$OUT/repo"; cd "$OUT/repo" || exit 2
 export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
 ENVS="hopper halfcheetah walker2d"
 stage() { echo "$(( $(date +%s) - T0 )) s: $*" | tee -a "$LOG/stages.txt"; }
 
+data() { OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 JAX_PLATFORMS=cpu \
+         python3 -m mboil_jax.data make --env "$1" --kind "$2" "${@:3}"; }
+
 stage "1: datasets and uncertainty reports (budget ${BUDGET} s)"
 for e in $ENVS; do
-  ( { for k in expert w; do JAX_PLATFORMS=cpu python3 -m mboil_jax.data make --env "$e" --kind "$k"; done
-      JAX_PLATFORMS=cpu python3 -m mboil_jax.data make --env "$e" --kind w --size 56000 --seed 1; } \
-      > "$LOG/data_$e.log" 2>&1
+  # one BLAS thread per build: three builds, each stepping C MuJoCo on up to 8 threads, share
+  # the host's cores (with numpy's default threading the 1M builds took 260-390 s there)
+  ( { for k in expert w; do data "$e" "$k"; done; data "$e" w --size 56000 --seed 1; } > "$LOG/data_$e.log" 2>&1
     python3 experiments/uncertainty.py --variant default --envs "$e" --results "$R/unc_$e" > "$LOG/unc_$e.log" 2>&1
     stage "uncertainty $e: exit $?" ) &
 done
@@ -34,7 +37,8 @@ wait
 python3 - "$R" $ENVS <<'EOF'
 import json, os, sys
 root, envs = sys.argv[1], sys.argv[2:]
-merged = {}
+committed = "experiments/results/uncertainty.json"  # the variants recorded before, kept beside this one
+merged = json.load(open(committed)) if os.path.exists(committed) else {}
 for e in envs:
     p = os.path.join(root, f"unc_{e}", "uncertainty.json")
     if os.path.exists(p):
@@ -47,7 +51,7 @@ EST=$(python3 experiments/select_penalty.py estimator --uncertainty "$R/uncertai
 stage "2: estimator '$EST'"
 [ -n "$EST" ] && [ "$EST" != none ] || { stage "no estimator passes on every task: stopping"; exit 1; }
 
-if [ "$(left)" -lt 900 ]; then stage "3: skipped (budget left $(left) s)"; exit 0; fi
+if [ "$(left)" -lt "${TUNE_MIN_S:-900}" ]; then stage "3: skipped (budget left $(left) s)"; exit 0; fi
 stage "3: lambda tuning"
 GRID="0 0.05 0.2 0.5"
 tune() {  # ENV MODEL_STEP
@@ -63,7 +67,7 @@ python3 experiments/select_penalty.py lambda --tune-files "$R"/tune_penalty_*_el
   --out "$R/penalty_selection.json" >> "$LOG/select.log" 2>&1
 stage "3: lambda per task: $LAMS"
 
-if [ "$(left)" -lt 660 ]; then stage "4: skipped (budget left $(left) s)"; exit 0; fi
+if [ "$(left)" -lt "${TABLE_MIN_S:-660}" ]; then stage "4: skipped (budget left $(left) s)"; exit 0; fi
 stage "4: Table 1 alg2 w cells"
 for e in walker2d hopper halfcheetah; do
   lam=$(echo "$LAMS" | tr ' ' '\n' | sed -n "s/^$e=//p")
@@ -76,7 +80,9 @@ for e in walker2d hopper halfcheetah; do
   ( python3 experiments/table1.py --envs "$e" --trajs 1 3 10 --algos alg2_w --seeds 5 \
       --train-args "--penalty $EST --penalty-coef $lam" > "$LOG/table1_$e.log" 2>&1
     stage "table1 $e: exit $?"
-    cp experiments/results/cells/"$e"-alg2-w-e*-behaviour-h10.json "$R/cells/" 2>/dev/null ) &
+    cp experiments/results/cells/"$e"-alg2-w-e*-behaviour-h10.json "$R/cells/" 2>/dev/null
+    JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$R/policies" runs/table1/"$e"-alg2-w-e*-behaviour-h10 \
+      >> "$LOG/table1_$e.log" 2>&1 ) &
 done
 wait
 stage "done"

@@ -9,7 +9,8 @@ For each env: the model train fits for (env, w, 3 expert trajectories, seed 0) (
 model cache, fitted first if absent); the BC and Algorithm 2 policies of that seed from
 ``experiments/results/policies/<env>-alg2-w-e3-behaviour-h10.npz`` (BC trained here if the
 file is absent); their true-env rollouts (H = 25) from 256 behaviour states, and uniform
-random actions from the same states. Writes ``experiments/results/uncertainty.{json,md,png}``;
+random actions from the same states. Writes ``experiments/results/uncertainty.{json,md}`` and
+``uncertainty_<variant>_<env>.png`` (U against the true error, per sample);
 variants already recorded there are kept (a run replaces only its own variant's entries).
 """
 
@@ -40,6 +41,7 @@ def parse(argv=None):
     ap.add_argument("--model-max-epochs", type=int, default=None)
     ap.add_argument("--model-finetune-epochs", type=int, default=None)
     ap.add_argument("--model-logvar-bounds", default="fixed", choices=["fixed", "learned"])
+    ap.add_argument("--model-logvar-min", type=float, default=-20.0)
     ap.add_argument("--penalty", default=None, help="the estimator the acceptance checks (default: train's)")
     ap.add_argument("--n", type=int, default=256)
     ap.add_argument("--check-horizon", type=int, default=25)
@@ -57,7 +59,8 @@ def report_for(env: str, args) -> dict:
     policy_file = os.path.join(POLICIES, f"{env}-alg2-w-e{args.expert_trajs}-behaviour-h10.npz")
     da = DiagnoseArgs(env=env, behaviour="w", expert_trajs=args.expert_trajs, seed=args.seed, preset=args.preset,
                       model_max_epochs=args.model_max_epochs, model_finetune_epochs=args.model_finetune_epochs,
-                      model_logvar_bounds=args.model_logvar_bounds, penalty=args.penalty,
+                      model_logvar_bounds=args.model_logvar_bounds, model_logvar_min=args.model_logvar_min,
+                      penalty=args.penalty,
                       policy_file=policy_file if os.path.exists(policy_file) else None, n=args.n,
                       check_horizon=args.check_horizon, data_dir=args.data_dir)
     src = source_from_setting(da)
@@ -116,9 +119,10 @@ def markdown(results: dict) -> str:
                     f"{rep['sets'][s]['u'][k]['p50']:.4g} ({rep['sets'][s]['u'][k]['spearman']:.2f})"
                     for s in ("behaviour_heldout", "behaviour_states_random_actions", "expert_heldout")) + " |")
             b = rep["policies"]["bc"]["bounds"]
-            out += ["", f"Learned bounds (mean over elites and dims): max_logvar {b['max_logvar_mean']:.2f}, "
-                    f"min_logvar {b['min_logvar_mean']:.2f}; per-dimension fraction at a bound (BC states): "
-                    + ", ".join(f"{x:.2f}" for x in b["either_per_dim"]), ""]
+            out += ["", f"Log-variance bounds (mean over elites and dims): max_logvar {b['max_logvar_mean']:.2f}, "
+                    f"min_logvar {b['min_logvar_mean']:.2f}; per output dimension, the fraction of the BC states "
+                    "at the upper / lower bound: " + ", ".join(
+                        f"{u:.2f}/{lo:.2f}" for u, lo in zip(b["upper_per_dim"], b["lower_per_dim"])), ""]
     return "\n".join(out) + "\n"
 
 
@@ -130,23 +134,21 @@ def main(argv=None) -> dict:
 
     args = parse(argv)
     path = os.path.join(args.results, f"{NAME}.json")
+    os.makedirs(args.results, exist_ok=True)
     results = {}
     if os.path.exists(path):
         with open(path) as f:
             results = json.load(f)
-    reps = []
     for env in args.envs:
         rep = report_for(env, args)
-        reps.append(rep)
+        plot_uncertainty([rep], os.path.join(args.results, f"{NAME}_{args.variant}_{env}.png"))
         results.setdefault(args.variant, {})[env] = {k: v for k, v in rep.items() if k != "samples"}
-        os.makedirs(args.results, exist_ok=True)
         atomic_write_json(path, results)  # after each env: a run cut off keeps what it measured
         atomic_write_text(os.path.join(args.results, f"{NAME}.md"), markdown(results))
         acc = rep["acceptance"]
         print(f"{env} [{args.variant}]: rho {acc['spearman']:.3f}, p90/p10 {acc['p90_p10']:.2f}, random "
               f"{acc['median_random_actions']:.4g} vs behaviour {acc['median_behaviour_heldout']:.4g}, bound "
               f"{acc['max_bound_fraction']:.2f}: {'met' if acc['all'] else 'NOT met'}", flush=True)
-    plot_uncertainty(reps, os.path.join(args.results, f"{NAME}_{args.variant}.png"))
     return results
 
 

@@ -25,6 +25,22 @@ class Checkpointer:
     def latest_step(self) -> int | None:
         return self.mgr.latest_step()
 
+    def all_steps(self) -> list[int]:
+        """The complete checkpoints' steps, newest first."""
+        return sorted(self.mgr.all_steps(), reverse=True)
+
+    def set_aside(self, step: int) -> str:
+        """Moves checkpoint ``step`` out of the manager's folder (to ``checkpoints_unreadable/``
+        beside it), so a later save of that step starts clean; returns where it went."""
+        import shutil
+        import time
+
+        dest = os.path.join(os.path.dirname(self.dir), "checkpoints_unreadable", f"{step}-{int(time.time())}")
+        os.makedirs(os.path.dirname(dest), exist_ok=True)
+        shutil.move(os.path.join(self.dir, str(step)), dest)
+        self.mgr.reload()
+        return dest
+
     def save(self, step: int, tree) -> None:
         self.mgr.save(step, args=self._ocp.args.StandardSave(tree))
         self.mgr.wait_until_finished()

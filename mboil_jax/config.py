@@ -9,6 +9,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+from mboil_jax.validation import Range
+
 PRESETS: dict[str, dict] = {
     # A fresh 2-core CPU finishes this in well under 30 minutes, data and model fit included.
     "quick": dict(seeds=(0,), epochs=200, model_max_epochs=20, model_steps_per_epoch=250, chunk_epochs=25,
@@ -89,6 +91,10 @@ class TrainConfig:
     """T_l's log-variance bounds: fixed at 0.5 / -10 (normalised units; the authors' public
     code never optimises them) or learned with MBPO's 0.01 bound term, which collapses the
     predicted variances onto the bounds in long fits"""
+    model_logvar_min: float = -20.0
+    """T_l's lower log-variance bound (normalised units). -20, not the authors' -10: on hopper
+    the fits to early stopping predict log-variances below -10 for most inputs, so -10 pinned 8
+    of 11 output dimensions at the bound (experiments/results/logvar_floor.md)"""
     model_fit: Literal["finetune", "per_subset"] = "finetune"
     """with behaviour data: 'finetune' fits T_l once on the behaviour data (cached, shared by
     every run and seed on that data) and fine-tunes it per expert subset on behaviour +
@@ -133,3 +139,17 @@ class TrainConfig:
             d.pop(k)
         d["seeds"] = list(d["seeds"])
         return d
+
+
+COUNT = Range(lo=1, integer=True)
+TRAIN_RANGES: dict[str, Range] = {
+    "expert_trajs": COUNT, "behaviour_size": Range(lo=1000, integer=True), "seeds": Range(lo=0, integer=True),
+    "epochs": COUNT, "horizon": COUNT, "rollouts": COUNT,
+    "penalty_coef": Range(lo=0.0), "bc_coef": Range(lo=0.0), "disc_clip": Range(lo=0.0, lo_open=True),
+    "chunk_epochs": COUNT, "eval_episodes": COUNT, "final_eval_episodes": COUNT,
+    "model_max_epochs": COUNT, "model_finetune_epochs": COUNT, "model_steps_per_epoch": COUNT,
+    "model_min_steps_per_epoch": Range(lo=0, integer=True), "bc_steps": COUNT,
+    "policy_std": Range(lo=0.0, lo_open=True), "model_logvar_min": Range(hi=0.5, hi_open=True),
+}
+"""every numeric ``TrainConfig`` field's range (``train.validate`` checks them before anything is
+written; a new numeric field without an entry fails ``tests/test_bad_inputs.py``)"""

@@ -32,6 +32,8 @@ from typing import Literal
 
 import numpy as np
 
+from mboil_jax.validation import Range
+
 HELD_OUT_SIZE = 56_000
 """transitions of the held-out behaviour dataset (built with seed 1: the same policies and
 share per policy as the training data, other episodes)"""
@@ -52,6 +54,7 @@ class DiagnoseArgs:
     model_max_epochs: int | None = None
     model_finetune_epochs: int | None = None
     model_logvar_bounds: Literal["fixed", "learned"] = "fixed"
+    model_logvar_min: float = -20.0
     penalty: str | None = None
     """the estimator called the default in the report (default: the run's, or train's)"""
     policy_file: str | None = None
@@ -70,6 +73,14 @@ class DiagnoseArgs:
     data_dir: str | None = None
     out_dir: str | None = None
     """default: the run directory, or runs/diagnose-ENV-BEHAVIOUR-eN-sS"""
+
+
+DIAGNOSE_RANGES = {"seed_index": Range(lo=0, integer=True), "expert_trajs": Range(lo=1, integer=True),
+                   "seed": Range(lo=0, integer=True), "model_max_epochs": Range(lo=1, integer=True),
+                   "model_finetune_epochs": Range(lo=1, integer=True), "model_logvar_min": Range(hi=0.5, hi_open=True),
+                   "n": Range(lo=2, integer=True), "horizon": Range(lo=1, integer=True),
+                   "check_horizon": Range(lo=1, integer=True), "heldout_size": Range(lo=100, integer=True),
+                   "sample_seed": Range(lo=0, integer=True)}
 
 
 class Source:
@@ -129,7 +140,7 @@ def source_from_setting(args: DiagnoseArgs) -> Source:
     cfg = TrainConfig(env=args.env, behaviour=args.behaviour, expert_trajs=args.expert_trajs, seeds=(args.seed,),
                       preset=args.preset, model_max_epochs=args.model_max_epochs,
                       model_finetune_epochs=args.model_finetune_epochs, model_logvar_bounds=args.model_logvar_bounds,
-                      penalty=args.penalty or TrainConfig.penalty, data_dir=args.data_dir, progress=False).resolved()
+                      model_logvar_min=args.model_logvar_min, penalty=args.penalty or TrainConfig.penalty, data_dir=args.data_dir, progress=False).resolved()
     train.validate(cfg)
     expert, behaviour, _, _ = train.load_data(cfg)
     subset = select_trajectories(expert, cfg.expert_trajs, args.seed)
@@ -137,7 +148,7 @@ def source_from_setting(args: DiagnoseArgs) -> Source:
     dyn = Dynamics(d, a, train.dynamics_config(cfg), task=get_task(cfg.env))
     models, _ = train.fit_lane_models(cfg, dyn, behaviour, [subset], say=lambda m: print(m, file=sys.stderr))
     if args.policy_file:
-        policies = _exported(args.policy_file, args.seed, cfg)
+        policies = exported_policies(args.policy_file, args.seed, cfg)
     else:
         from mboil_jax.ppo import ActorCritic, PolicyConfig
 
@@ -149,7 +160,9 @@ def source_from_setting(args: DiagnoseArgs) -> Source:
                   args.horizon or cfg.horizon)
 
 
-def _exported(path: str, seed: int, cfg) -> dict:
+def exported_policies(path: str, seed: int, cfg) -> dict:
+    """``{"bc": act, <algo>: act}`` for run seed ``seed`` from an exported policy file whose run
+    matches ``cfg``'s env, behaviour and expert-trajectory count."""
     import jax
 
     from mboil_jax.load import exported_policy
@@ -388,6 +401,9 @@ def plot_uncertainty(reps: list[dict], path: str) -> None:
 def diagnose(args: DiagnoseArgs) -> dict:
     from mboil_jax.io import atomic_write_json
 
+    from mboil_jax.validation import check
+
+    check(args, DIAGNOSE_RANGES)
     if (args.run_dir is None) == (args.env is None):
         raise ValueError("give either --run-dir or --env (with --behaviour, --expert-trajs, --seed)")
     src = source_from_run(args) if args.run_dir else source_from_setting(args)
@@ -408,7 +424,8 @@ def diagnose(args: DiagnoseArgs) -> dict:
     rep["title"] = title
     rep["source"] = {"run_dir": args.run_dir} if args.run_dir else {
         k: getattr(args, k) for k in ("env", "behaviour", "expert_trajs", "seed", "preset", "model_max_epochs",
-                                      "model_finetune_epochs", "model_logvar_bounds", "policy_file")}
+                                      "model_finetune_epochs", "model_logvar_bounds", "model_logvar_min",
+                                      "policy_file")}
     plot_uncertainty([rep], os.path.join(out_dir, "uncertainty.png"))
     atomic_write_json(os.path.join(out_dir, "uncertainty.json"), rep)
     result["uncertainty"] = {k: v for k, v in rep.items() if k != "samples"}

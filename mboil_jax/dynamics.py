@@ -61,6 +61,11 @@ class DynamicsConfig:
     fits: Adam moves each bound by about ``lr`` per step against the constant 0.01 pull, so
     over ~10^5 steps they close in on the predicted log-variances until those sit at a bound
     on every input, and the aleatoric U becomes a constant (experiments/results/uncertainty.md)"""
+    logvar_max: float = 0.5
+    logvar_min: float = -20.0
+    """the bounds' initial values (normalised units; with 'fixed', their values). The lower
+    one is -20, not MBPO's -10: fits to early stopping predict log-variances below -10 on most
+    hopper inputs (experiments/results/logvar_floor.md)"""
     logvar_bound_coef: float = 0.01
     """weight of MBPO's ``sum(max_logvar) - sum(min_logvar)`` term (``logvar_bounds='learned'``)"""
     step_mode: str = "sample"
@@ -78,6 +83,8 @@ class DynamicsConfig:
             raise ValueError(f"unknown step_mode {self.step_mode!r}")
         if self.penalty not in UNCERTAINTY:
             raise ValueError(f"unknown penalty {self.penalty!r}: expected one of {sorted(UNCERTAINTY)}")
+        if not self.logvar_min < self.logvar_max:
+            raise ValueError(f"logvar_min must be below logvar_max, got {self.logvar_min} / {self.logvar_max}")
         if self.logvar_bounds not in ("fixed", "learned"):
             raise ValueError(f"unknown logvar_bounds {self.logvar_bounds!r}: expected 'fixed' or 'learned'")
         if len(self.weight_decay) != len(self.hidden) + 1:
@@ -180,7 +187,8 @@ class Dynamics:
         self.obs_size, self.act_size = obs_size, act_size
         self.config = config
         self.task = task
-        self.member = GaussianMLP(out_size=obs_size, hidden=tuple(config.hidden))
+        self.member = GaussianMLP(out_size=obs_size, hidden=tuple(config.hidden), logvar_max=config.logvar_max,
+                                  logvar_min=config.logvar_min)
 
     # ----------------------------------------------------------------- network
     def init_params(self, key):

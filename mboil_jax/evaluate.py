@@ -6,7 +6,11 @@ from the shipped policy manifest of the env (random = 0, expert = 1).
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
+
+from mboil_jax.validation import Range
 
 
 def evaluate_seeds(env_name: str, act_fn, params, num_seeds: int, episodes: int, seed: int = 0) -> np.ndarray:
@@ -58,17 +62,16 @@ D4RL_REF = {"hopper": (-20.272305, 3234.3), "halfcheetah": (-280.178953, 12135.0
 def evaluate_gymnasium(run_dir: str, episodes: int = 10, seed_index: int = 0, which: str | None = None,
                        max_steps: int | None = None, seed: int = 0) -> dict:
     """Runs a trained policy in Gymnasium's own v5 env; returns returns and both scores."""
-    import gymnasium as gym
     import jax
     import jax.numpy as jnp
 
-    from mboil_jax.envs import get_task
+    from mboil_jax.envs import get_task, make_gymnasium
     from mboil_jax.load import load_policy, run_config
 
     cfg = run_config(run_dir)
     name = cfg["env"]
     act = jax.jit(load_policy(run_dir, seed_index, which))
-    env = gym.make(get_task(name).gym_id, max_episode_steps=max_steps) if max_steps else gym.make(get_task(name).gym_id)
+    env = make_gymnasium(name, max_episode_steps=max_steps)
     rets = []
     for i in range(episodes):
         obs, _ = env.reset(seed=seed * 1000 + i)
@@ -91,30 +94,37 @@ def evaluate_gymnasium(run_dir: str, episodes: int = 10, seed_index: int = 0, wh
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class EvaluateArgs:
+    """Evaluate a trained run's policy in Gymnasium's own v5 environment."""
+
+    run_dir: str
+    gymnasium: bool = True
+    """evaluate in Gymnasium's env (C MuJoCo) and print our and D4RL's normalised scores"""
+    episodes: int = 10
+    seed_index: int = 0
+    which: str | None = None
+    """'bc' for the BC policy trained beside the run"""
+    max_steps: int | None = None
+
+
+EVALUATE_RANGES = {"episodes": Range(lo=1, integer=True), "seed_index": Range(lo=0, integer=True),
+                   "max_steps": Range(lo=1, integer=True)}
+
+
 def main(argv=None):
-    import dataclasses
     import json
     import sys
 
     import tyro
 
-    @dataclasses.dataclass(frozen=True)
-    class Args:
-        """Evaluate a trained run's policy in Gymnasium's own v5 environment."""
+    from mboil_jax.validation import check
 
-        run_dir: str
-        gymnasium: bool = True
-        """evaluate in Gymnasium's env (C MuJoCo) and print our and D4RL's normalised scores"""
-        episodes: int = 10
-        seed_index: int = 0
-        which: str | None = None
-        """'bc' for the BC policy trained beside the run"""
-        max_steps: int | None = None
-
-    a = tyro.cli(Args, args=argv)
+    a = tyro.cli(EvaluateArgs, args=argv)
     try:
+        check(a, EVALUATE_RANGES)
         print(json.dumps(evaluate_gymnasium(a.run_dir, a.episodes, a.seed_index, a.which, a.max_steps)))
-    except FileNotFoundError as e:
+    except (FileNotFoundError, ValueError, IndexError) as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
 

@@ -29,6 +29,7 @@ import time
 import numpy as np
 
 from mboil_jax.io import atomic_savez, atomic_write_json
+from mboil_jax.validation import Range
 from mboil_jax.policies import ASSET_DIR, NumpyPolicy
 
 
@@ -107,6 +108,12 @@ class TrainArgs:
     """K: env steps collected, then K gradient steps in one jitted call"""
     learning_starts: int = 10_000
     """uniform-random actions before this many steps"""
+
+
+_STEPS = Range(lo=1, integer=True)
+TRAIN_ARGS_RANGES = {"steps": _STEPS, "seed": Range(lo=0, integer=True), "snapshot_every": _STEPS, "dense_until": Range(lo=0, integer=True),
+                     "sparse_every": _STEPS, "max_wall_s": Range(lo=0.0, lo_open=True), "checkpoint_every": _STEPS,
+                     "eval_episodes": _STEPS, "updates_per_call": _STEPS, "learning_starts": Range(lo=0, integer=True)}
 
 
 def _is_snapshot_step(t: int, args: TrainArgs) -> bool:
@@ -273,6 +280,10 @@ class ShipArgs:
     """default: mboil_jax/assets/policies/ENV"""
 
 
+SHIP_ARGS_RANGES = {"episodes": _STEPS, "curve_episodes": _STEPS, "max_curve": _STEPS,
+                    "curve_max_score": Range(lo=0.0, lo_open=True, hi=1.0)}
+
+
 def ship(args: ShipArgs) -> dict:
     work = args.work_dir or default_work_dir(args.env)
     with open(os.path.join(work, "curve.json")) as f:
@@ -348,6 +359,11 @@ class EvaluateArgs:
     seed: int = 0
 
 
+EVALUATE_ARGS_RANGES = {"episodes": _STEPS, "seed": Range(lo=0, integer=True)}
+RANGES = {"TrainArgs": TRAIN_ARGS_RANGES, "ShipArgs": SHIP_ARGS_RANGES, "EvaluateArgs": EVALUATE_ARGS_RANGES}
+"""each subcommand's numeric ranges, by its argument class"""
+
+
 def evaluate_shipped(args: EvaluateArgs) -> dict:
     from mboil_jax.policies import load_manifest, load_policy_file
 
@@ -361,9 +377,18 @@ def evaluate_shipped(args: EvaluateArgs) -> dict:
 def main(argv=None) -> None:
     import tyro
 
+    import sys
+
+    from mboil_jax.validation import check
+
     cmd = tyro.extras.subcommand_cli_from_dict(
         {"train": TrainArgs, "ship": ShipArgs, "evaluate": EvaluateArgs}, args=argv
     )
+    try:
+        check(cmd, RANGES[type(cmd).__name__])
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
     if isinstance(cmd, TrainArgs):
         print(train(cmd))
     elif isinstance(cmd, ShipArgs):

@@ -26,12 +26,15 @@ def soft_clamp(x, lo, hi):
 class GaussianMLP(nn.Module):
     """One ensemble member: ``x [..., in]`` -> (mean, log-variance) ``[..., out]``.
 
-    Hidden layers use swish. The log-variance is soft-clamped between learned bounds
-    ``max_logvar`` / ``min_logvar`` (initialised at 0.5 / -10, as in MBPO).
+    Hidden layers use swish. The log-variance is soft-clamped between the bounds
+    ``max_logvar`` / ``min_logvar`` (parameters initialised at ``logvar_max`` / ``logvar_min``;
+    whether they are trained is the fit's choice, ``DynamicsConfig.logvar_bounds``).
     """
 
     out_size: int
     hidden: Sequence[int] = (200, 200, 200, 200)
+    logvar_max: float = 0.5
+    logvar_min: float = -10.0
     dot_general: Callable | None = None
     """the Dense layers' matmul (None: ``lax.dot_general``; benchmarks/fit_step.py passes a
     bfloat16 one)"""
@@ -42,8 +45,8 @@ class GaussianMLP(nn.Module):
             x = swish(nn.Dense(h, name=f"hidden_{i}", dot_general=self.dot_general)(x))
         y = nn.Dense(2 * self.out_size, name="out", dot_general=self.dot_general)(x)
         mean, logvar = jnp.split(y, 2, axis=-1)
-        max_logvar = self.param("max_logvar", lambda k: jnp.full((self.out_size,), 0.5))
-        min_logvar = self.param("min_logvar", lambda k: jnp.full((self.out_size,), -10.0))
+        max_logvar = self.param("max_logvar", lambda k: jnp.full((self.out_size,), self.logvar_max))
+        min_logvar = self.param("min_logvar", lambda k: jnp.full((self.out_size,), self.logvar_min))
         return mean, soft_clamp(logvar, min_logvar, max_logvar)
 
 

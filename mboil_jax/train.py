@@ -24,21 +24,19 @@ from mboil_jax.config import TrainConfig  # noqa: E402
 from mboil_jax.io import atomic_write_json  # noqa: E402
 
 
-class UserError(Exception):
-    """Bad input: printed as one line, exit code 2, nothing written."""
+from mboil_jax.errors import RunFault, UserError  # noqa: E402  (re-exported: train.UserError)
 
 
 # --------------------------------------------------------------------------- inputs
 def validate(cfg: TrainConfig) -> None:
-    if cfg.expert_trajs < 1:
-        raise UserError(f"--expert-trajs must be >= 1, got {cfg.expert_trajs}")
-    if not cfg.policy_std > 0:
-        raise UserError(f"--policy-std must be > 0, got {cfg.policy_std}")
-    for name in ("epochs", "horizon", "rollouts", "chunk_epochs", "eval_episodes", "final_eval_episodes", "bc_steps",
-                 "model_max_epochs", "model_finetune_epochs"):
-        v = getattr(cfg, name)
-        if v is not None and v < 1:
-            raise UserError(f"--{name.replace('_', '-')} must be >= 1, got {v}")
+    """Every flag checked (``config.TRAIN_RANGES`` and the rules below) before anything runs."""
+    from mboil_jax.config import TRAIN_RANGES
+    from mboil_jax.validation import check
+
+    try:
+        check(cfg, TRAIN_RANGES)
+    except ValueError as e:
+        raise UserError(str(e)) from None
     if not cfg.seeds:
         raise UserError("--seeds needs at least one seed")
     if len(set(cfg.seeds)) != len(cfg.seeds):
@@ -51,32 +49,11 @@ def validate(cfg: TrainConfig) -> None:
 
 
 def prepare_run_dir(cfg: TrainConfig) -> str:
+    from mboil_jax import rundir
+
     run_dir = cfg.run_dir or cfg.default_run_dir
-    _prepare_dir(run_dir, "config.json", cfg.identity(), cfg.resume, cfg.overwrite)
+    rundir.prepare(run_dir, "config.json", cfg.identity(), cfg.resume, cfg.overwrite)
     return run_dir
-
-
-def _prepare_dir(run_dir: str, name: str, identity, resume: bool, overwrite: bool) -> None:
-    """Refuses a directory holding another run (or this one without --resume)."""
-    cfg_path = os.path.join(run_dir, name)
-    if os.path.exists(cfg_path):
-        with open(cfg_path) as f:
-            old = json.load(f)
-        if overwrite:
-            shutil.rmtree(run_dir)
-        elif old != identity:
-            if isinstance(old, dict) and isinstance(identity, dict):
-                diff = sorted(k for k in set(old) | set(identity) if old.get(k) != identity.get(k))
-                what = f"a different config (fields {diff})"
-            else:
-                what = "a different set of cells"
-            raise UserError(f"run directory {run_dir} holds {what}; "
-                            "pass --overwrite to replace it or choose another --run-dir")
-        elif not resume:
-            raise UserError(f"run directory {run_dir} already holds this run; pass --resume to continue it "
-                            "or --overwrite to start again")
-    elif resume and os.path.exists(run_dir) and os.listdir(run_dir):
-        raise UserError(f"--resume: {run_dir} has no {name}")
 
 
 def load_data(cfg: TrainConfig):
@@ -131,6 +108,9 @@ def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: boo
         fit_cfg.pop(name)
     if not fit_cfg.get("min_steps_per_epoch"):  # unset: the same tag as before the field existed
         fit_cfg.pop("min_steps_per_epoch", None)
+    for name, first in (("logvar_max", 0.5), ("logvar_min", -10.0)):  # likewise, at their first value
+        if fit_cfg.get(name) == first:
+            fit_cfg.pop(name)
     tag = hashlib.sha256((data_ds.checksum() + json.dumps(fit_cfg, sort_keys=True)
                           + str(key_seed) + (f"|finetune:{init_tag}:{max_epochs}" if init is not None else "")
                           ).encode()).hexdigest()[:20]
@@ -227,10 +207,21 @@ def run_batch(cfgs: list[TrainConfig], batch_dir: str | None = None) -> list[dic
             raise UserError("a batch of several cells needs a batch directory (--batch-dir)")
         if batch_dir in dirs:
             raise UserError(f"the batch directory {batch_dir} must not be one of the cells' run directories")
+    from mboil_jax import rundir
+
+    with rundir.RunDirLock([c.run_dir or c.default_run_dir for c in cfgs] + ([batch_dir] if multi else [])):
+        return _run_locked(cfgs, batch_dir, multi)
+
+
+def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> list[dict]:
+    """``run_batch`` once every directory it writes is locked to this process."""
+    from mboil_jax import rundir
+
+    base = cfgs[0]
     run_dirs = [prepare_run_dir(c) for c in cfgs]
     work_dir = run_dirs[0]
     if multi:
-        _prepare_dir(batch_dir, "batch.json", [c.identity() for c in cfgs], base.resume, base.overwrite)
+        rundir.prepare(batch_dir, "batch.json", [c.identity() for c in cfgs], base.resume, base.overwrite)
         work_dir = batch_dir
     t_start = time.time()
     expert, behaviour, expert_path, behaviour_path = load_data(max(cfgs, key=lambda c: c.expert_trajs))
@@ -380,7 +371,7 @@ def dynamics_config(cfg):
 
     return DynamicsConfig(penalty=cfg.penalty, max_epochs=cfg.model_max_epochs, steps_per_epoch=cfg.model_steps_per_epoch,
                           min_steps_per_epoch=cfg.model_min_steps_per_epoch or 0, step_mode=cfg.model_step,
-                          logvar_bounds=cfg.model_logvar_bounds)
+                          logvar_bounds=cfg.model_logvar_bounds, logvar_min=cfg.model_logvar_min)
 
 
 FLAT_U = 1.2
@@ -555,7 +546,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     last_u = None
     epoch = 0
     if cfg.resume and ckpt.latest_step() is not None:
-        restored = ckpt.restore({"states": states, "epoch": jnp.zeros((), jnp.int32)})
+        restored = restore_newest_readable(ckpt, {"states": states, "epoch": jnp.zeros((), jnp.int32)}, say)
         states, epoch = shard_seeds(restored["states"], mesh), int(restored["epoch"])
         if os.path.exists(evals_path):
             with open(evals_path) as f:
@@ -599,7 +590,12 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
             scores = normalise(rets.mean(1), ref)
             evals.append({"epoch": epoch, "scores": scores.tolist(), "returns": rets.mean(1).tolist()})
             logger.log_chunk(epoch - n, metrics, scores)
-            ckpt.save(epoch, {"states": states, "epoch": jnp.asarray(epoch, jnp.int32)})
+            try:
+                ckpt.save(epoch, {"states": states, "epoch": jnp.asarray(epoch, jnp.int32)})
+            except OSError as e:
+                raise RunFault(f"the checkpoint at epoch {epoch} could not be written to {ckpt.dir} ({e}); the "
+                               f"checkpoint at epoch {ckpt.latest_step()} is kept: fix the cause (e.g. free disk "
+                               "space) and continue with --resume") from None
             atomic_write_json(evals_path, evals)
             bar.update(n)
             if not cfg.progress:  # one line per chunk instead of the bar
@@ -608,6 +604,11 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
             bar.set_postfix(score=f"{scores.mean():.3f}+-{scores.std():.3f}", U=f"{metrics['uncertainty_mean'][:, -1].mean():.3f}")
             if stop["requested"] and epoch < cfg.epochs:
                 raise KeyboardInterrupt
+    except RunFault:
+        bar.close()
+        logger.close()
+        signal.signal(signal.SIGINT, previous)
+        raise
     except KeyboardInterrupt:
         bar.close()
         logger.close()
@@ -646,6 +647,20 @@ def penalty_signal(last_u, fit_infos) -> dict | None:
                if all(spread) and min(spread) < FLAT_U else
                ": the policy stays where the model's uncertainty is as on its training data"))
     return {"u_over_ref": ratio, "ref_p90_p10": spread, "tracks_state": tracks, "note": note}
+
+
+def restore_newest_readable(ckpt, like, say):
+    """The newest checkpoint that restores; an unreadable one (truncated or corrupted files)
+    is skipped with a warning naming it. ``RunFault`` if none restores."""
+    steps = ckpt.all_steps()
+    for step in steps:
+        try:
+            return ckpt.restore(like, step=step)
+        except Exception as e:  # orbax / tensorstore raise several types for damaged files
+            where = ckpt.set_aside(step)
+            say(f"warning: the checkpoint at epoch {step} cannot be read ({type(e).__name__}: {str(e)[:200]}); "
+                f"moved to {where}, trying the one before it")
+    raise RunFault(f"--resume: none of the checkpoints {steps} in {ckpt.dir} can be read; start again with --overwrite")
 
 
 def train_bc_seeds(ac, subsets, seeds, steps: int):
@@ -705,6 +720,9 @@ def run_cli(fn) -> None:
         sys.exit(2)
     except FloatingPointError as e:
         print(f"error: numerical fault: {e}", file=sys.stderr)
+        sys.exit(3)
+    except RunFault as e:
+        print(f"error: run stopped: {e}", file=sys.stderr)
         sys.exit(3)
 
 

@@ -13,7 +13,8 @@ here=$(cd "$(dirname "$0")/.." && pwd)
 pkgs=(mujoco-core:mujoco._structs mujoco:mujoco mujoco-mjx:mujoco.mjx brax:brax gymnasium:gymnasium
       farama-notifications:farama_notifications tyro:tyro docstring-parser:docstring_parser typeguard:typeguard
       tensorboardX:tensorboardX jaxopt:jaxopt ml-collections:ml_collections trimesh:trimesh
-      flax:flax optax:optax chex:chex orbax-checkpoint:orbax.checkpoint tqdm:tqdm matplotlib:matplotlib h5py:h5py)
+      flax:flax optax:optax chex:chex orbax-checkpoint:orbax.checkpoint tqdm:tqdm matplotlib:matplotlib h5py:h5py
+      glfw:glfw)
 wheels=()
 for entry in "${pkgs[@]}"; do
   dist=${entry%%:*}; mod=${entry#*:}

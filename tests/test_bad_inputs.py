@@ -92,3 +92,124 @@ def test_sigint_saves_checkpoint_and_exits_cleanly(assets, tmp_path):
     assert proc.returncode == 130, err[-2000:]
     assert "continue with --resume" in out and "Traceback" not in err
     assert os.listdir(os.path.join(run_dir, "checkpoints"))
+
+
+def _cli_tables():
+    from mboil_jax import config, diagnose, evaluate, experts
+    from mboil_jax.data import __main__ as data_cli
+
+    return [(config.TrainConfig, config.TRAIN_RANGES), (data_cli.MakeArgs, data_cli.MAKE_RANGES),
+            (data_cli.ImportArgs, data_cli.IMPORT_RANGES), (experts.TrainArgs, experts.TRAIN_ARGS_RANGES),
+            (experts.ShipArgs, experts.SHIP_ARGS_RANGES), (experts.EvaluateArgs, experts.EVALUATE_ARGS_RANGES),
+            (evaluate.EvaluateArgs, evaluate.EVALUATE_RANGES), (diagnose.DiagnoseArgs, diagnose.DIAGNOSE_RANGES)]
+
+
+def test_every_numeric_cli_field_has_a_range():
+    """A numeric field added to a CLI without a range in its table fails here."""
+    from mboil_jax.validation import numeric_fields
+
+    for cls, ranges in _cli_tables():
+        assert set(numeric_fields(cls)) == set(ranges), (cls.__name__, set(numeric_fields(cls)) ^ set(ranges))
+
+
+@pytest.mark.parametrize("field,value", [("penalty_coef", -1.0), ("penalty_coef", float("nan")), ("bc_coef", float("inf")),
+                                         ("disc_clip", 0.0), ("epochs", 0), ("seeds", (0, -2)), ("policy_std", -0.1),
+                                         ("model_logvar_min", 0.5), ("model_min_steps_per_epoch", -1),
+                                         ("behaviour_size", 999), ("rollouts", 2.5)])
+def test_train_config_rejects_out_of_range_values(field, value):
+    import dataclasses
+
+    from mboil_jax.config import TrainConfig
+    from mboil_jax.train import UserError, validate
+
+    cfg = dataclasses.replace(TrainConfig(), **{field: value}).resolved()
+    with pytest.raises(UserError, match="--" + field.replace("_", "-")):
+        validate(cfg)
+    validate(TrainConfig().resolved())  # the defaults pass
+
+
+@pytest.mark.parametrize("argv,needle", [(["make", "--size", "0"], "--size must be >= 1"),
+                                         (["make", "--seed", "-3"], "--seed must be >= 0")])
+def test_data_cli_rejects_bad_numbers(argv, needle, capsys, tmp_path):
+    from mboil_jax.data.__main__ import main
+
+    with pytest.raises(SystemExit) as e:
+        main(argv + ["--data-dir", str(tmp_path)])
+    assert e.value.code == 2 and needle in capsys.readouterr().err
+    assert not os.listdir(tmp_path)
+
+
+@pytest.mark.parametrize("module,argv,needle", [
+    ("mboil_jax.experts", ["train", "--steps", "0"], "--steps must be >= 1"),
+    ("mboil_jax.experts", ["ship", "--curve-max-score", "nan"], "--curve-max-score must be"),
+    ("mboil_jax.evaluate", ["--run-dir", "x", "--episodes", "0"], "--episodes must be >= 1"),
+    ("mboil_jax.diagnose", ["--env", "hopper", "--n", "0"], "--n must be >= 2"),
+])
+def test_other_clis_reject_bad_numbers(module, argv, needle, capsys):
+    import importlib
+
+    with pytest.raises(SystemExit) as e:
+        importlib.import_module(module).main(argv)
+    assert e.value.code == 2 and needle in capsys.readouterr().err
+
+
+def test_a_second_process_on_a_run_directory_exits_2_naming_the_first(assets, tmp_path):
+    import json
+    import socket
+    import sys
+
+    run_dir = str(tmp_path / "run")
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom mboil_jax.rundir import RunDirLock\n"
+                               f"with RunDirLock([{run_dir!r}]):\n    print('held', flush=True)\n    time.sleep(120)"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        p = run_cli(train_cmd(assets, run_dir), cli_env(assets, str(tmp_path)))
+        assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr[-2000:]
+        assert f"pid {holder.pid} on {socket.gethostname()}" in p.stderr and "in use by another process" in p.stderr
+        owner = json.load(open(os.path.join(run_dir, ".lock")))
+        assert owner["pid"] == holder.pid  # the first process's lock is untouched
+        assert os.listdir(run_dir) == [".lock"]  # and the second wrote nothing
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_stale_lock_is_taken_over_with_a_warning_and_released(tmp_path):
+    import json
+    import socket
+    import sys
+
+    from mboil_jax.rundir import RunDirLock
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    d = tmp_path / "run"
+    d.mkdir()
+    (d / ".lock").write_text(json.dumps({"pid": gone.pid, "host": socket.gethostname(), "started": "earlier"}))
+    said = []
+    with RunDirLock([str(d)], warn=said.append):
+        assert json.load(open(d / ".lock"))["pid"] == os.getpid()
+    assert said and "stale lock" in said[0] and str(gone.pid) in said[0]
+    assert not (d / ".lock").exists() and d.exists()  # released; the directory existed before, so it stays
+    new = tmp_path / "new"
+    with RunDirLock([str(new)]):
+        assert new.exists()
+    assert not new.exists()  # created by the lock and left empty: removed
+
+
+def test_two_processes_building_the_same_dataset_end_with_one_valid_file(tmp_path):
+    import sys
+
+    from mboil_jax.data import load_dataset
+
+    cmd = [sys.executable, "-m", "mboil_jax.data", "make", "--env", "hopper", "--kind", "n", "--size", "4000",
+           "--data-dir", str(tmp_path)]
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [o[1][-1000:] for o in outs]
+    files = sorted(os.listdir(tmp_path))
+    assert files == ["hopper_n_4000_seed0.npz", "hopper_n_4000_seed0.npz.json"], files  # no temporary leftovers
+    ds = load_dataset(str(tmp_path / files[0]), env="hopper")
+    assert len(ds) == 4000
+

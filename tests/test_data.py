@@ -97,3 +97,16 @@ def test_select_trajectories_differs_per_seed(saved):
     assert three.num_episodes == 3
     with pytest.raises(ValueError, match="holds"):
         select_trajectories(ds, 10_000, 0)
+
+
+def test_episode_index_derived_from_the_end_flags_when_absent(tmp_path):
+    """D4RL-style arrays without 'episode': the index follows from terminals | timeouts."""
+    ds = random_dataset(1000)
+    p = _write(tmp_path, "noep.npz", episode=None)
+    back = load_dataset(p, env="hopper")
+    np.testing.assert_array_equal(back.episode, ds.episode)
+    assert "derived" in back.meta["episode_derived"] and back.num_episodes == ds.num_episodes
+    full = load_dataset(_write(tmp_path, "withep.npz"), env="hopper")
+    assert "episode_derived" not in full.meta
+    with pytest.raises(DatasetError, match="'episode'|'timeouts'"):  # without the end flags nothing is derived
+        load_dataset(_write(tmp_path, "noflags.npz", episode=None, timeouts=None), env="hopper")

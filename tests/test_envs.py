@@ -15,7 +15,7 @@ NAMES = ["hopper", "halfcheetah", "walker2d"]
 
 @pytest.mark.parametrize("name", NAMES)
 def test_mjcf_is_gymnasiums_own_file(name):
-    g = conformance.gymnasium_env(name).unwrapped
+    g = envs.make_gymnasium(name).unwrapped
     spec = envs.get_task(name)
     assert os.path.samefile(g.fullpath, spec.xml_path)
     assert g.frame_skip == spec.frame_skip
@@ -161,3 +161,41 @@ def test_mjx_path_in_float64_matches_gymnasium():
     errs = json.loads(p.stdout.strip().splitlines()[-1])
     for name, err in errs.items():
         assert err["obs"] <= 1e-8 and err["reward"] <= 1e-8 and err["termination_mismatches"] == 0, (name, err)
+
+
+def test_gymnasium_reference_and_every_cli_module_work_without_rendering_libraries():
+    """A headless GPU machine may lack glfw (Gymnasium's MuJoCo envs import it through their
+    renderer at construction): the reference env and every command-line module still work."""
+    import subprocess
+    import sys
+
+    code = """
+import importlib, sys
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] in ('glfw', 'imageio'):
+            raise ImportError(f'{name} blocked for this test')
+        return None
+sys.meta_path.insert(0, Block())
+for m in ('mboil_jax.train', 'mboil_jax.batch', 'mboil_jax.data.__main__', 'mboil_jax.experts', 'mboil_jax.evaluate',
+          'mboil_jax.diagnose', 'mboil_jax.envs.conformance', 'mboil_jax.bc_budget'):
+    importlib.import_module(m)
+from mboil_jax import envs
+env = envs.make_gymnasium('hopper', max_episode_steps=5)
+obs, _ = env.reset(seed=0)
+steps = 0
+done = False
+while not done:
+    obs, r, term, trunc, _ = env.step(env.action_space.sample())
+    steps += 1
+    done = term or trunc
+try:
+    env.unwrapped.mujoco_renderer.render('rgb_array')
+except RuntimeError as e:
+    print('render refused:', e)
+assert 'glfw' not in sys.modules and steps <= 5
+print('ok', steps)
+"""
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "render refused" in p.stdout and "ok" in p.stdout

@@ -171,6 +171,13 @@ def test_existing_run_dir_needs_resume_or_overwrite(assets, uninterrupted):
     (["--expert-trajs", "50"], "more than the 6 trajectories"),
     (["--horizon", "0"], "--horizon must be >= 1"),
     (["--rollouts", "-5"], "--rollouts must be >= 1"),
+    (["--penalty-coef", "-1"], "--penalty-coef must be >= 0"),
+    (["--penalty-coef", "nan"], "--penalty-coef must be >= 0 (a finite number), got nan"),
+    (["--bc-coef", "inf"], "--bc-coef must be >= 0 (a finite number), got inf"),
+    (["--disc-clip", "0"], "--disc-clip must be > 0"),
+    (["--behaviour-size", "10"], "--behaviour-size must be >= 1000"),
+    (["--model-logvar-min", "1"], "--model-logvar-min must be < 0.5"),
+    (["--seeds", "-1"], "--seeds must be >= 0"),
 ])
 def test_bad_arguments_exit_2_and_write_nothing(assets, tmp_path, extra, needle):
     run_dir = str(tmp_path / "run")
@@ -256,12 +263,31 @@ def test_alg2_starts_from_the_bc_policy(uninterrupted):
 
 def test_diagnose_writes_json_and_png(assets, uninterrupted):
     run_dir, _, tmp = uninterrupted
-    p = subprocess.run([sys.executable, "-m", "mboil_jax.diagnose", "--run-dir", run_dir, "--n", "16", "--horizon", "4"],
+    p = subprocess.run([sys.executable, "-m", "mboil_jax.diagnose", "--run-dir", run_dir, "--n", "16", "--horizon", "4",
+                        "--check-horizon", "5", "--heldout-size", "2000"],
                        env=cli_env(assets, tmp), capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     out = json.load(open(os.path.join(run_dir, "diagnose.json")))
     assert len(out["one_step_error"]) == 4 and all(np.isfinite(out["open_loop_error"]))
     assert "disc_logit_expert" in out and os.path.getsize(os.path.join(run_dir, "diagnose.png")) > 1000
+    # the per-sample uncertainty report: every estimator, for BC, the run's policy and random actions
+    rep = json.load(open(os.path.join(run_dir, "uncertainty.json")))
+    from mboil_jax.dynamics import UNCERTAINTY
+
+    assert set(rep["policies"]) == {"bc", "alg2", "random"} and rep["estimators"] == list(UNCERTAINTY)
+    for pol in rep["policies"].values():
+        assert pol["transitions"] > 0 and set(pol["u"]) == set(UNCERTAINTY)
+        assert all(-1.0 <= u["spearman"] <= 1.0 and u["p10"] <= u["p50"] <= u["p90"] for u in pol["u"].values())
+        assert len(pol["bounds"]["either_per_dim"]) == 11
+    assert set(rep["sets"]) == {"behaviour_heldout", "behaviour_states_random_actions", "expert_heldout"}
+    assert rep["heldout_behaviour_data"]["held_out"] is True  # the fake behaviour data is a generated w set
+    assert set(rep["acceptance"]["checks"]) == {"spearman", "p90_p10", "random_above_behaviour", "no_dim_at_bound"}
+    assert len(rep["samples"]["bc"]["u"]) == rep["policies"]["bc"]["transitions"]
+    assert os.path.getsize(os.path.join(run_dir, "uncertainty.png")) > 1000
+    # the record says whether U told the rollout states from the data's
+    s = json.load(open(os.path.join(run_dir, "summary.json")))
+    sig = s["results"]["alg2"]["penalty_signal"]
+    assert len(sig["u_over_ref"]) == 2 and isinstance(sig["tracks_state"], bool) and sig["note"]
 
 
 def test_seeds_sharded_over_4_host_devices_match_one_device(assets, tmp_path):
@@ -330,3 +356,59 @@ def test_penalty_coefficient_is_lambda_over_each_lanes_reference(assets, tmp_pat
     np.testing.assert_allclose(np.asarray(data_raw.penalty_coef), [1.0, 1.0])
     # U_ref is still measured (the record's penalty_signal compares U along the rollouts with it)
     assert all(f["penalty_ref"] > 0 and f["penalty_ref_p90_p10"] >= 1.0 for f in fits_raw)
+
+
+FAILING_SAVE = """
+import errno, os, sys
+from mboil_jax import checkpoint, train
+real, calls = checkpoint.Checkpointer.save, []
+def save(self, step, tree):  # the second save fails part-way: data written, never finalised
+    calls.append(step)
+    if len(calls) != 2:
+        return real(self, step, tree)
+    keep = os.rename, os.replace
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    os.rename = os.replace = full
+    try:
+        real(self, step, tree)
+    finally:
+        os.rename, os.replace = keep
+checkpoint.Checkpointer.save = save
+train.main(sys.argv[1:])
+"""
+
+
+def test_a_checkpoint_write_failing_part_way_keeps_the_last_one_and_resume_matches(assets, uninterrupted, tmp_path):
+    import shutil
+
+    run_a = uninterrupted[0]
+    run_b = str(tmp_path / "run")
+    env = cli_env(assets, str(tmp_path))
+    p = subprocess.run([sys.executable, "-c", FAILING_SAVE, *train_cmd(assets, run_b)[3:]], env=env,
+                       capture_output=True, text=True, timeout=900)
+    assert p.returncode == 3, p.stderr[-3000:]
+    last = p.stderr.strip().splitlines()[-1]  # (orbax logs its writer thread's traceback above it)
+    assert last.startswith("error: run stopped: the checkpoint at epoch 4 could not be written"), last
+    assert "No space left" in last and "epoch 2 is kept" in last and "--resume" in last
+    assert "2" in os.listdir(os.path.join(run_b, "checkpoints")) and not os.path.exists(os.path.join(run_b, "summary.json"))
+    p = subprocess.run(train_cmd(assets, run_b, "--resume"), env=env, capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "resumed from" in p.stdout
+    assert json.load(open(os.path.join(run_a, "summary.json")))["scores"] == json.load(
+        open(os.path.join(run_b, "summary.json")))["scores"]
+    for x, y in zip(_final_params(run_a), _final_params(run_b)):
+        np.testing.assert_array_equal(x, y)
+    # a damaged newest checkpoint: --resume falls back to the one before it, with a warning
+    run_c = str(tmp_path / "damaged")
+    shutil.copytree(run_b, run_c)
+    os.unlink(os.path.join(run_c, "summary.json"))
+    for root, _, files in os.walk(os.path.join(run_c, "checkpoints", "6")):
+        for f in files:
+            open(os.path.join(root, f), "wb").close()  # truncated to zero bytes
+    p = subprocess.run(train_cmd(assets, run_c, "--resume"), env=env, capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "the checkpoint at epoch 6 cannot be read" in p.stdout and "resumed from" in p.stdout
+    assert os.listdir(os.path.join(run_c, "checkpoints_unreadable"))
+    for x, y in zip(_final_params(run_a), _final_params(run_c)):
+        np.testing.assert_array_equal(x, y)

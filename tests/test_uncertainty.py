@@ -34,10 +34,10 @@ def sample(n, seed, lo, hi):
     return Transitions(s.astype(np.float32), a.astype(np.float32), step(s, a, rng).astype(np.float32))
 
 
-def fit(bounds: str, penalty: str):
+def fit(bounds: str, penalty: str, logvar_min: float = DynamicsConfig.logvar_min):
     cfg = DynamicsConfig(num_members=5, num_elites=3, hidden=(64, 64), weight_decay=(0.0, 0.0, 0.0),
                          steps_per_epoch=1000, max_epochs=STEPS // 1000, patience=10**6, logvar_bounds=bounds,
-                         penalty=penalty)
+                         penalty=penalty, logvar_min=logvar_min)
     dyn = Dynamics(2, 1, cfg)
     model, _ = dyn.fit(sample(20_000, 0, -1, 1), jax.random.PRNGKey(0), progress=False)
     return dyn, model
@@ -72,7 +72,7 @@ def test_default_u_rises_off_the_data_and_ranks_the_error(default_fit):
 
 def test_learned_bounds_pin_the_aleatoric_u_and_fail_the_same_test():
     """The pre-fix configuration: MBPO's learned bounds with the 0.01 bound term."""
-    dyn, model = fit("learned", "aleatoric")
+    dyn, model = fit("learned", "aleatoric", logvar_min=-10.0)
     c = u_checks(dyn, model)
     assert c["off_over_on"] < 3.0 and c["p90_p10"] < 2.0, c
     assert c["bound_fraction_off"] > 0.9, c  # off the data U sits at the learned upper bound
@@ -86,7 +86,7 @@ def test_fixed_bounds_stay_at_their_initial_values(default_fit):
         pytest.skip("the default bounds are learned")
     p = model.params["params"]
     np.testing.assert_array_equal(np.asarray(p["max_logvar"]), 0.5)
-    np.testing.assert_array_equal(np.asarray(p["min_logvar"]), -10.0)
+    np.testing.assert_array_equal(np.asarray(p["min_logvar"]), dyn.config.logvar_min)
 
 
 def test_spearman_matches_scipy_with_ties():

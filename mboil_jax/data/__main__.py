@@ -10,6 +10,8 @@ from typing import Annotated, Literal
 
 import tyro
 
+from mboil_jax.validation import Range
+
 
 @dataclasses.dataclass(frozen=True)
 class MakeArgs:
@@ -24,6 +26,10 @@ class MakeArgs:
     """default: ~/.cache/mboil_jax/datasets"""
     force: bool = False
     """rebuild even if the file exists"""
+
+
+MAKE_RANGES = {"size": Range(lo=1, integer=True), "seed": Range(lo=0, integer=True)}
+IMPORT_RANGES: dict = {}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,8 +84,11 @@ def make(args: MakeArgs) -> dict:
 def main(argv=None):
     from mboil_jax.data.schema import DatasetError
 
+    from mboil_jax.validation import check
+
     cmd = tyro.extras.subcommand_cli_from_dict({"make": MakeArgs, "import": ImportArgs}, args=argv)
     try:
+        check(cmd, MAKE_RANGES if isinstance(cmd, MakeArgs) else IMPORT_RANGES)
         print(json.dumps(make(cmd) if isinstance(cmd, MakeArgs) else import_(cmd)))
     except (DatasetError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)

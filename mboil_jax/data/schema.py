@@ -17,6 +17,10 @@ qpos, qvel          f64 [N, nq/nv] optional: full simulator state at s_t
 
 The sidecar ``<file>.json`` holds env, kind, sources, seed, sizes, return statistics and
 ``sha256``: the checksum of the arrays' bytes (the same for identical content).
+
+A file without ``episode`` (D4RL-style arrays saved by other code rarely carry it) is read
+with the episode index derived from ``terminals | timeouts``: a new episode starts after
+every row that ends one. The loaded dataset's ``meta["episode_derived"]`` says so.
 """
 
 from __future__ import annotations
@@ -117,6 +121,13 @@ def save_dataset(path: str, ds: Dataset, meta: dict | None = None) -> dict:
     return sidecar
 
 
+def episodes_from_ends(terminals, timeouts) -> np.ndarray:
+    """``episode [N]`` (int32) from the end flags: row t+1 starts a new episode when row t
+    is terminal or timed out."""
+    ended = np.asarray(terminals, bool).reshape(-1) | np.asarray(timeouts, bool).reshape(-1)
+    return np.concatenate([[0], np.cumsum(ended[:-1])]).astype(np.int32)
+
+
 def _fail(path, field, expected):
     raise DatasetError(path, field, expected)
 
@@ -188,6 +199,9 @@ def load_dataset(path: str, env: str | None = None, kind: str | None = None) -> 
             arrays = {k: f[k] for k in f.files}
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
         raise DatasetError(path, "<file>", f"a readable .npz archive ({type(e).__name__}: {e})") from None
+    derived = "episode" not in arrays and "terminals" in arrays and "timeouts" in arrays
+    if derived:
+        arrays["episode"] = episodes_from_ends(arrays["terminals"], arrays["timeouts"])
     meta: dict[str, Any] = {}
     side = path + ".json"
     if os.path.exists(side):
@@ -206,6 +220,8 @@ def load_dataset(path: str, env: str | None = None, kind: str | None = None) -> 
         probe = _env_dims(env)
         obs_size, act_size, nq, nv = probe
     validate_arrays(path, arrays, obs_size, act_size, nq, nv)
+    if derived:
+        meta["episode_derived"] = "derived from terminals | timeouts (the file has no 'episode' array)"
     if meta.get("sha256") and meta["sha256"] != content_checksum(arrays):
         _fail(side, "sha256", "the checksum of the arrays in the .npz (file changed after writing?)")
     if kind is not None and meta.get("kind") not in (None, kind):

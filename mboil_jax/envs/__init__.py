@@ -21,6 +21,42 @@ def make(name: str, **kwargs):
     return MjxEnv(name, **kwargs)
 
 
+def make_gymnasium(name: str, max_episode_steps: int | None = None):
+    """Gymnasium's own v5 env for ``name`` (with its TimeLimit wrapper), the reference our two
+    simulators are checked against. Gymnasium's MuJoCo envs build a renderer when they are
+    constructed, which imports ``glfw``; nothing here renders, so where ``glfw`` cannot be
+    imported (a headless machine without it) a stand-in renderer that refuses to render is
+    installed first, and evaluation runs unchanged."""
+    import sys
+    import types
+
+    try:
+        import glfw  # noqa: F401
+    except Exception:  # missing, or its shared library does not load
+        name_ = "gymnasium.envs.mujoco.mujoco_rendering"
+        if name_ not in sys.modules or not hasattr(sys.modules[name_], "MujocoRenderer"):
+            stub = types.ModuleType(name_)
+            stub.MujocoRenderer = _NoRenderer
+            sys.modules[name_] = stub
+    import gymnasium as gym
+
+    kw = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
+    return gym.make(get_task(name).gym_id, **kw)
+
+
+class _NoRenderer:
+    """Stands in for Gymnasium's ``MujocoRenderer`` where glfw is unavailable."""
+
+    def __init__(self, *args, **kwargs):
+        pass
+
+    def render(self, *args, **kwargs):
+        raise RuntimeError("rendering is unavailable: glfw could not be imported")
+
+    def close(self):
+        pass
+
+
 def make_cpu(name: str, num_envs: int = 1, num_threads: int | None = None):
     """``num_envs`` copies of ``name`` in C MuJoCo (numpy in, numpy out)."""
     from mboil_jax.envs.cpu_env import CpuVecEnv
@@ -35,6 +71,7 @@ __all__ = [
     "get_task",
     "make",
     "make_cpu",
+    "make_gymnasium",
     "observation",
     "termination_obs",
     "is_healthy_obs",

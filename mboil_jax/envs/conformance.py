@@ -10,14 +10,7 @@ import json
 
 import numpy as np
 
-from mboil_jax.envs import tasks
-
-
-def gymnasium_env(name: str):
-    """Gymnasium's v5 env for our task ``name`` (with its TimeLimit wrapper)."""
-    import gymnasium as gym
-
-    return gym.make(tasks.get_task(name).gym_id)
+from mboil_jax.envs import make_gymnasium, tasks
 
 
 def reference_rollouts(name: str, num_states: int, num_steps: int, seed: int = 0):
@@ -27,7 +20,7 @@ def reference_rollouts(name: str, num_states: int, num_steps: int, seed: int = 0
     Returns dict of arrays: qpos0 ``[S, nq]``, qvel0 ``[S, nv]``, actions ``[S, T, nu]``,
     obs ``[S, T, obs_dim]``, reward ``[S, T]``, terminated ``[S, T]``.
     """
-    env = gymnasium_env(name).unwrapped
+    env = make_gymnasium(name).unwrapped
     rng = np.random.default_rng(seed)
     out = {k: [] for k in ("qpos0", "qvel0", "actions", "obs", "reward", "terminated")}
     for i in range(num_states):
@@ -117,7 +110,7 @@ def float32_rounded_env(name: str):
     """
     import mujoco
 
-    env = gymnasium_env(name)
+    env = make_gymnasium(name)
     u = env.unwrapped
 
     def step_simulation(ctrl, n_frames):
@@ -188,7 +181,7 @@ def max_errors(ours: dict, ref: dict, steps: int | None = None) -> dict:
 
 def gymnasium_episode_returns(name: str, num_episodes: int, seed: int = 0):
     """Returns of Gymnasium random-action episodes; also their start states and actions."""
-    env = gymnasium_env(name)
+    env = make_gymnasium(name)
     rng = np.random.default_rng(seed + 12345)
     rets, starts, actions = [], [], []
     for i in range(num_episodes):
