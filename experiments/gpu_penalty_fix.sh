@@ -6,8 +6,12 @@
 #   3. lambda tuned per task on tuning seeds 10-12 (tune_alg2.py; on hopper and walker2d
 #      also with --model-step elite_mean), then chosen (select_penalty.py lambda);
 #   4. Table 1's alg2 w cells (1, 3, 10 expert trajectories, seeds 0-4) with that penalty.
-# A stage starts only while the time budget left covers its estimated cost. The repository
-# is copied to OUT_DIR/repo first, so the run is independent of later edits; results land
+# ELITE_MEAN_ENVS (default "hopper walker2d"; empty: none) picks the tasks tuned with elite_mean.
+# A stage starts only while the time budget left covers its estimated cost (TUNE_MIN_S,
+# TABLE_MIN_S). With PENALTY and LAMBDAS set (PENALTY=<estimator> LAMBDAS="hopper=<l>
+# walker2d=<l> halfcheetah=<l>", the choices a finished run recorded in penalty_selection.json),
+# stages 1-3 are skipped and only the Table 1 cells run (TABLE_ENVS: which tasks, default all
+# three). The repository is copied to OUT_DIR/repo first, so the run is independent of later edits; results land
 # in OUT_DIR/results (cell records in OUT_DIR/results/cells), logs in OUT_DIR/logs.
 #   bash experiments/gpu_penalty_fix.sh OUT_DIR BUDGET_S
 set -u
@@ -25,6 +29,12 @@ stage() { echo "$(( $(date +%s) - T0 )) s: $*" | tee -a "$LOG/stages.txt"; }
 data() { OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 JAX_PLATFORMS=cpu \
          python3 -m mboil_jax.data make --env "$1" --kind "$2" "${@:3}"; }
 
+if [ -n "${PENALTY:-}" ] && [ -n "${LAMBDAS:-}" ]; then
+  EST=$PENALTY; LAMS=$LAMBDAS
+  stage "1-3: skipped (given: estimator $EST, lambda $LAMS); building the datasets"
+  for e in $ENVS; do ( for k in expert w; do data "$e" "$k"; done > "$LOG/data_$e.log" 2>&1 ) & done
+  wait
+else
 stage "1: datasets and uncertainty reports (budget ${BUDGET} s)"
 for e in $ENVS; do
   # one BLAS thread per build: three builds, each stepping C MuJoCo on up to 8 threads, share
@@ -51,6 +61,7 @@ EST=$(python3 experiments/select_penalty.py estimator --uncertainty "$R/uncertai
 stage "2: estimator '$EST'"
 [ -n "$EST" ] && [ "$EST" != none ] || { stage "no estimator passes on every task: stopping"; exit 1; }
 
+
 if [ "$(left)" -lt "${TUNE_MIN_S:-900}" ]; then stage "3: skipped (budget left $(left) s)"; exit 0; fi
 stage "3: lambda tuning"
 GRID="0 0.05 0.2 0.5"
@@ -59,17 +70,18 @@ tune() {  # ENV MODEL_STEP
     --policy-stds 0.3 --model-step "$2" --out "$R/tune_penalty_$1_$2.json" > "$LOG/tune_$1_$2.log" 2>&1
   stage "tune $1 $2: exit $?"; }
 for e in $ENVS; do tune "$e" sample & done
-for e in hopper walker2d; do tune "$e" elite_mean & done
+for e in ${ELITE_MEAN_ENVS-hopper walker2d}; do tune "$e" elite_mean & done
 wait
 LAMS=$(python3 experiments/select_penalty.py lambda --tune-files "$R"/tune_penalty_*_sample.json \
        --out "$R/penalty_selection.json" 2>>"$LOG/select.log" | tail -n 1)
 python3 experiments/select_penalty.py lambda --tune-files "$R"/tune_penalty_*_elite_mean.json \
   --out "$R/penalty_selection.json" >> "$LOG/select.log" 2>&1
 stage "3: lambda per task: $LAMS"
+fi
 
 if [ "$(left)" -lt "${TABLE_MIN_S:-660}" ]; then stage "4: skipped (budget left $(left) s)"; exit 0; fi
 stage "4: Table 1 alg2 w cells"
-for e in walker2d hopper halfcheetah; do
+for e in ${TABLE_ENVS:-walker2d hopper halfcheetah}; do
   lam=$(echo "$LAMS" | tr ' ' '\n' | sed -n "s/^$e=//p")
   [ -n "$lam" ] || { stage "table1 $e: no lambda"; continue; }
   # the records run before the fix make table1.py skip these cells: set them aside in this copy
