@@ -51,7 +51,7 @@ def analyse_run(run_dir: str, steps: int, n_start: int, say=lambda m: print(m, f
     import jax
     import jax.numpy as jnp
 
-    from mboil_jax import train
+    from mboil_jax import model_cache, train
     from mboil_jax.checkpoint import load_tree
     from mboil_jax.config import TrainConfig
     from mboil_jax.data import load_dataset
@@ -72,7 +72,7 @@ def analyse_run(run_dir: str, steps: int, n_start: int, say=lambda m: print(m, f
     S = len(cfg.seeds)
     # T_l of every seed, exactly as the run used them
     dyn = Dynamics(d, a, train.dynamics_config(cfg), task=task)
-    like, _ = train._model_template(dyn, None)
+    like = model_cache.template(dyn)
     models = load_tree(os.path.join(run_dir, "models"), {"models": jax.tree_util.tree_map(lambda x: jnp.stack([x] * S), like)})["models"]
     # T~: expert demonstrations only (default fitting settings)
     dyn_e = Dynamics(d, a, DynamicsConfig(), task=task)

@@ -67,7 +67,7 @@ stage "3: lambda tuning"
 GRID="0 0.05 0.2 0.5"
 tune() {  # ENV MODEL_STEP
   python3 experiments/tune_alg2.py --env "$1" --penalty "$EST" --penalty-coefs $GRID --epochs 300 --eval-every 100 \
-    --policy-stds 0.3 --model-step "$2" --out "$R/tune_penalty_$1_$2.json" > "$LOG/tune_$1_$2.log" 2>&1
+    --policy-stds 0.3 --model-step "$2" --model-finetune-lanes --out "$R/tune_penalty_$1_$2.json" > "$LOG/tune_$1_$2.log" 2>&1
   stage "tune $1 $2: exit $?"; }
 for e in $ENVS; do tune "$e" sample & done
 for e in ${ELITE_MEAN_ENVS-hopper walker2d}; do tune "$e" elite_mean & done
@@ -90,7 +90,7 @@ for e in ${TABLE_ENVS:-walker2d hopper halfcheetah}; do
     f="experiments/results/cells/$e-alg2-w-e$n-behaviour-h10.json"; [ -f "$f" ] && mv "$f" experiments/results/cells_collapsed_u/
   done
   ( python3 experiments/table1.py --envs "$e" --trajs 1 3 10 --algos alg2_w --seeds 5 \
-      --train-args "--penalty $EST --penalty-coef $lam" > "$LOG/table1_$e.log" 2>&1
+      --train-args "--penalty $EST --penalty-coef $lam --model-finetune-lanes" > "$LOG/table1_$e.log" 2>&1
     stage "table1 $e: exit $?"
     cp experiments/results/cells/"$e"-alg2-w-e*-behaviour-h10.json "$R/cells/" 2>/dev/null
     JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$R/policies" runs/table1/"$e"-alg2-w-e*-behaviour-h10 \

@@ -100,6 +100,10 @@ class TrainConfig:
     every run and seed on that data) and fine-tunes it per expert subset on behaviour +
     subset; 'per_subset' fits every subset's model from scratch"""
     model_finetune_epochs: int | None = None
+    model_finetune_lanes: bool = False
+    """fine-tune the models of all the run's expert subsets as lanes of one computation
+    (``Dynamics.fit_lanes``: the same fits as one by one up to float rounding, tested; far
+    faster on a GPU, where one fine-tune leaves it mostly idle)"""
     model_steps_per_epoch: int | None = None
     model_min_steps_per_epoch: int | None = None
     """dynamics fit: with model_steps_per_epoch unset, an epoch is one pass over the data but at

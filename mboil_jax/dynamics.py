@@ -253,6 +253,22 @@ class Dynamics:
         return mse, nll
 
     # ----------------------------------------------------------------- fitting
+    def _split(self, data: Transitions, key):
+        """The fit's arrays and holdout split, drawn as ``fit`` draws them: ``x_all [N, in]``,
+        ``y_all [N, out]`` (s' - s), holdout and training row indices, and the keys left
+        (epoch key, init key)."""
+        cfg = self.config
+        obs = np.asarray(data.obs, np.float32)
+        x_all = np.concatenate([obs, np.asarray(data.actions, np.float32)], -1)
+        y_all = np.asarray(data.next_obs, np.float32) - obs
+        n = len(x_all)
+        if n < 20:
+            raise ValueError(f"need at least 20 transitions to fit the dynamics, got {n}")
+        key, k_split, k_init = jax.random.split(key, 3)
+        perm = np.asarray(jax.random.permutation(k_split, n))
+        n_hold = int(min(cfg.max_holdout, max(1, round(cfg.holdout_ratio * n))))
+        return x_all, y_all, perm[:n_hold], perm[n_hold:], key, k_init
+
     def fit(self, data: Transitions, key, progress: bool = True, log: Callable[[dict], None] | None = None,
             init: EnsembleModel | None = None, max_epochs: int | None = None):
         """Fits the ensemble; returns ``(EnsembleModel, info)``.
@@ -265,16 +281,7 @@ class Dynamics:
         from tqdm import tqdm
 
         cfg = self.config
-        obs = np.asarray(data.obs, np.float32)
-        x_all = np.concatenate([obs, np.asarray(data.actions, np.float32)], -1)
-        y_all = np.asarray(data.next_obs, np.float32) - obs
-        n = len(x_all)
-        if n < 20:
-            raise ValueError(f"need at least 20 transitions to fit the dynamics, got {n}")
-        key, k_split, k_init = jax.random.split(key, 3)
-        perm = np.asarray(jax.random.permutation(k_split, n))
-        n_hold = int(min(cfg.max_holdout, max(1, round(cfg.holdout_ratio * n))))
-        hold, train = perm[:n_hold], perm[n_hold:]
+        x_all, y_all, hold, train, key, k_init = self._split(data, key)
         if init is None:
             in_mean, in_std = x_all[train].mean(0), x_all[train].std(0) + 1e-6
             out_mean, out_std = y_all[train].mean(0), y_all[train].std(0) + 1e-6
@@ -327,9 +334,124 @@ class Dynamics:
         model = EnsembleModel(params=best_params, norm=norm, elites=jnp.asarray(elites, jnp.int32),
                               holdout_mse=jnp.asarray(best_mse))
         info = {"history": history, "epochs": len(history), "stop": stop, "n_train": int(len(train)),
-                "n_holdout": int(n_hold), "holdout_mse_elites": float(best_mse[elites].mean()),
+                "n_holdout": int(len(hold)), "holdout_mse_elites": float(best_mse[elites].mean()),
                 "grad_steps": len(history) * steps}
         return model, info
+
+    def fit_lanes(self, shared: Transitions, owns: list[Transitions], keys, init: EnsembleModel,
+                  max_epochs: int | None = None, progress: bool = True):
+        """Fine-tunes ``init`` on ``shared + owns[l]`` for every lane l as one computation
+        (the lanes a vmap axis): lane l computes what ``fit(concat(shared, owns[l]), keys[l],
+        init=init, max_epochs=...)`` computes (the same holdout split, minibatches and early
+        stopping), up to float rounding of the batched matmuls. Every lane keeps ``init``'s
+        normaliser. Returns ``[(EnsembleModel, info)]``, one per lane."""
+        from tqdm import tqdm
+
+        cfg = self.config
+        norm = init.norm
+        in_mean, in_std, out_mean, out_std = (np.asarray(v) for v in (norm.in_mean, norm.in_std, norm.out_mean,
+                                                                      norm.out_std))
+        lanes = []
+        for own, key in zip(owns, keys):
+            both = Transitions(*(np.concatenate([np.asarray(a, np.float32), np.asarray(b, np.float32)])
+                                 for a, b in zip(shared, own)))
+            x_all, y_all, hold, train, key, _ = self._split(both, key)
+            xn, yn = (x_all - in_mean) / in_std, (y_all - out_mean) / out_std
+            batch = min(cfg.batch_size, len(train))
+            lanes.append({"key": key, "x_tr": xn[train], "y_tr": yn[train], "x_ho": xn[hold], "y_ho": yn[hold],
+                          "batch": batch, "steps": cfg.steps_per_epoch or max(1, len(train) // batch,
+                                                                             cfg.min_steps_per_epoch)})
+        batches = {ln["batch"] for ln in lanes}
+        if len(batches) != 1:
+            raise ValueError(f"fit_lanes: the lanes' minibatch sizes differ ({sorted(batches)}): fit them one by one")
+        batch, L = batches.pop(), len(lanes)
+        steps = max(ln["steps"] for ln in lanes)
+
+        def pad(name):
+            rows = max(len(ln[name]) for ln in lanes)
+            return jnp.asarray(np.stack([np.concatenate([ln[name], np.zeros((rows - len(ln[name]),) + ln[name].shape[1:],
+                                                                               np.float32)]) for ln in lanes]))
+
+        x_tr, y_tr, x_ho, y_ho = pad("x_tr"), pad("y_tr"), pad("x_ho"), pad("y_ho")
+        ho_mask = jnp.asarray(np.stack([np.arange(x_ho.shape[1]) < len(ln["x_ho"]) for ln in lanes]), jnp.float32)
+        n_tr = [len(ln["x_tr"]) for ln in lanes]
+        stack = lambda t: jax.tree_util.tree_map(lambda x: jnp.stack([x] * L), t)  # noqa: E731
+        state = FitState(stack(init.params), stack(self._optimizer().init(init.params)))
+        opt = self._optimizer()
+
+        def lane_epoch(st, x, y, perms, n, steps_l):
+            def body(st, i):
+                idx = jax.lax.dynamic_slice_in_dim(perms, (i * batch) % (n - batch + 1), batch, axis=1)
+                (_, nll), grads = jax.value_and_grad(self.loss, has_aux=True)(st.params, x[idx], y[idx])
+                upd, opt_state = opt.update(grads, st.opt_state, st.params)
+                new = FitState(optax.apply_updates(st.params, upd), opt_state)
+                st = jax.tree_util.tree_map(lambda a, b: jnp.where(i < steps_l, a, b), new, st)
+                return st, nll
+
+            st, nll = jax.lax.scan(body, st, jnp.arange(steps))
+            return st, nll.mean(0)
+
+        def lane_holdout(params, x, y, mask):
+            mean, logvar = self.apply_members(params, x)
+            w = mask / mask.sum()
+            mse = jnp.sum(jnp.mean((mean - y[None]) ** 2, axis=-1) * w, axis=-1)
+            nll = jnp.sum(jnp.mean(0.5 * ((y[None] - mean) ** 2 * jnp.exp(-logvar) + logvar + math.log(2 * math.pi)),
+                                   axis=-1) * w, axis=-1)
+            return mse, nll
+
+        epoch_fn = jax.jit(jax.vmap(lane_epoch))
+        holdout_fn = jax.jit(jax.vmap(lane_holdout))
+        best_mse = np.asarray(holdout_fn(state.params, x_ho, y_ho, ho_mask)[0])  # [L, K]
+        best_params = state.params
+        keys = [ln["key"] for ln in lanes]
+        history, since = [[] for _ in range(L)], np.zeros(L, int)
+        stop, done = ["max_epochs"] * L, np.zeros(L, bool)
+        n_epochs = cfg.max_epochs if max_epochs is None else max_epochs
+        for epoch in tqdm(range(n_epochs), desc=f"dynamics fit ({L} lanes)", disable=not progress, mininterval=2):
+            perms, n_eff = [], []
+            for i in range(L):  # each lane draws exactly what fit() draws for its data
+                keys[i], sub = jax.random.split(keys[i])
+                ks = jax.random.split(sub, cfg.num_members)
+                if lanes[i]["steps"] * batch < n_tr[i] // 2:  # a partial epoch, as in _train_epoch
+                    p_i = jax.vmap(lambda k: jax.random.randint(k, (lanes[i]["steps"] * batch,), 0, n_tr[i]))(ks)
+                    n_eff.append(lanes[i]["steps"] * batch)
+                else:
+                    p_i = jax.vmap(lambda k: jax.random.permutation(k, n_tr[i]))(ks)
+                    n_eff.append(n_tr[i])
+                perms.append(p_i)
+            width = max(p.shape[1] for p in perms)
+            perms = jnp.stack([jnp.pad(p, ((0, 0), (0, width - p.shape[1]))) for p in perms])
+            steps_l = jnp.asarray([0 if done[i] else lanes[i]["steps"] for i in range(L)], jnp.int32)
+            state, train_nll = epoch_fn(state, x_tr, y_tr, perms, jnp.asarray(n_eff, jnp.int32), steps_l)
+            mse, nll = (np.asarray(v) for v in holdout_fn(state.params, x_ho, y_ho, ho_mask))
+            if not np.all(np.isfinite(mse[~done])):
+                raise FloatingPointError(f"dynamics fit: non-finite holdout loss at epoch {epoch}: {mse}")
+            better = (mse < best_mse) & ~done[:, None]
+            improved = ((best_mse - mse) / np.maximum(best_mse, 1e-12) > cfg.improvement) & ~done[:, None]
+            best_params = jax.tree_util.tree_map(
+                lambda b, p: jnp.where(jnp.asarray(better).reshape(better.shape + (1,) * (p.ndim - 2)), p, b),
+                best_params, state.params)
+            best_mse = np.where(better, mse, best_mse)
+            for i in np.flatnonzero(~done):
+                since[i] = 0 if improved[i].any() else since[i] + 1
+                history[i].append({"epoch": epoch, "holdout_mse": float(mse[i].mean()),
+                                   "holdout_nll": float(nll[i].mean()),
+                                   "train_nll": float(np.asarray(train_nll[i]).mean()),
+                                   "grad_steps": (epoch + 1) * lanes[i]["steps"]})
+                if since[i] > cfg.patience:
+                    stop[i], done[i] = "early_stopping", True
+            if done.all():
+                break
+        out = []
+        for i, ln in enumerate(lanes):
+            elites = np.argsort(best_mse[i])[: cfg.num_elites]
+            model = EnsembleModel(params=jax.tree_util.tree_map(lambda x: x[i], best_params), norm=norm,
+                                  elites=jnp.asarray(elites, jnp.int32), holdout_mse=jnp.asarray(best_mse[i]))
+            out.append((model, {"history": history[i], "epochs": len(history[i]), "stop": stop[i],
+                                "n_train": n_tr[i], "n_holdout": int(len(ln["x_ho"])),
+                                "holdout_mse_elites": float(best_mse[i][elites].mean()),
+                                "grad_steps": len(history[i]) * ln["steps"], "lanes": L}))
+        return out
 
     # ----------------------------------------------------------------- prediction
     def predict(self, model: EnsembleModel, obs, act, elites_only: bool = True) -> Prediction:

@@ -86,80 +86,15 @@ def load_data(cfg: TrainConfig):
 
 
 # --------------------------------------------------------------------------- model
-PREDICTION_ONLY = ("penalty", "step_mode", "terminate")
-"""``DynamicsConfig`` fields that do not change a fit: runs that differ only in them share
-one cached model"""
-
-
 def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: bool, log=print, init=None,
                       init_tag: str = "", max_epochs: int | None = None):
-    """Fits T_l on ``data_ds`` or loads the cached fit (keyed by data checksum, config, and
-    for a fine-tune the tag of the model it starts from and its epoch budget). The info
-    dict carries the model's ``tag``."""
-    import hashlib
+    """``model_cache.fit_or_load`` with a fit's ``ValueError`` as a ``UserError``."""
+    from mboil_jax import model_cache
 
-    import jax
-
-    from mboil_jax.checkpoint import load_tree, save_tree
-    from mboil_jax.dynamics import Transitions
-
-    fit_cfg = dataclasses.asdict(dyn.config)
-    for name in PREDICTION_ONLY:  # how a fitted model is used, not how it is fitted
-        fit_cfg.pop(name)
-    if not fit_cfg.get("min_steps_per_epoch"):  # unset: the same tag as before the field existed
-        fit_cfg.pop("min_steps_per_epoch", None)
-    for name, first in (("logvar_max", 0.5), ("logvar_min", -10.0)):  # likewise, at their first value
-        if fit_cfg.get(name) == first:
-            fit_cfg.pop(name)
-    tag = hashlib.sha256((data_ds.checksum() + json.dumps(fit_cfg, sort_keys=True)
-                          + str(key_seed) + (f"|finetune:{init_tag}:{max_epochs}" if init is not None else "")
-                          ).encode()).hexdigest()[:20]
-    path = os.path.join(cache_dir, f"model_{tag}")
-    info_path = path + ".json"
-    trans = Transitions(data_ds.observations, data_ds.actions, data_ds.next_observations)
-    if os.path.exists(path) and os.path.exists(info_path):
-        like, _ = _model_template(dyn, trans)
-        model = load_tree(path, like)
-        with open(info_path) as f:
-            info = json.load(f)
-        log(f"loaded cached dynamics model {path}")
-        return model, dict(info, tag=tag)
-    if os.path.exists(path):  # a save interrupted before its info file: fit again
-        shutil.rmtree(path)
-    t = time.time()
     try:
-        model, info = dyn.fit(trans, jax.random.PRNGKey(key_seed), progress=progress, init=init, max_epochs=max_epochs)
+        return model_cache.fit_or_load(dyn, data_ds, key_seed, cache_dir, progress, log, init, init_tag, max_epochs)
     except ValueError as e:
         raise UserError(f"dynamics fit: {e}") from None
-    info["fit_wall_s"] = round(time.time() - t, 1)
-    info["data_sha256"] = data_ds.checksum()
-    # saved beside and renamed into place, so runs sharing the cache (concurrent processes on
-    # one machine) never see a half-written model; if another one saved this fit first, its
-    # files stay and this run uses its own (identically configured) fit
-    tmp = f"{path}.tmp-{os.getpid()}"
-    if os.path.exists(tmp):
-        shutil.rmtree(tmp)
-    save_tree(tmp, model)
-    try:
-        os.rename(tmp, path)
-    except OSError:
-        shutil.rmtree(tmp, ignore_errors=True)
-        log(f"dynamics model {path} was saved by another run meanwhile; kept it, using this run's fit")
-    else:
-        atomic_write_json(info_path, info)  # written last: a model without its info is refitted
-    return model, dict(info, tag=tag)
-
-
-def _model_template(dyn, trans):
-    import jax
-    import jax.numpy as jnp
-
-    from mboil_jax.dynamics import EnsembleModel, Normaliser
-
-    params = dyn.init_params(jax.random.PRNGKey(0))
-    d, a, k = dyn.obs_size, dyn.act_size, dyn.config.num_members
-    norm = Normaliser(jnp.zeros(d + a), jnp.zeros(d + a), jnp.zeros(d), jnp.zeros(d))
-    return EnsembleModel(params, norm, jnp.zeros(dyn.config.num_elites, jnp.int32), jnp.zeros(k)), None
 
 
 # --------------------------------------------------------------------------- main run
@@ -396,6 +331,16 @@ def fit_lane_models(cfg, dyn, behaviour, subsets, say=print):
         base = fit_or_load_model(dyn, behaviour, 0, cache, cfg.progress, log=say)
         say(f"dynamics: shared fit on the behaviour data: {base[1]['epochs']} epochs, holdout MSE "
             f"{base[1]['holdout_mse_elites']:.4f}; fine-tuning per expert subset ({cfg.model_finetune_epochs} epochs)")
+    if base is not None and cfg.model_finetune_lanes:
+        from mboil_jax import model_cache
+
+        distinct = list({tuple(sub.meta["selected_episodes"]): sub for sub in subsets}.items())
+        try:
+            fitted = model_cache.finetune_or_load_lanes(dyn, behaviour, [sub for _, sub in distinct], 0, cache, base[0],
+                                                        base[1]["tag"], cfg.model_finetune_epochs, cfg.progress, say)
+        except ValueError as e:
+            raise UserError(f"dynamics fit: {e}") from None
+        seen.update({key: hit for (key, _), hit in zip(distinct, fitted)})
     for sub in subsets:
         fit_ds = sub if behaviour is None else concat([behaviour, sub])
         key = tuple(sub.meta["selected_episodes"])
@@ -415,7 +360,7 @@ def fit_lane_models(cfg, dyn, behaviour, subsets, say=print):
                     f"{ref['p10']:.5g}, p90 {ref['p90']:.5g}): the penalty will not tell states apart; "
                     "`python -m mboil_jax.diagnose` measures whether U tracks the model's error")
         models.append(m)
-        rec = {k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps", "penalty_ref",
+        rec = {k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps", "lanes", "penalty_ref",
                                     "penalty_ref_p90_p10") if k in info}
         rec["fit_wall_s"] = info.get("fit_wall_s")
         if base is not None:

@@ -244,3 +244,28 @@ def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, 
     assert left == [f"model_{info3['tag']}"]  # theirs kept, no .tmp-*, no info file of ours over theirs
     assert os.listdir(tmp_path / "b" / left[0]) == ["theirs"]
     assert any("saved by another run" in m for m in logs)
+
+
+def test_fine_tunes_as_lanes_equal_the_fine_tunes_one_by_one():
+    """Dynamics.fit_lanes: lane l computes fit(concat(shared, own_l), key, init=base) (the same
+    split, minibatches and early stopping; subsets of different sizes, so the lanes' step
+    counts differ and the shorter ones are masked)."""
+    shared, _ = linear_system(3000, 0)
+    owns = [linear_system(100, 5, scale=2.0)[0], linear_system(260, 6, scale=3.0)[0]]
+    cfg = DynamicsConfig(num_members=3, num_elites=2, hidden=(32, 32), weight_decay=(0.0, 0.0, 0.0), max_epochs=3,
+                         patience=0, improvement=0.2)  # a strict bar: the lanes stop early, at different epochs
+    dyn = Dynamics(OBS, ACT, cfg)
+    base, _ = dyn.fit(shared, jax.random.PRNGKey(0), progress=False)
+    cat = lambda a, b: Transitions(*(np.concatenate([x, y]) for x, y in zip(a, b)))  # noqa: E731
+    one_by_one = [dyn.fit(cat(shared, o), jax.random.PRNGKey(1), progress=False, init=base, max_epochs=10) for o in owns]
+    lanes = dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(1)] * 2, base, max_epochs=10, progress=False)
+    for (m1, i1), (m2, i2) in zip(one_by_one, lanes):
+        for a, b in zip(jax.tree_util.tree_leaves(m1.params), jax.tree_util.tree_leaves(m2.params)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=2e-6)
+        np.testing.assert_array_equal(np.asarray(m1.elites), np.asarray(m2.elites))
+        np.testing.assert_allclose(np.asarray(m1.holdout_mse), np.asarray(m2.holdout_mse), rtol=1e-5)
+        assert (i1["epochs"], i1["stop"], i1["n_train"], i1["grad_steps"]) == (i2["epochs"], i2["stop"], i2["n_train"],
+                                                                               i2["grad_steps"])
+        np.testing.assert_array_equal(np.asarray(m1.norm.in_mean), np.asarray(m2.norm.in_mean))
+    assert lanes[0][1]["n_train"] != lanes[1][1]["n_train"]
+    assert lanes[0][1]["epochs"] != lanes[1][1]["epochs"] and {i["stop"] for _, i in lanes} == {"early_stopping"}

@@ -412,3 +412,36 @@ def test_a_checkpoint_write_failing_part_way_keeps_the_last_one_and_resume_match
     assert os.listdir(os.path.join(run_c, "checkpoints_unreadable"))
     for x, y in zip(_final_params(run_a), _final_params(run_c)):
         np.testing.assert_array_equal(x, y)
+
+
+def test_fine_tunes_as_lanes_give_the_models_of_one_by_one(assets, tmp_path):
+    """--model-finetune-lanes fits the seeds' fine-tunes in one computation; the models (and so
+    U_ref) equal the one-by-one fits up to float rounding; a second call loads them from the cache."""
+    import dataclasses
+
+    import jax
+
+    from mboil_jax import train
+    from mboil_jax.config import TrainConfig
+    from mboil_jax.data import select_trajectories
+    from mboil_jax.dynamics import Dynamics
+    from mboil_jax.envs import get_task
+
+    cfg = TrainConfig(expert_data=assets["expert"], behaviour_data=assets["behaviour"], seeds=(0, 1, 2), expert_trajs=1,
+                      model_max_epochs=1, model_steps_per_epoch=5, model_finetune_epochs=2, progress=False,
+                      data_dir=str(tmp_path / "one")).resolved()
+    expert, behaviour, _, _ = train.load_data(cfg)
+    subsets = [select_trajectories(expert, 1, s) for s in cfg.seeds]
+    dyn = Dynamics(expert.observations.shape[1], expert.actions.shape[1], train.dynamics_config(cfg), task=get_task(cfg.env))
+    one, fits_one = train.fit_lane_models(cfg, dyn, behaviour, subsets, say=lambda m: None)
+    lanes_cfg = dataclasses.replace(cfg, model_finetune_lanes=True, data_dir=str(tmp_path / "lanes"))
+    said = []
+    lanes, fits_lanes = train.fit_lane_models(lanes_cfg, dyn, behaviour, subsets, say=said.append)
+    assert [f["lanes"] for f in fits_lanes] == [3, 3, 3] and "lanes" not in fits_one[0]
+    for a, b in zip(one, lanes):
+        for x, y in zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(b.params)):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=2e-5)
+    np.testing.assert_allclose([f["penalty_ref"] for f in fits_one], [f["penalty_ref"] for f in fits_lanes], rtol=1e-4)
+    said.clear()
+    train.fit_lane_models(lanes_cfg, dyn, behaviour, subsets, say=said.append)
+    assert sum(m.startswith("loaded cached dynamics model") for m in said) == 4  # the shared fit and 3 fine-tunes

@@ -1,0 +1,142 @@
+"""The model cache: fitted dynamics models on disk, keyed by what determines the fit.
+
+A model's tag hashes the exact data it is fitted on (content checksum), the fit's settings
+(``DynamicsConfig`` without the fields that only change how a fitted model is used), the
+key seed and, for a fine-tune, the tag of the model it starts from and its epoch budget.
+Models are saved beside their path and renamed into place, their info file last, so runs
+sharing the cache (concurrent processes on one machine) never read a half-written model.
+
+* ``fit_or_load(dyn, data, seed, cache_dir, ...)``: one model.
+* ``finetune_or_load_lanes(dyn, shared, subsets, seed, cache_dir, base, base_tag, ...)``: the
+  fine-tunes of ``base`` on ``shared + subset`` for several subsets, the missing ones fitted
+  as lanes of one computation (``Dynamics.fit_lanes``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import shutil
+import time
+
+from mboil_jax.io import atomic_write_json
+
+PREDICTION_ONLY = ("penalty", "step_mode", "terminate")
+"""``DynamicsConfig`` fields that do not change a fit: runs that differ only in them share
+one cached model"""
+
+
+def model_tag(dyn, data_ds, key_seed: int, init_tag: str | None = None, max_epochs: int | None = None) -> str:
+    fit_cfg = dataclasses.asdict(dyn.config)
+    for name in PREDICTION_ONLY:  # how a fitted model is used, not how it is fitted
+        fit_cfg.pop(name)
+    if not fit_cfg.get("min_steps_per_epoch"):  # unset: the same tag as before the field existed
+        fit_cfg.pop("min_steps_per_epoch", None)
+    for name, first in (("logvar_max", 0.5), ("logvar_min", -10.0)):  # likewise, at their first value
+        if fit_cfg.get(name) == first:
+            fit_cfg.pop(name)
+    return hashlib.sha256((data_ds.checksum() + json.dumps(fit_cfg, sort_keys=True) + str(key_seed)
+                           + (f"|finetune:{init_tag}:{max_epochs}" if init_tag is not None else "")
+                           ).encode()).hexdigest()[:20]
+
+
+def template(dyn):
+    """An ``EnsembleModel`` of ``dyn``'s shapes (restore target)."""
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.dynamics import EnsembleModel, Normaliser
+
+    params = dyn.init_params(jax.random.PRNGKey(0))
+    d, a, k = dyn.obs_size, dyn.act_size, dyn.config.num_members
+    norm = Normaliser(jnp.zeros(d + a), jnp.zeros(d + a), jnp.zeros(d), jnp.zeros(d))
+    return EnsembleModel(params, norm, jnp.zeros(dyn.config.num_elites, jnp.int32), jnp.zeros(k))
+
+
+def load(dyn, cache_dir: str, tag: str, log=print):
+    """``(model, info)`` from the cache, or None (a model without its info file is removed:
+    its save was interrupted)."""
+    from mboil_jax import checkpoint
+
+    path = os.path.join(cache_dir, f"model_{tag}")
+    if os.path.exists(path) and os.path.exists(path + ".json"):
+        model = checkpoint.load_tree(path, template(dyn))
+        with open(path + ".json") as f:
+            info = json.load(f)
+        log(f"loaded cached dynamics model {path}")
+        return model, dict(info, tag=tag)
+    if os.path.exists(path):
+        shutil.rmtree(path)
+    return None
+
+
+def save(cache_dir: str, tag: str, model, info: dict, log=print) -> None:
+    """Saves beside the path and renames into place; if another run saved this fit first,
+    its files stay and this run keeps its own (identically configured) fit in memory."""
+    from mboil_jax import checkpoint
+
+    path = os.path.join(cache_dir, f"model_{tag}")
+    tmp = f"{path}.tmp-{os.getpid()}"
+    if os.path.exists(tmp):
+        shutil.rmtree(tmp)
+    checkpoint.save_tree(tmp, model)
+    try:
+        os.rename(tmp, path)
+    except OSError:
+        shutil.rmtree(tmp, ignore_errors=True)
+        log(f"dynamics model {path} was saved by another run meanwhile; kept it, using this run's fit")
+    else:
+        atomic_write_json(path + ".json", info)  # written last: a model without its info is refitted
+
+
+def fit_or_load(dyn, data_ds, key_seed: int, cache_dir: str, progress: bool, log=print, init=None,
+                init_tag: str = "", max_epochs: int | None = None):
+    """Fits T_l on ``data_ds`` (from ``init`` for a fine-tune) or loads the cached fit; the
+    info dict carries the model's ``tag``."""
+    import jax
+
+    from mboil_jax.dynamics import Transitions
+
+    tag = model_tag(dyn, data_ds, key_seed, init_tag if init is not None else None, max_epochs)
+    hit = load(dyn, cache_dir, tag, log)
+    if hit is not None:
+        return hit
+    t = time.time()
+    trans = Transitions(data_ds.observations, data_ds.actions, data_ds.next_observations)
+    model, info = dyn.fit(trans, jax.random.PRNGKey(key_seed), progress=progress, init=init, max_epochs=max_epochs)
+    info["fit_wall_s"] = round(time.time() - t, 1)
+    info["data_sha256"] = data_ds.checksum()
+    save(cache_dir, tag, model, info, log)
+    return model, dict(info, tag=tag)
+
+
+def finetune_or_load_lanes(dyn, shared_ds, subsets, key_seed: int, cache_dir: str, base, base_tag: str,
+                           max_epochs: int | None, progress: bool, log=print) -> list:
+    """The fine-tunes of ``base`` on ``concat(shared_ds, subset)`` for every dataset in
+    ``subsets`` (cached under the same tags as ``fit_or_load`` gives them); the ones not
+    cached are fitted together by ``Dynamics.fit_lanes`` (their ``fit_wall_s`` is the
+    lanes' common wall time, ``lanes`` how many shared it)."""
+    import jax
+
+    from mboil_jax.data.schema import concat
+    from mboil_jax.dynamics import Transitions
+
+    fit_sets = [concat([shared_ds, s]) for s in subsets]
+    tags = [model_tag(dyn, ds, key_seed, base_tag, max_epochs) for ds in fit_sets]
+    out = [load(dyn, cache_dir, t, log) for t in tags]
+    missing = [i for i, o in enumerate(out) if o is None]
+    if missing:
+        t = time.time()
+        shared = Transitions(shared_ds.observations, shared_ds.actions, shared_ds.next_observations)
+        owns = [Transitions(subsets[i].observations, subsets[i].actions, subsets[i].next_observations) for i in missing]
+        fitted = dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(key_seed)] * len(missing), base,
+                               max_epochs=max_epochs, progress=progress)
+        wall = round(time.time() - t, 1)
+        for i, (model, info) in zip(missing, fitted):
+            info["fit_wall_s"] = wall
+            info["data_sha256"] = fit_sets[i].checksum()
+            save(cache_dir, tags[i], model, info, log)
+            out[i] = (model, dict(info, tag=tags[i]))
+    return out
