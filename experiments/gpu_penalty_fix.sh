@@ -15,13 +15,13 @@
 # in OUT_DIR/results (cell records in OUT_DIR/results/cells), logs in OUT_DIR/logs.
 #   bash experiments/gpu_penalty_fix.sh OUT_DIR BUDGET_S
 set -u
-OUT=${1:?usage: gpu_penalty_fix.sh OUT_DIR BUDGET_S}
+DIR=${1:?usage: gpu_penalty_fix.sh OUT_DIR BUDGET_S}
 BUDGET=${2:?usage: gpu_penalty_fix.sh OUT_DIR BUDGET_S}
 T0=$(date +%s)
 left() { echo $(( BUDGET - ($(date +%s) - T0) )); }
-LOG=$OUT/logs; R=$OUT/results
+LOG=$DIR/logs; R=$DIR/results
 mkdir -p "$LOG" "$R/cells"; : > "$LOG/stages.txt"
-rm -rf "$OUT/repo"; cp -r "$(cd "$(dirname "$0")/.." && pwd)" "$OUT/repo"; cd "$OUT/repo" || exit 2
+rm -rf "$DIR/repo"; cp -r "$(cd "$(dirname "$0")/.." && pwd)" "$DIR/repo"; cd "$DIR/repo" || exit 2
 export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
 ENVS="hopper halfcheetah walker2d"
 stage() { echo "$(( $(date +%s) - T0 )) s: $*" | tee -a "$LOG/stages.txt"; }
