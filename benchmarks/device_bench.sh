@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# The GPU benchmark set of issues 2, 4 and 5 in one device call, each script alone on the
-# GPU, in order of importance, each under its own time limit so that a call stopped at its
-# limit still returns what finished: epoch_time (1 / 8 / 32 seeds, matmul precision
+# The GPU benchmark set of issues 2, 4 and 5 in one run, each script alone on the GPU, in
+# order of importance, each under its own time limit so that a run stopped at its limit
+# still leaves what finished: epoch_time (1 / 8 / 32 seeds, matmul precision
 # `highest`, profiler traces of the 1-seed and 32-seed chunks), dynamics_rollout,
 # envs_throughput --gpu (MJX at batch 4096 and 32768, all three tasks). Everything lands
-# in one archive, $OUT/bench.tgz (the device returns few files), rewritten after each step.
-#   bash benchmarks/device_bench.sh [SECONDS]     (default 560: the whole budget of a call)
+# in one archive, PACK_DIR/bench.tgz (default PACK_DIR: the log folder LOG), rewritten after
+# each step.
+#   bash benchmarks/device_bench.sh [SECONDS]     (default 560: the whole time budget)
 set -u
 cd "$(dirname "$0")/.."
 budget=${1:-560}

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The 32-seed epoch on one GPU in one device call (same conventions as device_bench.sh):
+# The 32-seed epoch on one GPU in one run (same conventions as device_bench.sh):
 # first the matmul rate at the epoch's shapes per precision (gemm_rate.py), then
 # with TRACE=1 a profiler trace of the epoch and of its rollout and PPO parts at matmul
 # precision `highest` (summed per kernel by trace_summary.py), then the 1- and 32-seed epoch

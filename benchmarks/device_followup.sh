@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Follow-up GPU measurements in one device call (same conventions as device_bench.sh):
+# Follow-up GPU measurements in one run (same conventions as device_bench.sh):
 # 1. MJX throughput at batch 32768 (hopper also 4096) with Gymnasium's line-search cap (50)
 #    and the library's default cap; 2. the 32-seed epoch with its parts vmapped over 32
 #    seeds, profiler traces of the epoch and of the rollout and PPO update alone, and the

@@ -20,7 +20,7 @@ between ``epoch_s_1_seed_vmapped`` and the sum of the parts jitted alone.
 ``--trace DIR`` profiles one more warm chunk of 3 epochs of each variant, into
 ``DIR/plain``, ``DIR/vmapped`` and ``DIR/<S>_seeds``, and with ``--parts-seeds S`` one
 rollout and one PPO update into ``DIR/parts_<S>_seeds/{rollout,ppo}``
-(benchmarks/trace_summary.py DIR/plain sums the device time per kernel). ``--recompile`` adds ``epoch_s_recompiled``: the plain 1-seed chunk built and
+(benchmarks/trace_summary.py DIR/plain sums the GPU time per kernel). ``--recompile`` adds ``epoch_s_recompiled``: the plain 1-seed chunk built and
 compiled once more in the same process (a fresh ``jit``) and timed again, after the others:
 whether a figure depends on the program or on the order in which programs were compiled.
 

@@ -1,7 +1,7 @@
 """Wall time of a full dynamics fit on a 1M-transition behaviour dataset: the paper
 preset's ensemble (7 x (4 x 200), 5 elites) fitted to early stopping (at most 200 epochs of
 one pass each), as `python -m mboil_jax.train --preset paper` fits its shared model,
-without the 30-epoch cap the device runs use. Not cached: it always fits.
+without the 30-epoch cap the GPU runs used. Not cached: it always fits.
 
     python benchmarks/full_fit.py [--env hopper] [--kind w] [--max-epochs 200]
 

@@ -179,7 +179,7 @@ or a record from before that flag existed, when the raw penalty was the only one
 PENALISED = ("alg2", "alg1", "alg2_expert", "offline_rl")
 FEW_ROLLOUTS_MARK = "‡"
 """marks a cell run with fewer rollouts per epoch than the default (``--rollouts``; Table 1's
-advil cells, to fit the device time), so fewer PPO samples per update than the other columns"""
+advil cells, to fit the GPU time available), so fewer PPO samples per update than the other columns"""
 DEFAULT_ROLLOUTS = TrainConfig.rollouts
 
 

@@ -1,17 +1,17 @@
 #!/usr/bin/env bash
-# Copies what the core set has finished so far into $OUT, every 15 s, for SECONDS_LEFT
+# Copies what the core set has finished so far into DEST, every 15 s, for SECONDS_LEFT
 # seconds or until the set is done: results.tar.gz (recorded cells, figure1 records, logs)
 # and policies_<env>-<algo>-<behaviour>.tar (experiments/export_policies.py: final and BC
 # actors of every finished cell).
-# Each archive is written beside and renamed, so a call stopped at its limit still
-# returns the last complete pair.
-#   bash experiments/device_collect.sh SECONDS_LEFT [WORKDIR]
+# Each archive is written beside and renamed, so a copy stopped at its limit still
+# holds the last complete pair.
+#   bash experiments/device_collect.sh SECONDS_LEFT [WORKDIR] [DEST]   (DEST default: LOG/collected)
 set -u
-left=${1:?seconds}; work=${2:-$PWD}; LOG=${LOG:-/tmp/core}
+left=${1:?seconds}; work=${2:-$PWD}; LOG=${LOG:-/tmp/core}; DEST=${3:-$LOG/collected}; mkdir -p "$DEST"
 end=$(( $(date +%s) + left ))
 pack() {
-  (cd "$work" && tar czf "$OUT/.results.tmp" experiments/results/cells experiments/results/figure1* runs/figure1/*/summary.json -C "$LOG" --exclude=./policies . 2>/dev/null
-   mv -f "$OUT/.results.tmp" "$OUT/results.tar.gz"
+  (cd "$work" && tar czf "$DEST/.results.tmp" experiments/results/cells experiments/results/figure1* runs/figure1/*/summary.json -C "$LOG" --exclude=./policies . 2>/dev/null
+   mv -f "$DEST/.results.tmp" "$DEST/results.tar.gz"
    # policies of Table 1 / Table 3 cells and the Figure 1 runs (other studies' cells keep
    # only their records: eight returned files at most)
    dirs=$(for s in runs/table1/*/summary.json runs/figure1/*/summary.json; do [ -f "$s" ] && dirname "$s"; done)
@@ -19,7 +19,7 @@ pack() {
    # one archive per (env, algo, behaviour): each stays under the 16 MiB a returned file may hold
    # (a Figure 1 run's file, <env>-alg2-w-e3.npz, groups under its own name)
    for g in $(ls "$LOG/policies" 2>/dev/null | sed -E 's/\.npz$//; s/-e[0-9]+-.*//; s/-e[0-9]+$//' | sort -u); do
-     tar cf "$OUT/.pol.tmp" -C "$LOG/policies" $(cd "$LOG/policies" && ls "$g"-e*.npz) && mv -f "$OUT/.pol.tmp" "$OUT/policies_$g.tar"
+     tar cf "$DEST/.pol.tmp" -C "$LOG/policies" $(cd "$LOG/policies" && ls "$g"-e*.npz) && mv -f "$DEST/.pol.tmp" "$DEST/policies_$g.tar"
    done)
 }
 # CKPT="glob of run directories" (e.g. CKPT='runs/table1/hopper-advil-*'): also return those
@@ -36,10 +36,10 @@ ckpt() {
      last=$(ls "$d/checkpoints" | grep -E '^[0-9]+$' | sort -n | tail -n 1)
      for s in $(ls "$d/checkpoints" | grep -E '^[0-9]+$'); do [ "$s" = "$last" ] || ex+=(--exclude="$d/checkpoints/$s"); done
    done
-   rm -f "$OUT"/.ckpt.part.*
-   tar czf - "${ex[@]}" --exclude='*/models' --exclude='*orbax-checkpoint-tmp*' $dirs 2>/dev/null | split -b 15M -d - "$OUT/.ckpt.part."
-   rm -f "$OUT"/ckpt.tar.gz.*
-   for f in "$OUT"/.ckpt.part.*; do mv -f "$f" "$OUT/ckpt.tar.gz.${f##*.}"; done)
+   rm -f "$DEST"/.ckpt.part.*
+   tar czf - "${ex[@]}" --exclude='*/models' --exclude='*orbax-checkpoint-tmp*' $dirs 2>/dev/null | split -b 15M -d - "$DEST/.ckpt.part."
+   rm -f "$DEST"/ckpt.tar.gz.*
+   for f in "$DEST"/.ckpt.part.*; do mv -f "$f" "$DEST/ckpt.tar.gz.${f##*.}"; done)
 }
 while [ "$(date +%s)" -lt "$end" ]; do
   pack
@@ -48,4 +48,4 @@ while [ "$(date +%s)" -lt "$end" ]; do
 done
 pack
 ckpt
-ls -la "$OUT"; tail -n 3 "$LOG"/*.log 2>/dev/null | tail -n 60
+ls -la "$DEST"; tail -n 3 "$LOG"/*.log 2>/dev/null | tail -n 60

@@ -13,7 +13,7 @@ set -u
 cd "$(dirname "$0")/.."
 . experiments/device_lib.sh "$@"
 BC=${BC-bc}  # BC=  leaves the bc cells out (e.g. run on a CPU instead)
-# ADVIL_ARGS: extra flags for the advil cells only (e.g. --rollouts 1000 where device time is short)
+# ADVIL_ARGS: extra flags for the advil cells only (e.g. --rollouts 1000 where GPU time is short)
 t1() { python3 experiments/table1.py --train-args "$TA" "$@"; echo "table1 $*: exit $?"; }
 { data hopper expert && data hopper w && touch "$LOG/.hopper_w"; data hopper n && touch "$LOG/.hopper_n"; } &
 { data walker2d expert && data walker2d w && touch "$LOG/.walker2d_w"; } &

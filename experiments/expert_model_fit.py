@@ -3,7 +3,7 @@ minimum number of minibatch steps per epoch (``--model-min-steps-per-epoch``).
 
 One pass over 3 trajectories (2,700 training transitions) is 10 minibatch steps at batch
 256, against 3,900 for the 1M-transition behaviour data, so an epoch cap sized for the
-latter (``--model-max-epochs 30``, as on the device) ends an expert-only fit (alg2_expert,
+latter (``--model-max-epochs 30``, as in the GPU runs) ends an expert-only fit (alg2_expert,
 Table 3) after 300 steps. This fits each task's seed-0 selection of 3 trajectories both
 ways and records the elites' holdout MSE (normalised units), epochs and gradient steps.
 

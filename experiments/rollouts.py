@@ -1,7 +1,7 @@
 """Rollouts per epoch: Algorithm 2 (behaviour w) against Adversarial IL (the same loop in
 the true env) at R start states per epoch, 3 expert trajectories, so that the rollout count
 is separated from learned-vs-true dynamics when the two are compared (Table 1's advil cells
-ran with R = 1000 to fit the device time, alg2's with the default 5000).
+ran with R = 1000 to fit the GPU time available, alg2's with the default 5000).
 
     python experiments/rollouts.py [--envs hopper] [--rollouts 1000] [--algos alg2]
 
