@@ -28,36 +28,27 @@ def one(env: str, floor: float, steps: int, start_floor: float) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from mboil_jax import train
-    from mboil_jax.config import TrainConfig
     from mboil_jax.data import select_trajectories
     from mboil_jax.data.schema import concat
-    from mboil_jax.diagnose import Source, exported_policies, uncertainty_report
+    from mboil_jax.diagnose import DiagnoseArgs, source_from_setting, uncertainty_report
     from mboil_jax.dynamics import Dynamics, Transitions
-    from mboil_jax.envs import get_task
 
     t0 = time.time()
-    cfg = TrainConfig(env=env, preset="paper", seeds=(0,), model_logvar_min=start_floor, progress=False).resolved()
-    expert, behaviour, _, _ = train.load_data(cfg)
-    sub = select_trajectories(expert, 3, 0)
-    start_cfg = train.dynamics_config(cfg)
-    dyn0 = Dynamics(expert.observations.shape[1], expert.actions.shape[1], start_cfg, task=get_task(env))
-    models, infos = train.fit_lane_models(cfg, dyn0, behaviour, [sub], say=lambda m: None)
-    model = models[0]
-    dcfg = dataclasses.replace(start_cfg, logvar_min=floor, steps_per_epoch=1000)
-    dyn = Dynamics(dyn0.obs_size, dyn0.act_size, dcfg, task=get_task(env))
-    p = model.params
-    model = model.replace(params=dict(p, params=dict(p["params"], min_logvar=jnp.full_like(p["params"]["min_logvar"],
-                                                                                            floor))))
-    ds = concat([behaviour, sub])
+    src = source_from_setting(DiagnoseArgs(env=env, expert_trajs=3, seed=0, model_logvar_min=start_floor,
+                                           policy_file=os.path.join(RESULTS, "policies",
+                                                                    f"{env}-alg2-w-e3-behaviour-h10.npz")))
+    dyn = Dynamics(src.dyn.obs_size, src.dyn.act_size,
+                   dataclasses.replace(src.dyn.config, logvar_min=floor, steps_per_epoch=1000), task=src.dyn.task)
+    p = src.model.params
+    model = src.model.replace(params=dict(p, params=dict(p["params"], min_logvar=jnp.full_like(
+        p["params"]["min_logvar"], floor))))
+    ds = concat([src.behaviour, select_trajectories(src.expert, 3, 0)])
     model, info = dyn.fit(Transitions(ds.observations, ds.actions, ds.next_observations), jax.random.PRNGKey(1),
                           progress=False, init=model, max_epochs=steps // 1000)
-    pols = exported_policies(os.path.join(RESULTS, "policies", f"{env}-alg2-w-e3-behaviour-h10.npz"), 0, cfg)
-    src = Source(env, dyn, model, behaviour, expert, sub.meta["selected_episodes"], pols, cfg.penalty, cfg.horizon)
-    rep = uncertainty_report(src, 256, 25, 0)
+    rep = uncertainty_report(dataclasses.replace(src, dyn=dyn, model=model), 256, 25, 0)
     rep.pop("samples")
     return {"env": env, "floor": floor, "start_floor": start_floor, "finetune_steps": info["grad_steps"],
-            "holdout_mse_elites": info["holdout_mse_elites"], "start_fit": infos[0], "report": rep,
+            "holdout_mse_elites": info["holdout_mse_elites"], "start_fit": src.fit_info, "report": rep,
             "wall_s": round(time.time() - t0, 1)}
 
 

@@ -28,7 +28,7 @@ import dataclasses
 import json
 import os
 import sys
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -83,13 +83,23 @@ DIAGNOSE_RANGES = {"seed_index": Range(lo=0, integer=True), "expert_trajs": Rang
                    "sample_seed": Range(lo=0, integer=True)}
 
 
+@dataclasses.dataclass
 class Source:
-    """What the reports measure: env, datasets, one lane's model and policies."""
+    """What the reports measure: env, datasets, one lane's model (``dyn``, ``model``), the
+    expert episodes that lane was given, its policies ``{name: act(obs)}`` and discriminator."""
 
-    def __init__(self, env, dyn, model, behaviour, expert, subset_episodes, policies, penalty, horizon, disc=None):
-        self.env, self.dyn, self.model = env, dyn, model
-        self.behaviour, self.expert, self.subset_episodes = behaviour, expert, subset_episodes
-        self.policies, self.penalty, self.horizon, self.disc = policies, penalty, horizon, disc
+    env: str
+    dyn: Any
+    model: Any
+    behaviour: Any
+    expert: Any
+    subset_episodes: list
+    policies: dict
+    penalty: str
+    horizon: int
+    disc: Any = None
+    fit_info: dict | None = None
+    """the lane model's fit record (``--env`` sources)"""
 
 
 def source_from_run(args: DiagnoseArgs) -> Source:
@@ -146,7 +156,7 @@ def source_from_setting(args: DiagnoseArgs) -> Source:
     subset = select_trajectories(expert, cfg.expert_trajs, args.seed)
     d, a = expert.observations.shape[1], expert.actions.shape[1]
     dyn = Dynamics(d, a, train.dynamics_config(cfg), task=get_task(cfg.env))
-    models, _ = train.fit_lane_models(cfg, dyn, behaviour, [subset], say=lambda m: print(m, file=sys.stderr))
+    models, fits = train.fit_lane_models(cfg, dyn, behaviour, [subset], say=lambda m: print(m, file=sys.stderr))
     if args.policy_file:
         policies = exported_policies(args.policy_file, args.seed, cfg)
     else:
@@ -157,7 +167,7 @@ def source_from_setting(args: DiagnoseArgs) -> Source:
         p0 = jax.tree_util.tree_map(lambda x: x[0], params)
         policies = {"bc": jax.jit(lambda o, k=None: ac.act_deterministic(p0, o))}
     return Source(cfg.env, dyn, models[0], behaviour, expert, subset.meta["selected_episodes"], policies, cfg.penalty,
-                  args.horizon or cfg.horizon)
+                  args.horizon or cfg.horizon, fit_info=fits[0])
 
 
 def exported_policies(path: str, seed: int, cfg) -> dict:
@@ -180,19 +190,12 @@ def exported_policies(path: str, seed: int, cfg) -> dict:
 
 
 def _discriminator(run_dir: str, seed_index: int, cfg: dict):
-    import jax
-    import jax.numpy as jnp
+    from mboil_jax.load import lane, latest_checkpoint, restore_tree
 
-    from mboil_jax.load import restore_tree
-
-    ck = os.path.join(run_dir, "checkpoints")
-    if not os.path.isdir(ck) or cfg["algo"] == "offline_rl":
+    path = latest_checkpoint(run_dir)
+    if path is None or cfg["algo"] == "offline_rl":
         return None
-    steps = [int(x) for x in os.listdir(ck) if x.isdigit()]
-    if not steps:
-        return None
-    states = restore_tree(os.path.join(ck, str(max(steps)), "default"))["states"]
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x)[seed_index], states["disc"])
+    return lane(restore_tree(path)["states"]["disc"], seed_index)
 
 
 def start_states(src: Source, n: int, rng: np.random.Generator):
@@ -213,18 +216,19 @@ def rollout_report(src: Source, policy, n: int, sample_seed: int) -> dict:
     rng = np.random.default_rng(sample_seed)
     qpos, qvel = start_states(src, n, rng)
     tr = true_transitions(src.env, policy, qpos, qvel, src.horizon, rng)
-    pred_fn = jax.jit(lambda o, x: src.dyn.predict(src.model, o, x))
+    predict = jax.jit(src.dyn.predict)
+    pred_fn = lambda o, x: predict(src.model, o, x)  # noqa: E731  (the model an argument, not a constant)
     one_step, open_loop, unc = [], [], []
     # open loop: follow the start states that stay alive for the whole horizon
-    full = np.flatnonzero(np.bincount(_start_index(tr), minlength=len(qpos)) == src.horizon)
+    full = np.flatnonzero(np.bincount(tr.start, minlength=len(qpos)) == src.horizon)
     s_hat = None
     for t in range(src.horizon):
         at = tr.step == t
         p = pred_fn(jnp.asarray(tr.obs[at]), jnp.asarray(tr.actions[at]))
         one_step.append(float(np.linalg.norm(tr.obs[at] + np.asarray(p.mean).mean(0) - tr.next_obs[at], axis=-1).mean()))
         unc.append(float(np.asarray(src.dyn.uncertainty(p, src.penalty)).mean()))
-        rows = np.flatnonzero(at)[full] if len(full) else None
-        if rows is not None:
+        if len(full):
+            rows = np.flatnonzero(at & np.isin(tr.start, full))  # in start order, as s_hat
             s_hat = tr.obs[rows] if s_hat is None else s_hat
             ph = pred_fn(jnp.asarray(s_hat), jnp.asarray(tr.actions[rows]))
             s_hat = s_hat + np.asarray(ph.mean).mean(0)
@@ -240,17 +244,6 @@ def rollout_report(src: Source, policy, n: int, sample_seed: int) -> dict:
             out["disc_logit_expert"] = float(np.asarray(net.logits(src.disc, jnp.asarray(src.expert.observations))).mean())
             out["disc_logit_rollout"] = float(np.asarray(net.logits(src.disc, jnp.asarray(tr.next_obs))).mean())
     return out
-
-
-def _start_index(tr) -> np.ndarray:
-    """The start state of each transition (transitions are stacked step by step over the
-    start states still alive)."""
-    idx, alive = [], None
-    for t in range(int(tr.step.max()) + 1):
-        m = int((tr.step == t).sum())
-        alive = np.arange(m) if alive is None else alive[:m]
-        idx.append(alive)
-    return np.concatenate(idx)
 
 
 # --------------------------------------------------------------------------- uncertainty report
@@ -291,17 +284,11 @@ def uncertainty_report(src: Source, n: int, check_horizon: int, sample_seed: int
 
     held, held_note = heldout_behaviour(src, heldout_size, data_dir)
     idx = np.random.default_rng([sample_seed, 2]).choice(len(held), size=min(4000, len(held)), replace=False)
-    from mboil_jax.envs import make_cpu
-
-    env = make_cpu(src.env, num_envs=len(idx))
-    env.reset_to(held.qpos[idx], held.qvel[idx])
-    rand_act = np.random.default_rng([sample_seed, 3]).uniform(-1, 1, (len(idx), env.action_size)).astype(np.float32)
-    rand_next = env.step(rand_act).obs.astype(np.float32)
-    env.close()
+    rand = true_transitions(src.env, None, held.qpos[idx], held.qvel[idx], 1, np.random.default_rng([sample_seed, 3]))
     others = np.flatnonzero(~np.isin(src.expert.episode, np.asarray(src.subset_episodes)))
     e_idx = np.random.default_rng([sample_seed, 4]).choice(others, size=min(4000, len(others)), replace=False)
     sets = {"behaviour_heldout": (held.observations[idx], held.actions[idx], held.next_observations[idx]),
-            "behaviour_states_random_actions": (held.observations[idx], rand_act, rand_next),
+            "behaviour_states_random_actions": (held.observations[idx], rand.actions, rand.next_obs),
             "expert_heldout": (src.expert.observations[e_idx], src.expert.actions[e_idx],
                                src.expert.next_observations[e_idx])}
     out["heldout_behaviour_data"] = held_note

@@ -15,6 +15,7 @@ computation.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, Callable, NamedTuple
 
@@ -399,6 +400,15 @@ class Dynamics:
                                    axis=-1) * w, axis=-1)
             return mse, nll
 
+        @functools.partial(jax.jit, static_argnums=(1, 2))
+        def draw(key, n, partial):
+            """Member k's minibatch order, as ``_train_epoch`` draws it: ``partial`` rows sampled
+            with replacement (a partial epoch), or a permutation of all ``n``."""
+            ks = jax.random.split(key, cfg.num_members)
+            if partial:
+                return jax.vmap(lambda k: jax.random.randint(k, (partial,), 0, n))(ks)
+            return jax.vmap(lambda k: jax.random.permutation(k, n))(ks)
+
         epoch_fn = jax.jit(jax.vmap(lane_epoch))
         holdout_fn = jax.jit(jax.vmap(lane_holdout))
         best_mse = np.asarray(holdout_fn(state.params, x_ho, y_ho, ho_mask)[0])  # [L, K]
@@ -411,14 +421,9 @@ class Dynamics:
             perms, n_eff = [], []
             for i in range(L):  # each lane draws exactly what fit() draws for its data
                 keys[i], sub = jax.random.split(keys[i])
-                ks = jax.random.split(sub, cfg.num_members)
-                if lanes[i]["steps"] * batch < n_tr[i] // 2:  # a partial epoch, as in _train_epoch
-                    p_i = jax.vmap(lambda k: jax.random.randint(k, (lanes[i]["steps"] * batch,), 0, n_tr[i]))(ks)
-                    n_eff.append(lanes[i]["steps"] * batch)
-                else:
-                    p_i = jax.vmap(lambda k: jax.random.permutation(k, n_tr[i]))(ks)
-                    n_eff.append(n_tr[i])
-                perms.append(p_i)
+                partial = lanes[i]["steps"] * batch if lanes[i]["steps"] * batch < n_tr[i] // 2 else 0
+                perms.append(draw(sub, n_tr[i], partial))
+                n_eff.append(partial or n_tr[i])
             width = max(p.shape[1] for p in perms)
             perms = jnp.stack([jnp.pad(p, ((0, 0), (0, width - p.shape[1]))) for p in perms])
             steps_l = jnp.asarray([0 if done[i] else lanes[i]["steps"] for i in range(L)], jnp.int32)

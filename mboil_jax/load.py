@@ -51,6 +51,13 @@ def lane(tree, i: int):
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x)[i], tree)
 
 
+def latest_checkpoint(run_dir: str) -> str | None:
+    """The newest complete checkpoint's tree folder (``checkpoints/<epoch>/default``), or None."""
+    ck_dir = os.path.join(run_dir, "checkpoints")
+    steps = sorted(int(s) for s in os.listdir(ck_dir) if s.isdigit()) if os.path.isdir(ck_dir) else []
+    return os.path.join(ck_dir, str(steps[-1]), "default") if steps else None
+
+
 def run_config(run_dir: str) -> dict:
     path = os.path.join(run_dir, "config.json")
     if not os.path.exists(path):
@@ -72,11 +79,10 @@ def policy_params(run_dir: str, which: str | None = None):
     elif os.path.isdir(os.path.join(run_dir, "final_policy")):  # a cell of a batch run (mboil_jax.batch)
         raw = restore_tree(os.path.join(run_dir, "final_policy"))["policy"]
     else:
-        ck_dir = os.path.join(run_dir, "checkpoints")
-        steps = sorted(int(s) for s in os.listdir(ck_dir) if s.isdigit()) if os.path.isdir(ck_dir) else []
-        if not steps:
+        path = latest_checkpoint(run_dir)
+        if path is None:
             raise FileNotFoundError(f"{run_dir} has no complete checkpoint")
-        raw = restore_tree(os.path.join(ck_dir, str(steps[-1]), "default"))["states"]["policy"]
+        raw = restore_tree(path)["states"]["policy"]
     return PolicyParams(actor=raw["actor"], critic=raw["critic"], log_std=jnp.asarray(raw["log_std"]))
 
 

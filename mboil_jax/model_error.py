@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Callable, NamedTuple
 
 import numpy as np
@@ -23,12 +24,14 @@ BOUND_MARGIN = 0.1
 
 class TrueTransitions(NamedTuple):
     """``obs``, ``actions``, ``next_obs`` ``[M, ...]``: the alive transitions, flattened over
-    (step, start state); ``step`` ``[M]`` the step index within the rollout."""
+    (step, start state), step-major and in start order within a step; ``step`` and ``start``
+    ``[M]``: each transition's step within the rollout and the start state it came from."""
 
     obs: np.ndarray
     actions: np.ndarray
     next_obs: np.ndarray
     step: np.ndarray
+    start: np.ndarray
 
 
 def true_transitions(env_name: str, act: Callable | None, qpos, qvel, horizon: int,
@@ -44,40 +47,51 @@ def true_transitions(env_name: str, act: Callable | None, qpos, qvel, horizon: i
     alive = np.ones(n, bool)
     keep: list[tuple] = []
     for t in range(horizon):
-        a = rng.uniform(-1.0, 1.0, (n, env.action_size)) if act is None else np.asarray(act(obs.astype(np.float32)))
+        # float32 actions, as stored: the env steps with exactly the recorded action
+        a = (rng.uniform(-1.0, 1.0, (n, env.action_size)) if act is None else np.asarray(act(obs.astype(np.float32))))
+        a = a.astype(np.float32)
         res = env.step(a)
         if not np.all(np.isfinite(res.obs)):
             env.close()
             raise FloatingPointError(f"{env_name}: the true env produced non-finite observations at step {t}")
-        keep.append((obs[alive], a[alive], res.obs[alive], np.full(int(alive.sum()), t)))
+        keep.append((obs[alive], a[alive], res.obs[alive], np.full(int(alive.sum()), t), np.flatnonzero(alive)))
         alive &= ~res.terminated
         obs = res.obs
         if not alive.any():
             break
     env.close()
-    o, a, o2, step = (np.concatenate(x) for x in zip(*keep))
-    return TrueTransitions(o.astype(np.float32), a.astype(np.float32), o2.astype(np.float32), step)
+    o, a, o2, step, start = (np.concatenate(x) for x in zip(*keep))
+    return TrueTransitions(o.astype(np.float32), a.astype(np.float32), o2.astype(np.float32), step, start)
+
+
+@functools.lru_cache(maxsize=32)
+def _error_and_u_fn(dyn, names: tuple):
+    """One compiled ``(model, obs, act, next_obs) -> (error [N], {estimator: U [N]})`` per
+    ``Dynamics`` and estimator set: the model is an argument, not a compiled-in constant."""
+    import jax
+    import jax.numpy as jnp
+
+    @jax.jit
+    def fn(model, o, a, o2):
+        pred = dyn.predict(model, o, a)
+        err = jnp.linalg.norm(o + pred.mean.mean(0) - o2, axis=-1)
+        return err, {k: dyn.uncertainty(pred, k) for k in names}
+
+    return fn
 
 
 def per_sample(dyn, model, obs, act, next_obs, estimators=None, batch: int = 8192) -> dict:
     """``{"error": [M], "u": {estimator: [M]}}``: the elite-mean one-step error in state units
     and every estimator's U on the same inputs (batched to bound memory)."""
-    import jax
     import jax.numpy as jnp
 
     from mboil_jax.dynamics import UNCERTAINTY
 
     names = tuple(estimators or UNCERTAINTY)
-
-    @jax.jit
-    def one(o, a, o2):
-        pred = dyn.predict(model, o, a)
-        err = jnp.linalg.norm(o + pred.mean.mean(0) - o2, axis=-1)
-        return err, {k: dyn.uncertainty(pred, k) for k in names}
-
+    fn = _error_and_u_fn(dyn, names)
     errs, us = [], []
     for i in range(0, len(obs), batch):
-        e, u = one(*(jnp.asarray(x[i:i + batch]) for x in (obs, act, next_obs)))
+        e, u = fn(model, *(jnp.asarray(x[i:i + batch]) for x in (obs, act, next_obs)))
         errs.append(np.asarray(e))
         us.append({k: np.asarray(v) for k, v in u.items()})
     return {"error": np.concatenate(errs), "u": {k: np.concatenate([u[k] for u in us]) for k in names}}

@@ -342,8 +342,10 @@ def fit_lane_models(cfg, dyn, behaviour, subsets, say=print):
             raise UserError(f"dynamics fit: {e}") from None
         seen.update({key: hit for (key, _), hit in zip(distinct, fitted)})
     for sub in subsets:
-        fit_ds = sub if behaviour is None else concat([behaviour, sub])
         key = tuple(sub.meta["selected_episodes"])
+        fit_ds = None  # behaviour + subset, concatenated only where a fit or U_ref needs it
+        if key not in seen or "penalty_ref" not in seen[key][1]:
+            fit_ds = sub if behaviour is None else concat([behaviour, sub])
         if key not in seen:
             if base is None:
                 seen[key] = fit_or_load_model(dyn, fit_ds, 0, cache, cfg.progress, log=say)
