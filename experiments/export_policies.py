@@ -26,7 +26,7 @@ def flatten(tree, prefix):
 
 
 def main(out_dir, run_dirs):
-    from mboil_jax.io import _atomic
+    from mboil_jax.io import atomic_write
     from mboil_jax.load import policy_params, run_config
 
     os.makedirs(out_dir, exist_ok=True)
@@ -43,7 +43,7 @@ def main(out_dir, run_dirs):
             arrays.update(flatten(policy_params(rd, "bc").actor["params"], "bc_actor"))
         arrays["seeds"] = np.asarray(cfg["seeds"], np.int64)
         arrays["config_json"] = np.frombuffer(json.dumps(cfg, sort_keys=True).encode(), np.uint8)
-        _atomic(dest, lambda f: np.savez_compressed(f, **arrays))
+        atomic_write(dest, lambda f: np.savez_compressed(f, **arrays))
         print(f"exported {dest} ({os.path.getsize(dest) / 1e6:.1f} MB)")
 
 

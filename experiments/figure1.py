@@ -152,7 +152,7 @@ def main():
     res = [r for rec in records for r in rec["runs"]]
     steps = min(r["steps"] for r in res)
     atomic_write_json(os.path.join(RESULTS, "figure1.json"), records)
-    md = ["# figure1", "", f"U~ at t = 0, 5, 10, ... (mean ± std over seeds; expert transitions score 0)", "",
+    md = ["# figure1", "", "U~ at t = 0, 5, 10, ... (mean ± std over seeds; expert transitions score 0)", "",
           "| env | seeds | curve | " + " | ".join(f"t={t}" for t in range(0, steps, 5)) + " |",
           "|---|---|---|" + "---|" * len(range(0, steps, 5))]
     for r in res:

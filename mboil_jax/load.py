@@ -89,12 +89,12 @@ def policy_params(run_dir: str, which: str | None = None):
 def load_policy(run_dir: str, seed_index: int = 0, which: str | None = None, deterministic: bool = True):
     """A jittable ``act(obs, key) -> action`` for one seed of a trained run."""
     from mboil_jax.envs import get_task
-    from mboil_jax.data.schema import _env_dims
+    from mboil_jax.data.schema import env_dims
     from mboil_jax.ppo import ActorCritic, PolicyConfig
 
     cfg = run_config(run_dir)
     get_task(cfg["env"])
-    d, a, _, _ = _env_dims(cfg["env"])
+    d, a, _, _ = env_dims(cfg["env"])
     # runs from before --policy-std existed used 0.6
     ac = ActorCritic(d, a, PolicyConfig(std_init=cfg.get("policy_std", 0.6)))
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[seed_index], policy_params(run_dir, which))

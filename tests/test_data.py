@@ -1,14 +1,11 @@
 """Dataset generation determinism, round trip, loader errors, trajectory selection."""
 
-import json
-import os
 
 import numpy as np
 import pytest
 
 from mboil_jax.data import DatasetError, load_dataset, save_dataset, select_trajectories
-from mboil_jax.data.generate import collect, generate
-from mboil_jax.data.schema import Dataset
+from mboil_jax.data.generate import collect
 
 
 def random_dataset(size=3000, seed=0):

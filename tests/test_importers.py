@@ -103,7 +103,7 @@ def test_dataset_written_by_minaris_own_collector(tmp_path, monkeypatch):
 
     import gymnasium as gym
 
-    from mboil_jax.data.schema import _env_dims, validate_arrays
+    from mboil_jax.data.schema import env_dims, validate_arrays
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari_home"))
     env = minari.DataCollector(gym.make("Hopper-v5"))
@@ -121,6 +121,6 @@ def test_dataset_written_by_minaris_own_collector(tmp_path, monkeypatch):
     folder = str(tmp_path / "minari_home" / "mboil" / "hopper-test-v0")
     ds = from_minari(folder)
     assert len(ds) == steps and ds.num_episodes == 4 and ds.qpos is None
-    d, a, nq, nv = _env_dims("hopper")
+    d, a, nq, nv = env_dims("hopper")
     validate_arrays(folder, ds.arrays(), d, a, nq, nv)
     assert ds.terminals.sum() >= 1

@@ -51,10 +51,10 @@ def import_(args: ImportArgs) -> dict:
 
     from mboil_jax.data.generate import default_data_dir
     from mboil_jax.data.importers import from_d4rl_hdf5, from_minari
-    from mboil_jax.data.schema import load_dataset, save_dataset, validate_arrays, _env_dims
+    from mboil_jax.data.schema import load_dataset, save_dataset, validate_arrays, env_dims
 
     ds = from_d4rl_hdf5(args.path) if args.from_ == "d4rl-hdf5" else from_minari(args.path)
-    d, a, nq, nv = _env_dims(args.env)
+    d, a, nq, nv = env_dims(args.env)
     validate_arrays(args.path, ds.arrays(), d, a, nq, nv)
     out = args.out or os.path.join(args.data_dir or default_data_dir(), f"{args.env}_{args.kind}_imported.npz")
     side = save_dataset(out, ds, dict(ds.meta, env=args.env, kind=args.kind))

@@ -163,9 +163,9 @@ def _num_envs(size: int) -> int:
 
 
 def _act_size(env: str) -> int:
-    from mboil_jax.data.schema import _env_dims
+    from mboil_jax.data.schema import env_dims
 
-    return _env_dims(env)[1]
+    return env_dims(env)[1]
 
 
 def _policies_tag(env: str) -> str:

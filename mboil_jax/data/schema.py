@@ -217,7 +217,7 @@ def load_dataset(path: str, env: str | None = None, kind: str | None = None) -> 
         get_task(env)
         if meta.get("env") not in (None, env):
             _fail(side, "env", f"'{env}', got '{meta.get('env')}'")
-        probe = _env_dims(env)
+        probe = env_dims(env)
         obs_size, act_size, nq, nv = probe
     validate_arrays(path, arrays, obs_size, act_size, nq, nv)
     if derived:
@@ -236,7 +236,7 @@ def load_dataset(path: str, env: str | None = None, kind: str | None = None) -> 
 _DIMS: dict[str, tuple[int, int, int, int]] = {}
 
 
-def _env_dims(env: str):
+def env_dims(env: str):
     if env not in _DIMS:
         import mujoco
 

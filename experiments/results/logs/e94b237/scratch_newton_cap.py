@@ -1,6 +1,6 @@
 import os, sys, time
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
-import jax, jax.numpy as jnp, numpy as np, mujoco
+import jax, jax.numpy as jnp, numpy as np
 from mujoco import mjx
 orig_put = mjx.put_model
 CAP = {"it": None}

@@ -4,9 +4,6 @@ import jax, jax.numpy as jnp, numpy as np
 from mujoco.mjx._src import solver
 counts = collections.Counter()
 orig_wl = jax.lax.while_loop
-def solve_counting(m, d):
-    out = orig_solve(m, d)
-    return out
 # patch jax.lax.while_loop inside solver module
 class LaxProxy:
     def __getattr__(self, k): return getattr(jax.lax, k)
