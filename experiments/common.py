@@ -20,6 +20,7 @@ import sys
 import numpy as np
 
 from mboil_jax.config import TrainConfig
+from mboil_jax.variants import VARIANTS
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RESULTS = os.path.join(HERE, "results")
@@ -176,22 +177,31 @@ def cell_result(cell: Cell, args, wanted: bool) -> tuple[dict, bool]:
 RAW_PENALTY_MARK = "†"
 """marks a model-based cell run with the raw penalty lambda * U (``--penalty-scale none``,
 or a record from before that flag existed, when the raw penalty was the only one)"""
-PENALISED = ("alg2", "alg1", "alg2_expert", "offline_rl")
 FEW_ROLLOUTS_MARK = "‡"
 """marks a cell run with fewer rollouts per epoch than the default (``--rollouts``; Table 1's
 advil cells, to fit the GPU time available), so fewer PPO samples per update than the other columns"""
 DEFAULT_ROLLOUTS = TrainConfig.rollouts
 
 
+def trains_policy(algo: str | None) -> bool:
+    """Whether a record's algorithm trains a policy beyond BC (``variants.Variant``)."""
+    return getattr(VARIANTS.get(algo), "trains_policy", False)
+
+
+def penalised(algo: str | None) -> bool:
+    """Whether a record's algorithm carries the uncertainty penalty (``variants.Variant``)."""
+    return getattr(VARIANTS.get(algo), "penalised", False)
+
+
 def few_rollouts(r: dict) -> bool:
     """Whether a finished row of a policy-training algorithm ran fewer rollouts per epoch
     than the default (marked ``FEW_ROLLOUTS_MARK``)."""
-    return r.get("mean") is not None and r.get("algo") != "bc" and (r.get("rollouts") or DEFAULT_ROLLOUTS) < DEFAULT_ROLLOUTS
+    return r.get("mean") is not None and trains_policy(r.get("algo")) and (r.get("rollouts") or DEFAULT_ROLLOUTS) < DEFAULT_ROLLOUTS
 
 
 def row(summary: dict) -> dict:
     r = {k: summary.get(k) for k in ROW_KEYS}
-    if r["penalty_scale"] is None and summary.get("algo") in PENALISED:
+    if r["penalty_scale"] is None and penalised(summary.get("algo")):
         r["penalty_scale"] = "none"  # recorded before --penalty-scale existed: the raw penalty
     if r["rollouts"] is None:  # recorded before summaries named it: the command's flag, else the default
         argv = (summary.get("command") or "").split()
@@ -199,7 +209,7 @@ def row(summary: dict) -> dict:
     u = summary.get("results", {}).get(summary.get("algo"), {}).get("uncertainty_mean")
     if u is not None:
         r["uncertainty_mean"] = u
-    beside = summary.get("results", {}).get("bc", {}).get("scores") if summary.get("algo") != "bc" else None
+    beside = summary.get("results", {}).get("bc", {}).get("scores") if trains_policy(summary.get("algo")) else None
     if beside:
         r["bc_beside"] = seeds_mean_std(beside)
     return r
@@ -248,7 +258,7 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
                         f"seeds {r['seeds']}, {r['device']}, commit {str(r['commit'])[:12]}, {r['wall_s']} s, "
                         + (f"{data}, " if data else "")
                         + (f"penalty {r['penalty']} lambda {r['penalty_coef']} scale {r['penalty_scale']}, "
-                           if r.get("penalty_scale") and r.get("algo") in PENALISED else "") +
+                           if r.get("penalty_scale") and penalised(r.get("algo")) else "") +
                         f"`{r['command']}`")
     atomic_write_text(os.path.join(RESULTS, f"{name}.md"), head + table_md + ("\n".join(runs) + "\n" if len(runs) > 3 else ""))
 

@@ -20,14 +20,16 @@ ROLLOUTS = [1000, DEFAULT_ROLLOUTS]
 ENVS = ["hopper", "halfcheetah", "walker2d"]
 
 
+# (algo, R) -> the extra flags of the existing record that holds it: the horizon study's
+# H = 10 cell (alg2 at the default R) and Table 1's advil cell (--rollouts 1000 in its command)
+RECORDED_AS = {("alg2", DEFAULT_ROLLOUTS): ("--penalty", "aleatoric", "--penalty-coef",
+                                            str(DEFAULT_PENALTY_COEF[("aleatoric", "data")])),
+               ("advil", 1000): ()}
+
+
 def cell_of(env: str, algo: str, r: int, seeds: tuple[int, ...]) -> Cell:
     """The cell that holds (env, algo, R): an existing record's name where one has it."""
-    if algo == "alg2" and r == DEFAULT_ROLLOUTS:  # the horizon study's H = 10 cell
-        lam = DEFAULT_PENALTY_COEF[("aleatoric", "data")]
-        return Cell(env, "alg2", "w", 3, seeds, extra=("--penalty", "aleatoric", "--penalty-coef", str(lam)))
-    if algo == "advil" and r == 1000:  # Table 1's advil cell (--rollouts 1000 in its command)
-        return Cell(env, "advil", "w", 3, seeds)
-    return Cell(env, algo, "w", 3, seeds, extra=("--rollouts", str(r)))
+    return Cell(env, algo, "w", 3, seeds, extra=RECORDED_AS.get((algo, r), ("--rollouts", str(r))))
 
 
 def main():
@@ -41,10 +43,10 @@ def main():
     md = ["| env | algo | rollouts per epoch | score (ours), per seed | mean ± std | BC beside it |",
           "|---|---|---|---|---|---|"]
     for env in ENVS:
-        for algo in ("alg2", "advil"):
+        for name in ("alg2", "advil"):
             for r in ROLLOUTS:
-                cell = cell_of(env, algo, r, seeds)
-                row, ok = cell_result(cell, args, env in args.envs and algo in args.algos and r in args.rollouts)
+                cell = cell_of(env, name, r, seeds)
+                row, ok = cell_result(cell, args, env in args.envs and name in args.algos and r in args.rollouts)
                 row["rollouts_study"] = r
                 partial |= not ok
                 rows.append(row)
@@ -52,7 +54,7 @@ def main():
                     raise SystemExit(f"{cell.name}: its record ran {row.get('rollouts')} rollouts per epoch, not {r}")
                 per = "" if row["scores"] is None else " / ".join(f"{s:.2f}" for s in row["scores"])
                 bc = row.get("bc_beside")
-                md.append(f"| {env} | {algo} | {r} | {per} | {fmt(row['mean'], row['std'])} | "
+                md.append(f"| {env} | {name} | {r} | {per} | {fmt(row['mean'], row['std'])} | "
                           f"{'' if bc is None else fmt(*bc)} |")
     write_results("rollouts", rows, "\n".join(md) + "\n", partial)
 

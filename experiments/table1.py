@@ -13,6 +13,8 @@ import os
 
 from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results
 
+from mboil_jax.variants import VARIANTS
+
 COLUMNS = {"bc": ("bc", "w"), "advil": ("advil", "w"), "alg2_w": ("alg2", "w"), "alg2_n": ("alg2", "n")}
 
 
@@ -28,7 +30,7 @@ def main():
 
     def cell_of(env, n, col):
         algo, beh = COLUMNS[col]
-        return Cell(env, algo, beh, n, tuple(range(args.bc_seeds if algo == "bc" else args.seeds)))
+        return Cell(env, algo, beh, n, tuple(range(args.seeds if VARIANTS[algo].trains_policy else args.bc_seeds)))
 
     execute([cell_of(e, n, c) for e in args.envs for n in args.trajs for c in args.algos], args)
     for env in ["hopper", "halfcheetah", "walker2d"]:

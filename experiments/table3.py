@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results
 
+from mboil_jax.variants import VARIANTS
+
 COLUMNS = {"bc": ("bc", "w"), "alg2_expert": ("alg2_expert", "none"), "alg2_w": ("alg2", "w")}
 ENVS = ["hopper", "halfcheetah", "walker2d"]
 
@@ -26,8 +28,9 @@ def main():
 
     def cell_of(env, col):
         algo, beh = COLUMNS[col]
-        seeds = tuple(range(args.bc_seeds if algo == "bc" else args.seeds))
-        return Cell(env, algo, beh, 3, seeds, start_states="expert" if algo == "alg2_expert" else "behaviour")
+        v = VARIANTS[algo]
+        seeds = tuple(range(args.seeds if v.trains_policy else args.bc_seeds))
+        return Cell(env, algo, beh, 3, seeds, start_states=v.start_states)
 
     execute([cell_of(e, c) for e in args.envs for c in args.algos], args)
     for env in ENVS:

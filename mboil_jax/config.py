@@ -10,6 +10,7 @@ import dataclasses
 from typing import Literal
 
 from mboil_jax.validation import Range
+from mboil_jax.variants import AlgoName
 
 PRESETS: dict[str, dict] = {
     # A fresh 2-core CPU finishes this in well under 30 minutes, data and model fit included.
@@ -39,12 +40,13 @@ class TrainConfig:
     """Train an imitation policy from a few expert trajectories plus behaviour data."""
 
     env: Literal["hopper", "halfcheetah", "walker2d"] = "hopper"
-    algo: Literal["alg2", "bc", "advil", "alg1", "alg2_expert", "offline_rl"] = "alg2"
+    algo: AlgoName = "alg2"
     """alg2: Algorithm 2 (model-based adversarial IL + BC); bc: behavioural cloning;
     advil: Algorithm 2's loop with rollouts in the true MJX env (no model, no penalty);
     alg1: state-action discriminator, no BC term; alg2_expert: Algorithm 2 with T_l fitted
     on the given expert trajectories only, rollouts from expert states; offline_rl: PPO in
-    T_l on a reward model fitted to the behaviour data's reward labels (no expert data)"""
+    T_l on a reward model fitted to the behaviour data's reward labels (no expert data).
+    Each is a ``variants.Variant``."""
     behaviour: Literal["w", "n", "none"] = "w"
     """behaviour data: w (slow learner's buffer), n (random policy), none"""
     expert_trajs: int = 3

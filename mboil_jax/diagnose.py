@@ -33,6 +33,7 @@ from typing import Any, Literal
 import numpy as np
 
 from mboil_jax.validation import Range
+from mboil_jax.variants import variant
 
 HELD_OUT_SIZE = 56_000
 """transitions of the held-out behaviour dataset (built with seed 1: the same policies and
@@ -132,7 +133,7 @@ def source_from_run(args: DiagnoseArgs) -> Source:
     penalty = args.penalty or cfg["penalty"]
     dyn = Dynamics(d, a, DynamicsConfig(penalty=penalty), task=get_task(env))
     policies = {"bc": jax.jit(load_policy(args.run_dir, args.seed_index, which="bc"))}
-    if cfg["algo"] != "bc":
+    if variant(cfg["algo"]).trains_policy:
         policies[cfg["algo"]] = jax.jit(load_policy(args.run_dir, args.seed_index))
     return Source(env, dyn, model, behaviour, expert, subset, policies, penalty, args.horizon or cfg["horizon"],
                   disc=_discriminator(args.run_dir, args.seed_index, cfg))
@@ -193,7 +194,7 @@ def _discriminator(run_dir: str, seed_index: int, cfg: dict):
     from mboil_jax.load import lane, latest_checkpoint, restore_tree
 
     path = latest_checkpoint(run_dir)
-    if path is None or cfg["algo"] == "offline_rl":
+    if path is None or variant(cfg["algo"]).reward != "discriminator":
         return None
     return lane(restore_tree(path)["states"]["disc"], seed_index)
 

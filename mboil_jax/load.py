@@ -72,9 +72,10 @@ def policy_params(run_dir: str, which: str | None = None):
     cell of a batch run, from its ``final_policy``)."""
     from mboil_jax.ppo import PolicyParams
 
+    from mboil_jax.variants import variant
+
     cfg = run_config(run_dir)
-    algo = which or cfg["algo"]
-    if algo == "bc":
+    if which == "bc" or not variant(cfg["algo"]).trains_policy:
         raw = restore_tree(os.path.join(run_dir, "bc_policy"))["policy"]
     elif os.path.isdir(os.path.join(run_dir, "final_policy")):  # a cell of a batch run (mboil_jax.batch)
         raw = restore_tree(os.path.join(run_dir, "final_policy"))["policy"]

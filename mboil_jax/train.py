@@ -22,6 +22,7 @@ import numpy as np  # noqa: E402
 
 from mboil_jax.config import TrainConfig  # noqa: E402
 from mboil_jax.io import atomic_write_json  # noqa: E402
+from mboil_jax.variants import POLICY_TRAINING, variant  # noqa: E402
 
 
 from mboil_jax.errors import RunFault, UserError  # noqa: E402  (re-exported: train.UserError)
@@ -67,9 +68,10 @@ def load_data(cfg: TrainConfig):
         else:
             expert, expert_path = ensure_dataset(cfg.env, "expert", None, 0, cfg.data_dir, progress=cfg.progress)
         behaviour, behaviour_path = None, None
-        if cfg.algo == "offline_rl" and cfg.behaviour == "none":
-            raise UserError("--algo offline_rl needs behaviour data (its reward labels): pass --behaviour w or n")
-        if cfg.behaviour != "none" and cfg.algo != "alg2_expert":
+        v = variant(cfg.algo)
+        if v.behaviour == "required" and cfg.behaviour == "none":
+            raise UserError(f"--algo {cfg.algo} needs behaviour data (its reward labels): pass --behaviour w or n")
+        if cfg.behaviour != "none" and v.behaviour != "unused":
             if cfg.behaviour_data:
                 behaviour, behaviour_path = load_dataset(cfg.behaviour_data, env=cfg.env), cfg.behaviour_data
             else:
@@ -205,9 +207,10 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     results: dict = {}
     bc_path = os.path.join(work_dir, "bc.json")
     bc_dir = os.path.join(work_dir, "bc_policy")
-    warm = cfg.algo in MODEL_BASED and cfg.policy_init == "bc"
+    v = variant(cfg.algo)
+    warm = v.trains_policy and cfg.policy_init == "bc"
     bc_params = None
-    if cfg.algo == "bc" or cfg.compare_bc or warm:
+    if not v.trains_policy or cfg.compare_bc or warm:
         if os.path.exists(bc_path) and os.path.exists(bc_dir):
             with open(bc_path) as f:
                 results["bc"] = json.load(f)
@@ -228,11 +231,11 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
         say(f"bc: normalised score {np.mean(results['bc']['scores']):.3f} +- {np.std(results['bc']['scores']):.3f}")
 
     final_policy = bc_params
-    if cfg.algo in MODEL_BASED:
+    if v.trains_policy:
         results[cfg.algo], final_policy = run_model_based(cfg, work_dir, expert, behaviour, subsets, ac, act_fn, ref,
                                                           task, say, init_policy=bc_params if warm else None,
                                                           labels=labels)
-    if cfg.algo != "bc" and not cfg.compare_bc:
+    if v.trains_policy and not cfg.compare_bc:
         results.pop("bc", None)
 
     wall = time.time() - t_start
@@ -266,7 +269,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
                                 "note": "wall_s is the whole batch's (all its cells ran as lanes of one computation)"}
             take = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x)[jnp.asarray(idx)], tree)  # noqa: E731
             for name, key, tree in (("bc_policy", "policy", bc_params),
-                                    ("final_policy", "policy", None if c.algo == "bc" else final_policy),
+                                    ("final_policy", "policy", final_policy if v.trains_policy else None),
                                     ("models", "models", batch_models)):
                 if tree is not None:
                     if os.path.exists(os.path.join(rd, name)):
@@ -295,8 +298,6 @@ def _lanes(res, idx: list[int], S: int):
             out[k] = v
     return out
 
-
-MODEL_BASED = ("alg2", "advil", "alg1", "alg2_expert", "offline_rl")
 
 
 def dynamics_config(cfg):
@@ -385,9 +386,10 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
     from mboil_jax.ppo import PPOConfig
 
     S = len(cfg.seeds)
+    v = variant(cfg.algo)
     d, a = expert.observations.shape[1], expert.actions.shape[1]
     dyn = Dynamics(d, a, dynamics_config(cfg), task=task)
-    models, fit_infos = fit_lane_models(cfg, dyn, behaviour, subsets if cfg.algo != "advil" else [], say)
+    models, fit_infos = fit_lane_models(cfg, dyn, behaviour, subsets if v.fits_model else [], say)
     if models and run_dir is not None:
         from mboil_jax.checkpoint import save_tree
 
@@ -408,10 +410,10 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
 
     def rows(ds):
         """Start-state rows: observations (model rollouts) or qpos|qvel (true-env rollouts)."""
-        if cfg.algo != "advil":
+        if v.rollouts == "model":
             return ds.observations
         if ds.qpos is None or ds.qvel is None:
-            raise UserError("--algo advil starts the true env from dataset states and needs 'qpos'/'qvel' in the "
+            raise UserError(f"--algo {cfg.algo} starts the true env from dataset states and needs 'qpos'/'qvel' in the "
                             "datasets; these have none (e.g. Minari imports)")
         return np.concatenate([ds.qpos, ds.qvel], -1).astype(np.float32)
 
@@ -436,14 +438,14 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
         expert_count=expert_count,
         start_seed=start_seed, start_seed_count=start_seed_count, start_shared=jnp.asarray(shared),
         box_lo=stack([o.min(0) for o in all_obs]), box_hi=stack([o.max(0) for o in all_obs]),
-        penalty_coef=jnp.asarray([0.0 if cfg.algo == "advil" else cfg.penalty_coef / (
-            f["penalty_ref"] if cfg.penalty_scale == "data" else 1.0) for f in (fit_infos or [{}] * S)], jnp.float32),
-        bc_coef=jnp.full((S,), 0.0 if cfg.algo in ("alg1", "offline_rl") else cfg.bc_coef, jnp.float32),
+        penalty_coef=jnp.asarray([cfg.penalty_coef / (f["penalty_ref"] if cfg.penalty_scale == "data" else 1.0)
+                                  if v.penalised else 0.0 for f in (fit_infos or [{}] * S)], jnp.float32),
+        bc_coef=jnp.full((S,), cfg.bc_coef if v.bc_term else 0.0, jnp.float32),
     )
     epoch_cfg = EpochConfig(horizon=cfg.horizon, rollouts=cfg.rollouts,
                             start_states=start_mode if start_mode != "behaviour" or behaviour is not None else "expert")
     reward_model = None
-    if cfg.algo == "offline_rl":
+    if v.reward == "reward_model":
         from mboil_jax.reward_model import RewardModel
 
         reward_model = RewardModel(d, a)
@@ -451,11 +453,10 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
                                     behaviour.rewards, jax.random.PRNGKey(7))
         say(f"reward model: train MSE {rmse:.4f} (reward units)")
         data = data.replace(reward_params=jax.tree_util.tree_map(lambda x: jnp.stack([x] * S), rp))
-    epoch_cfg = dataclasses.replace(epoch_cfg, disc_input="state_action" if cfg.algo == "alg1" else "state",
-                                    use_disc=cfg.algo != "offline_rl")
+    epoch_cfg = dataclasses.replace(epoch_cfg, disc_input=v.disc_input, use_disc=v.reward == "discriminator")
     algo = Algorithm2(d, a, dyn, ac, epoch_cfg, PPOConfig(),
                       DiscConfig(loss=cfg.disc_loss, clip=cfg.disc_clip), reward_model=reward_model,
-                      true_env=envs.make(cfg.env) if cfg.algo == "advil" else None)
+                      true_env=envs.make(cfg.env) if v.rollouts == "true_env" else None)
     return algo, data, fit_infos
 
 
@@ -570,7 +571,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     loop_wall = time.time() - t_loop
     rets = evaluate_seeds(cfg.env, act_fn, states.policy, S, cfg.final_eval_episodes, seed=99_991)
     scores = normalise(rets.mean(1), ref)
-    signal = penalty_signal(last_u, fit_infos) if cfg.algo != "advil" else None
+    signal = penalty_signal(last_u, fit_infos) if variant(cfg.algo).penalised else None
     if signal and not signal["tracks_state"]:
         say(f"warning: {signal['note']}")
     return {"scores": scores.tolist(), "returns": rets.mean(1).tolist(), "eval_episodes": cfg.final_eval_episodes,
@@ -642,7 +643,7 @@ def _commit() -> str:
 def print_table(summary: dict) -> None:
     res = summary["results"]
     seeds = summary["seeds"]
-    algos = [k for k in (*MODEL_BASED, "bc") if k in res]
+    algos = [k for k in (*POLICY_TRAINING, "bc") if k in res]
     print("\n" + " | ".join(["seed"] + algos))
     for i, s in enumerate(seeds):
         print(" | ".join([str(s)] + [f"{res[a]['scores'][i]:.3f}" for a in algos]))
