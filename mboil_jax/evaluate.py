@@ -22,23 +22,20 @@ def evaluate_seeds(env_name: str, act_fn, params, num_seeds: int, episodes: int,
     score does not depend on how many lanes are evaluated beside it.
     """
     from mboil_jax.envs import make_cpu
+    from mboil_jax.envs.episodes import run_episodes
 
     env = make_cpu(env_name, num_envs=num_seeds * episodes)
-    qpos, qvel = env.sample_initial_state(np.random.default_rng(seed), episodes)
-    obs = env.reset_to(np.tile(qpos, (num_seeds, 1)), np.tile(qvel, (num_seeds, 1)))
-    ret = np.zeros(num_seeds * episodes)
-    alive = np.ones(num_seeds * episodes, bool)
-    for _ in range(env.spec.max_episode_steps):
-        a = np.asarray(act_fn(params, obs.reshape(num_seeds, episodes, -1).astype(np.float32)))
-        res = env.step(a.reshape(num_seeds * episodes, -1))
-        if not np.all(np.isfinite(res.obs)):
-            raise FloatingPointError("evaluation: the true env produced non-finite observations")
-        ret += res.reward * alive
-        alive &= ~(res.terminated | res.truncated)
-        obs = res.obs
-        if not alive.any():
-            break
-    env.close()
+    try:
+        qpos, qvel = env.sample_initial_state(np.random.default_rng(seed), episodes)
+        obs = env.reset_to(np.tile(qpos, (num_seeds, 1)), np.tile(qvel, (num_seeds, 1)))
+
+        def act(o, t):
+            a = np.asarray(act_fn(params, o.reshape(num_seeds, episodes, -1).astype(np.float32)))
+            return a.reshape(num_seeds * episodes, -1)
+
+        ret = run_episodes(env, act, obs, finite_check="evaluation").returns
+    finally:
+        env.close()
     return ret.reshape(num_seeds, episodes)
 
 
@@ -66,24 +63,19 @@ def evaluate_gymnasium(run_dir: str, episodes: int = 10, seed_index: int = 0, wh
     import jax.numpy as jnp
 
     from mboil_jax.envs import get_task, make_gymnasium
+    from mboil_jax.envs.episodes import GymnasiumEnv, run_episodes
     from mboil_jax.load import load_policy, run_config
 
     cfg = run_config(run_dir)
     name = cfg["env"]
     act = jax.jit(load_policy(run_dir, seed_index, which))
-    env = make_gymnasium(name, max_episode_steps=max_steps)
-    rets = []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=seed * 1000 + i)
-        done, ret = False, 0.0
-        while not done:
-            a = np.asarray(act(jnp.asarray(obs, jnp.float32)[None], None))[0]
-            obs, r, term, trunc, _ = env.step(a)
-            ret += float(r)
-            done = term or trunc
-        rets.append(ret)
-    env.close()
-    rets = np.asarray(rets)
+    env = make_gymnasium(name, time_limit=max_steps)
+    one = GymnasiumEnv(env)
+    try:
+        rets = np.asarray([run_episodes(one, lambda o, t: np.asarray(act(jnp.asarray(o, jnp.float32), None)),
+                                        one.reset(seed * 1000 + i)).returns[0] for i in range(episodes)])
+    finally:
+        env.close()
     out = {"run_dir": run_dir, "env": name, "gym_id": get_task(name).gym_id, "episodes": episodes,
            "return_mean": float(rets.mean()), "return_std": float(rets.std()),
            "d4rl_normalised_score": float(normalise(rets.mean(), D4RL_REF[name]))}

@@ -60,27 +60,21 @@ def evaluate_policy(env_name: str, policy, episodes: int, seed: int, determinist
     ``policy`` is a ``NumpyPolicy`` or ``"random"`` (uniform actions in [-1, 1]).
     """
     from mboil_jax.envs import make_cpu
+    from mboil_jax.envs.episodes import run_episodes
 
     env = make_cpu(env_name, num_envs=episodes)
     rng = np.random.default_rng(seed)
-    obs = env.reset(rng)
-    ret = np.zeros(episodes)
-    alive = np.ones(episodes, bool)
-    lengths = np.zeros(episodes, int)
-    for _ in range(env.spec.max_episode_steps):
+
+    def act(obs, t):
         if isinstance(policy, str):
-            a = rng.uniform(-1.0, 1.0, size=(episodes, env.action_size))
-        else:
-            a = policy.act(obs, rng, deterministic=deterministic)
-        res = env.step(a)
-        ret += res.reward * alive
-        lengths += alive
-        alive &= ~(res.terminated | res.truncated)
-        obs = res.obs
-        if not alive.any():
-            break
-    env.close()
-    return ret, lengths
+            return rng.uniform(-1.0, 1.0, size=(episodes, env.action_size))
+        return policy.act(obs, rng, deterministic=deterministic)
+
+    try:
+        ep = run_episodes(env, act, env.reset(rng))
+    finally:
+        env.close()
+    return ep.returns, ep.lengths
 
 
 # --------------------------------------------------------------------------- training

@@ -40,26 +40,24 @@ def true_transitions(env_name: str, act: Callable | None, qpos, qvel, horizon: i
     ``horizon`` steps from ``qpos [N, nq]``, ``qvel [N, nv]`` in the true env. A start state
     whose episode terminates contributes its steps up to the terminating one."""
     from mboil_jax.envs import make_cpu
+    from mboil_jax.envs.episodes import run_episodes
 
     n = len(qpos)
     env = make_cpu(env_name, num_envs=n)
-    obs = env.reset_to(qpos, qvel)
-    alive = np.ones(n, bool)
     keep: list[tuple] = []
-    for t in range(horizon):
+
+    def act_f32(obs, t):
         # float32 actions, as stored: the env steps with exactly the recorded action
-        a = (rng.uniform(-1.0, 1.0, (n, env.action_size)) if act is None else np.asarray(act(obs.astype(np.float32))))
-        a = a.astype(np.float32)
-        res = env.step(a)
-        if not np.all(np.isfinite(res.obs)):
-            env.close()
-            raise FloatingPointError(f"{env_name}: the true env produced non-finite observations at step {t}")
+        a = rng.uniform(-1.0, 1.0, (n, env.action_size)) if act is None else np.asarray(act(obs.astype(np.float32)))
+        return a.astype(np.float32)
+
+    def record(t, obs, a, res, alive):
         keep.append((obs[alive], a[alive], res.obs[alive], np.full(int(alive.sum()), t), np.flatnonzero(alive)))
-        alive &= ~res.terminated
-        obs = res.obs
-        if not alive.any():
-            break
-    env.close()
+
+    try:  # restored states start their time limit afresh, so within ``horizon`` only terminations end them
+        run_episodes(env, act_f32, env.reset_to(qpos, qvel), max_steps=horizon, on_step=record, finite_check=env_name)
+    finally:
+        env.close()
     o, a, o2, step, start = (np.concatenate(x) for x in zip(*keep))
     return TrueTransitions(o.astype(np.float32), a.astype(np.float32), o2.astype(np.float32), step, start)
 

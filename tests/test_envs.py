@@ -181,7 +181,7 @@ for m in ('mboil_jax.train', 'mboil_jax.batch', 'mboil_jax.data.__main__', 'mboi
           'mboil_jax.diagnose', 'mboil_jax.envs.conformance', 'mboil_jax.bc_budget'):
     importlib.import_module(m)
 from mboil_jax import envs
-env = envs.make_gymnasium('hopper', max_episode_steps=5)
+env = envs.make_gymnasium('hopper', time_limit=5)
 obs, _ = env.reset(seed=0)
 steps = 0
 done = False

@@ -37,39 +37,36 @@ def collect(env_name: str, act_fn, size: int | None, rng: np.random.Generator, n
     their start.
     """
     from mboil_jax.envs import make_cpu
+    from mboil_jax.envs.episodes import run_episodes
 
     env = make_cpu(env_name, num_envs=num_envs)
     obs = env.reset(rng)
-    qpos, qvel = env.qpos.copy(), env.qvel.copy()
-    ep_id = np.arange(num_envs)
-    next_id = num_envs
-    alive = np.ones(num_envs, bool)
+    now = {"qpos": env.qpos.copy(), "qvel": env.qvel.copy(), "ep": np.arange(num_envs), "next_id": num_envs}
     rows = {k: [] for k in ("obs", "act", "next", "rew", "term", "trunc", "ep", "qpos", "qvel", "keep")}
-    total = 0
-    max_steps = env.spec.max_episode_steps if episodes else int(np.ceil(size / num_envs))
-    for _ in range(max_steps):
-        act = np.clip(act_fn(obs, rng), -1.0, 1.0)
-        res = env.step(act)
-        for k, v in (("obs", obs), ("act", act), ("next", res.obs), ("rew", res.reward), ("term", res.terminated),
-                     ("trunc", res.truncated), ("ep", ep_id.copy()), ("qpos", qpos), ("qvel", qvel), ("keep", alive.copy())):
+
+    def record(t, o, act, res, alive):
+        for k, v in (("obs", o), ("act", act), ("next", res.obs), ("rew", res.reward), ("term", res.terminated),
+                     ("trunc", res.truncated), ("ep", now["ep"]), ("qpos", now["qpos"]), ("qvel", now["qvel"]),
+                     ("keep", alive)):
             rows[k].append(np.array(v, copy=True))
-        total += int(alive.sum())
         if progress is not None:
             progress.update(int(alive.sum()))
-        done = res.terminated | res.truncated
-        obs, qpos, qvel = res.obs, env.qpos.copy(), env.qvel.copy()
-        if episodes:
-            alive &= ~done
-            if not alive.any():
-                break
-        else:
-            if done.any():
-                obs = env.reset_where(done, rng)
-                qpos, qvel = env.qpos.copy(), env.qvel.copy()
-                ep_id = ep_id.copy()
-                ep_id[done] = next_id + np.arange(int(done.sum()))
-                next_id += int(done.sum())
-    env.close()
+        now["qpos"], now["qvel"] = env.qpos.copy(), env.qvel.copy()  # the states the next step starts from
+
+    def reset_done(done, next_obs):
+        o = env.reset_where(done, rng)
+        now["qpos"], now["qvel"] = env.qpos.copy(), env.qvel.copy()
+        now["ep"] = now["ep"].copy()
+        now["ep"][done] = now["next_id"] + np.arange(int(done.sum()))
+        now["next_id"] += int(done.sum())
+        return o
+
+    try:
+        run_episodes(env, lambda o, t: np.clip(act_fn(o, rng), -1.0, 1.0), obs, on_step=record,
+                     max_steps=None if episodes else int(np.ceil(size / num_envs)),
+                     reset_done=None if episodes else reset_done)
+    finally:
+        env.close()
     stack = {k: np.stack(v, 1).reshape((-1,) + np.asarray(v[0]).shape[1:]) for k, v in rows.items()}  # [B*T, ...] env-major
     keep = stack.pop("keep")
     stack = {k: v[keep] for k, v in stack.items()}

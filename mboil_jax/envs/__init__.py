@@ -21,8 +21,9 @@ def make(name: str, **kwargs):
     return MjxEnv(name, **kwargs)
 
 
-def make_gymnasium(name: str, max_episode_steps: int | None = None):
-    """Gymnasium's own v5 env for ``name`` (with its TimeLimit wrapper), the reference our two
+def make_gymnasium(name: str, time_limit: int | None = None):
+    """Gymnasium's own v5 env for ``name`` (with its TimeLimit wrapper, ``time_limit`` steps
+    instead of the task's where given), the reference our two
     simulators are checked against. Gymnasium's MuJoCo envs build a renderer when they are
     constructed, which imports ``glfw``; nothing here renders, so where ``glfw`` cannot be
     imported (a headless machine without it) a stand-in renderer that refuses to render is
@@ -40,8 +41,12 @@ def make_gymnasium(name: str, max_episode_steps: int | None = None):
             sys.modules[name_] = stub
     import gymnasium as gym
 
-    kw = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
-    return gym.make(get_task(name).gym_id, **kw)
+    env = gym.make(get_task(name).gym_id)
+    if time_limit is not None:  # replaces the task's TimeLimit (the outermost wrapper gym.make adds)
+        if not isinstance(env, gym.wrappers.TimeLimit):
+            raise RuntimeError(f"make_gymnasium: expected gym.make to wrap {name} in TimeLimit, got {env}")
+        env = gym.wrappers.TimeLimit(env.env, time_limit)
+    return env
 
 
 class _NoRenderer:

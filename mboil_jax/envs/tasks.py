@@ -33,7 +33,7 @@ class TaskSpec:
       reset_noise_scale: half-width of the uniform qpos noise at reset.
       qvel_noise: ``"uniform"`` (same half-width) or ``"normal"`` (std = scale).
       velocity_clip: observation clips qvel to +-this; ``None`` for no clip.
-      max_episode_steps: Gymnasium's TimeLimit.
+      and the episode's step limit (Gymnasium's TimeLimit), the last field.
     """
 
     name: str
