@@ -39,10 +39,10 @@ def main():
 
     import jax
 
-    from mboil_jax import train
+    from mboil_jax import bc, provenance
     from mboil_jax.data.generate import collect
     from mboil_jax.evaluate import evaluate_seeds, normalise, reference_returns
-    from mboil_jax.experts import git_commit
+    from mboil_jax.provenance import git_commit
     from mboil_jax.io import atomic_write_json, atomic_write_text
     from mboil_jax.policies import load_manifest, load_policy_file
     from mboil_jax.ppo import ActorCritic, PolicyConfig
@@ -69,7 +69,7 @@ def main():
         d, a = ds.observations.shape[1], ds.actions.shape[1]
         ac = ActorCritic(d, a, PolicyConfig(std_init=0.3))
         seeds = list(range(args.seeds))
-        params, _ = train.train_bc_seeds(ac, [ds] * len(seeds), seeds, args.bc_steps)
+        params, _ = bc.train_bc_seeds(ac, [ds] * len(seeds), seeds, args.bc_steps)
         act_fn = jax.jit(jax.vmap(ac.act_deterministic))
         rets = evaluate_seeds(args.env, act_fn, params, len(seeds), args.episodes, seed=123)
         scores = normalise(rets.mean(1), ref)
@@ -80,7 +80,7 @@ def main():
               flush=True)
     out = {"env": args.env, "trajs": args.trajs, "noise": args.noise, "bc_steps": args.bc_steps,
            "episodes": args.episodes, "rows": rows, "command": " ".join(["python experiments/bc_demo_noise.py"] + sys.argv[1:]),
-           "commit": git_commit(), "device": train.device_name(), "wall_s": round(time.time() - t0, 1)}
+           "commit": git_commit(), "device": provenance.device_name(), "wall_s": round(time.time() - t0, 1)}
     atomic_write_json(os.path.join(RESULTS, f"bc_demo_noise_{args.env}.json"), out)
     md = [f"# BC on {args.env} from {args.trajs} expert trajectories, by how the demonstrations were recorded", "",
           "| demonstrations | their mean return | BC score (mean ± std over seeds) | seeds |", "|---|---|---|---|"]

@@ -37,8 +37,8 @@ def main():
     from mboil_jax.data.generate import ensure_dataset
     from mboil_jax.data.select import select_trajectories
     from mboil_jax.dynamics import Dynamics, DynamicsConfig, Transitions
-    from mboil_jax import train
-    from mboil_jax.experts import git_commit
+    from mboil_jax import provenance
+    from mboil_jax.provenance import git_commit
     from mboil_jax.io import atomic_write_json, atomic_write_text
 
     t0 = time.time()
@@ -61,7 +61,7 @@ def main():
             print(row, flush=True)
             rows.append(row)
     prov = {"command": " ".join(["python experiments/expert_model_fit.py"] + sys.argv[1:]), "commit": git_commit(),
-            "device": train.device_name(), "wall_s": round(time.time() - t0, 1)}
+            "device": provenance.device_name(), "wall_s": round(time.time() - t0, 1)}
     out = {"rows": rows, **prov}
     atomic_write_json(os.path.join(RESULTS, "expert_model_fit.json"), out)
     md = ["# expert_model_fit", "", __doc__.split("\n\n")[1].replace("\n", " "), "",

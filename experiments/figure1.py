@@ -51,7 +51,7 @@ def analyse_run(run_dir: str, steps: int, n_start: int, say=lambda m: print(m, f
     import jax
     import jax.numpy as jnp
 
-    from mboil_jax import model_cache, train
+    from mboil_jax import lane_models, model_cache
     from mboil_jax.checkpoint import load_tree
     from mboil_jax.config import TrainConfig
     from mboil_jax.data import load_dataset
@@ -71,7 +71,7 @@ def analyse_run(run_dir: str, steps: int, n_start: int, say=lambda m: print(m, f
     d, a = expert.observations.shape[1], expert.actions.shape[1]
     S = len(cfg.seeds)
     # T_l of every seed, exactly as the run used them
-    dyn = Dynamics(d, a, train.dynamics_config(cfg), task=task)
+    dyn = Dynamics(d, a, lane_models.dynamics_config(cfg), task=task)
     like = model_cache.template(dyn)
     models = load_tree(os.path.join(run_dir, "models"), {"models": jax.tree_util.tree_map(lambda x: jnp.stack([x] * S), like)})["models"]
     # T~: expert demonstrations only (default fitting settings)
@@ -79,7 +79,7 @@ def analyse_run(run_dir: str, steps: int, n_start: int, say=lambda m: print(m, f
     say(f"figure1 {cfg.env}: {S} seeds from {run_dir}; fitting (or loading) the expert-only model T~ on "
         f"{len(expert)} expert transitions")
     t0 = time.time()
-    model_e, info_e = train.fit_or_load_model(dyn_e, expert, 1, os.path.join(cfg.data_dir or default_data_dir(), "models"),
+    model_e, info_e = lane_models.fit_or_load_model(dyn_e, expert, 1, os.path.join(cfg.data_dir or default_data_dir(), "models"),
                                               progress=False, log=say)
     say(f"figure1 {cfg.env}: T~ ready ({info_e.get('epochs')} epochs, holdout MSE {info_e.get('holdout_mse_elites')}, "
         f"{time.time() - t0:.0f} s)")
@@ -132,14 +132,14 @@ def main():
     ap.add_argument("--steps", type=int, default=25)
     ap.add_argument("--n-start", type=int, default=1000)
     args = ap.parse_args()
-    from mboil_jax import train
-    from mboil_jax.experts import git_commit
+    from mboil_jax import provenance
+    from mboil_jax.provenance import git_commit
     from mboil_jax.io import atomic_write_json, atomic_write_text
 
     t0 = time.time()
     res = [analyse_run(r, args.steps, args.n_start) for r in args.run_dirs]
     meta = {"command": " ".join(["python experiments/figure1.py"] + sys.argv[1:]), "commit": git_commit(),
-            "device": train.device_name(), "wall_s": round(time.time() - t0, 1)}
+            "device": provenance.device_name(), "wall_s": round(time.time() - t0, 1)}
     os.makedirs(RESULTS, exist_ok=True)
     for r in res:  # one record per task, so tasks analysed in separate invocations add up
         atomic_write_json(os.path.join(RESULTS, f"figure1_{r['env']}.json"), {"runs": [r], **meta})

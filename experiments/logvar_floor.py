@@ -55,8 +55,8 @@ def one(env: str, floor: float, steps: int, start_floor: float) -> dict:
 def main(argv=None):
     import json
 
-    from mboil_jax import train
-    from mboil_jax.experts import git_commit
+    from mboil_jax import provenance
+    from mboil_jax.provenance import git_commit
     from mboil_jax.io import atomic_write_json
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -71,7 +71,7 @@ def main(argv=None):
         with open(path) as f:
             rows = [r for r in json.load(f)["rows"] if not (r["env"] in args.envs and r["floor"] in args.floors)]
     prov = {"command": " ".join(["python experiments/logvar_floor.py"] + sys.argv[1:]), "commit": git_commit(),
-            "device": train.device_name()}
+            "device": provenance.device_name()}
     for env in args.envs:
         for floor in args.floors:
             r = dict(one(env, floor, args.steps, args.start_floor), **prov)

@@ -62,14 +62,15 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from mboil_jax import train
+    from mboil_jax import bc, epoch_data
     from mboil_jax.algorithms import epoch_keys, make_chunk_fn
     from mboil_jax.envs import get_task
     from mboil_jax.evaluate import evaluate_seeds, normalise, reference_returns
+    from mboil_jax.host_loop import run_chunks
     from mboil_jax.ppo import ActorCritic, PolicyConfig
 
     ac = ActorCritic(d, a, PolicyConfig(std_init=std))
-    algo, data, fit_infos = train.prepare_model_based(cfg, expert, behaviour, subsets, ac, get_task(cfg.env), print)
+    algo, data, fit_infos = epoch_data.prepare_model_based(cfg, expert, behaviour, subsets, ac, get_task(cfg.env), print)
     S = len(cfg.seeds)
     grid = list(itertools.product(tc.penalty_coefs, tc.bc_coefs))
     G = len(grid)
@@ -88,7 +89,7 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a) -> dict:
 
     ref = reference_returns(cfg.env)
     act_fn = jax.jit(jax.vmap(ac.act_deterministic))
-    bc_params, _ = train.train_bc_seeds(ac, subsets, cfg.seeds, tc.bc_steps)  # as the trainer does
+    bc_params, _ = bc.train_bc_seeds(ac, subsets, cfg.seeds, tc.bc_steps)  # as the trainer does
     bc_scores = normalise(evaluate_seeds(cfg.env, act_fn, bc_params, S, 50, seed=123).mean(1), ref)
     print(f"bc (tuning seeds {list(cfg.seeds)}): {np.round(bc_scores, 3).tolist()}", flush=True)
 
@@ -102,17 +103,18 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a) -> dict:
     chex.clear_trace_counter()  # a new algorithm (another std) is meant to compile once more
     run_chunk = make_chunk_fn(algo)
     curves, metrics_log = [], []
-    epoch, t_loop = 0, time.time()
-    while epoch < tc.epochs:
-        n = min(tc.eval_every, tc.epochs - epoch)
-        states, m = run_chunk(states, data, epoch_keys(seed_keys, epoch, n))
-        epoch += n
+    t_loop = time.time()
+
+    def after_chunk(epoch, n, states, m):
         sc = normalise(evaluate_seeds(cfg.env, act_fn, states.policy, R, tc.eval_episodes, seed=epoch).mean(1), ref)
         curves.append({"epoch": epoch, "scores": sc.tolist()})
         metrics_log.append({"epoch": epoch, **{k: np.asarray(v[:, -1]).tolist() for k, v in m.items()}})
         by_g = sc.reshape(G, S).mean(1)
         print(f"std {std} epoch {epoch} ({time.time() - t_loop:.0f} s): " +
               "  ".join(f"lam={g[0]} bc={g[1]}: {s:.3f}" for g, s in zip(grid, by_g)), flush=True)
+
+    states, _ = run_chunks(run_chunk, states, data, lambda e, n: epoch_keys(seed_keys, e, n), 0, tc.epochs,
+                           tc.eval_every, after_chunk)
     final = normalise(evaluate_seeds(cfg.env, act_fn, states.policy, R, 50, seed=99_991).mean(1), ref)
     runs = [{"policy_std": std, "penalty_coef": grid[r // S][0], "bc_coef": grid[r // S][1], "seed": cfg.seeds[r % S],
              "final_score": float(final[r]), "curve": [c["scores"][r] for c in curves],
@@ -127,10 +129,10 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a) -> dict:
 
 
 def main(tc: TuneConfig) -> dict:
-    from mboil_jax import train
+    from mboil_jax import inputs, provenance
     from mboil_jax.config import TrainConfig
     from mboil_jax.data import select_trajectories
-    from mboil_jax.experts import git_commit
+    from mboil_jax.provenance import git_commit
     from mboil_jax.io import atomic_write_json
 
     t0 = time.time()
@@ -140,7 +142,7 @@ def main(tc: TuneConfig) -> dict:
                       model_steps_per_epoch=tc.model_steps_per_epoch, start_states=tc.start_states,
                       model_step=tc.model_step, model_finetune_lanes=tc.model_finetune_lanes,
                       data_dir=tc.data_dir, progress=False).resolved()
-    expert, behaviour, _, _ = train.load_data(cfg)
+    expert, behaviour, _, _ = inputs.load_data(cfg)
     subsets = [select_trajectories(expert, cfg.expert_trajs, s) for s in cfg.seeds]
     d, a = expert.observations.shape[1], expert.actions.shape[1]
     eval_subsets = [tuple(select_trajectories(expert, cfg.expert_trajs, s).meta["selected_episodes"]) for s in (0, 1, 2)]
@@ -157,7 +159,7 @@ def main(tc: TuneConfig) -> dict:
                "runs": [row for r in results.values() for row in r["runs"]],
                "model_fits": results[tc.policy_stds[0]]["model_fits"], "expert_trajectory_overlap_with_eval": overlap,
                "command": " ".join(["python experiments/tune_alg2.py"] + sys.argv[1:]), "commit": git_commit(),
-               "device": train.device_name(), "wall_s": round(time.time() - t0, 1)}
+               "device": provenance.device_name(), "wall_s": round(time.time() - t0, 1)}
         os.makedirs(os.path.dirname(os.path.abspath(tc.out)), exist_ok=True)
         atomic_write_json(tc.out, out)
     for row in summary:

@@ -51,9 +51,9 @@ def parse(argv=None):
 
 
 def report_for(env: str, args) -> dict:
-    from mboil_jax import train
+    from mboil_jax import provenance
     from mboil_jax.diagnose import DiagnoseArgs, source_from_setting, uncertainty_report
-    from mboil_jax.experts import git_commit
+    from mboil_jax.provenance import git_commit
 
     t0 = time.time()
     policy_file = os.path.join(POLICIES, f"{env}-alg2-w-e{args.expert_trajs}-behaviour-h10.npz")
@@ -71,7 +71,7 @@ def report_for(env: str, args) -> dict:
                     "elites": [int(x) for x in src.model.elites]}
     rep["policy_file"] = os.path.relpath(policy_file, os.path.dirname(RESULTS)) if da.policy_file else None
     rep["provenance"] = {"command": " ".join(["python experiments/uncertainty.py"] + sys.argv[1:]),
-                         "commit": git_commit(), "device": train.device_name(),
+                         "commit": git_commit(), "device": provenance.device_name(),
                          "model_s": round(t_model, 1), "wall_s": round(time.time() - t0, 1)}
     return rep
 

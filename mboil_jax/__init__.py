@@ -1,5 +1,11 @@
 """mboil_jax: model-based offline imitation learning with non-expert data, in JAX."""
 
+import os
+
+# Batched Cholesky on the CPU can deadlock under XLA's concurrency-optimised scheduler
+# (jaxlib 0.10): set before JAX creates its CPU client, unless XLA_FLAGS is already given.
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
+
 __version__ = "0.1.0"
 
 

@@ -139,8 +139,10 @@ class Algorithm2:
         a, logp = self.ac.sample(params, obs, key)
         return jnp.clip(a, -1.0, 1.0), {"raw_action": a, "logp": logp}
 
-    def disc_features(self, obs, act):
-        return obs if self.cfg.disc_input == "state" else jnp.concatenate([obs, act], -1)
+    def disc_features(self, state, obs, act):
+        """The discriminator's input rows: ``state [..., d]`` (Algorithm 2: a rollout's next
+        state, an expert's state) or ``concat(obs, act) [..., d + a]`` (Algorithm 1)."""
+        return state if self.cfg.disc_input == "state" else jnp.concatenate([obs, act], -1)
 
     def rollout(self, state: TrainState, data: EpochData, key):
         k_start, k_roll = jax.random.split(key)
@@ -152,23 +154,17 @@ class Algorithm2:
         return self.dyn.rollout(data.model, self.policy_apply, state.policy, start, self.cfg.horizon, k_roll)
 
     def discriminator_step(self, state: TrainState, data: EpochData, roll, key):
-        d = self.obs_size
-        if self.cfg.disc_input == "state":
-            expert_x = data.expert_obs
-            policy_x = roll.next_obs.reshape(-1, d)
-        else:
-            expert_x = jnp.concatenate([data.expert_obs, data.expert_act], -1)
-            policy_x = jnp.concatenate([roll.obs, roll.actions], -1).reshape(-1, d + self.act_size)
+        expert_x = self.disc_features(data.expert_obs, data.expert_obs, data.expert_act)
+        policy_x = self.disc_features(roll.next_obs, roll.obs, roll.actions)
+        policy_x = policy_x.reshape(-1, policy_x.shape[-1])
         w = roll.valid.reshape(-1).astype(jnp.float32)
         return self.disc.update(state.disc, state.disc_opt, expert_x, data.expert_count, policy_x, w, key)
 
     def rewards(self, disc_params, roll, data: EpochData | None = None):
         if not self.cfg.use_disc:
             score = self.reward_model.apply(data.reward_params, roll.obs, roll.actions, roll.next_obs)
-        elif self.cfg.disc_input == "state":
-            score = self.disc.reward(disc_params, roll.next_obs)
         else:
-            score = self.disc.reward(disc_params, jnp.concatenate([roll.obs, roll.actions], -1))
+            score = self.disc.reward(disc_params, self.disc_features(roll.next_obs, roll.obs, roll.actions))
         lam = self.cfg.penalty_coef if data is None or data.penalty_coef is None else data.penalty_coef
         return score - lam * roll.uncertainty, score
 
@@ -255,7 +251,7 @@ def _take_lane(tree, axes):
 
 def make_chunk_fn(algo, data_axes=PER_SEED_AXES, max_traces: int = 1, plain_single_lane: bool = True):
     """``jit(vmap over seeds)(scan over epochs)``: ``(states [S], data, keys [S, E]) ->
-    (states, metrics [S, E])``. Guarded against silent recompiles.
+    (states, metrics [S, E])``. Guarded against unnoticed recompiles.
 
     With one lane (S = 1) the scan runs without the vmap and the seed axis is restored
     on the outputs: the same numbers (tests/test_algorithms.py), and on a GPU the vmapped

@@ -30,7 +30,7 @@ class BatchConfig(TrainConfig):
     """checkpoints and logs of the batch (default: runs/ENV-ALGO-BEHAVIOUR-batch-eN1-eN2...)"""
 
     def cells(self) -> list[TrainConfig]:
-        from mboil_jax.train import UserError
+        from mboil_jax.errors import UserError
 
         if not self.expert_trajs:
             raise UserError("--expert-trajs needs at least one value")

@@ -26,6 +26,8 @@ class BCConfig:
 
 
 def bc_loss(ac: ActorCritic, loss: str, params: PolicyParams, obs, act):
+    """BC loss of the actor on expert ``obs [N, d]``, ``act [N, a]`` (actions clipped to
+    +-EXPERT_ACTION_CLIP): 'nll' (mean negative log-likelihood) or 'mse'; also PPO's BC term."""
     act = jnp.clip(act, -EXPERT_ACTION_CLIP, EXPERT_ACTION_CLIP)
     mean, std = ac.dist(params, obs)
     if loss == "nll":
@@ -59,3 +61,17 @@ def train_bc(ac: ActorCritic, cfg: BCConfig, key, expert_obs, expert_act, count=
     (params, _), metrics = jax.lax.scan(body, (params, opt_state),
                                         (jax.random.split(k_loop, cfg.steps), jnp.arange(cfg.steps)))
     return params, metrics
+
+
+def train_bc_seeds(ac, subsets, seeds, steps: int):
+    """BC for every seed on its expert subset, vmapped: (stacked params, metrics). Seed s
+    trains with key ``PRNGKey(s + 10000)``."""
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.lanes import pad_stack
+
+    eo, cnt = pad_stack([s.observations for s in subsets])
+    ea, _ = pad_stack([s.actions for s in subsets])
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(list(seeds)) + 10_000)
+    return jax.jit(jax.vmap(lambda k, o, x, c: train_bc(ac, BCConfig(steps=steps), k, o, x, c)))(keys, eo, ea, cnt)

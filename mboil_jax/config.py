@@ -157,5 +157,5 @@ TRAIN_RANGES: dict[str, Range] = {
     "model_min_steps_per_epoch": Range(lo=0, integer=True), "bc_steps": COUNT,
     "policy_std": Range(lo=0.0, lo_open=True), "model_logvar_min": Range(hi=0.5, hi_open=True),
 }
-"""every numeric ``TrainConfig`` field's range (``train.validate`` checks them before anything is
+"""every numeric ``TrainConfig`` field's range (``inputs.validate`` checks them before anything is
 written; a new numeric field without an entry fails ``tests/test_bad_inputs.py``)"""

@@ -142,7 +142,7 @@ def source_from_run(args: DiagnoseArgs) -> Source:
 def source_from_setting(args: DiagnoseArgs) -> Source:
     import jax
 
-    from mboil_jax import train
+    from mboil_jax import bc, inputs, lane_models
     from mboil_jax.config import TrainConfig
     from mboil_jax.data import select_trajectories
     from mboil_jax.dynamics import Dynamics
@@ -152,19 +152,19 @@ def source_from_setting(args: DiagnoseArgs) -> Source:
                       preset=args.preset, model_max_epochs=args.model_max_epochs,
                       model_finetune_epochs=args.model_finetune_epochs, model_logvar_bounds=args.model_logvar_bounds,
                       model_logvar_min=args.model_logvar_min, penalty=args.penalty or TrainConfig.penalty, data_dir=args.data_dir, progress=False).resolved()
-    train.validate(cfg)
-    expert, behaviour, _, _ = train.load_data(cfg)
+    inputs.validate(cfg)
+    expert, behaviour, _, _ = inputs.load_data(cfg)
     subset = select_trajectories(expert, cfg.expert_trajs, args.seed)
     d, a = expert.observations.shape[1], expert.actions.shape[1]
-    dyn = Dynamics(d, a, train.dynamics_config(cfg), task=get_task(cfg.env))
-    models, fits = train.fit_lane_models(cfg, dyn, behaviour, [subset], say=lambda m: print(m, file=sys.stderr))
+    dyn = Dynamics(d, a, lane_models.dynamics_config(cfg), task=get_task(cfg.env))
+    models, fits = lane_models.fit_lane_models(cfg, dyn, behaviour, [subset], say=lambda m: print(m, file=sys.stderr))
     if args.policy_file:
         policies = exported_policies(args.policy_file, args.seed, cfg)
     else:
         from mboil_jax.ppo import ActorCritic, PolicyConfig
 
         ac = ActorCritic(d, a, PolicyConfig(std_init=cfg.policy_std))
-        params, _ = train.train_bc_seeds(ac, [subset], [args.seed], cfg.bc_steps)
+        params, _ = bc.train_bc_seeds(ac, [subset], [args.seed], cfg.bc_steps)
         p0 = jax.tree_util.tree_map(lambda x: x[0], params)
         policies = {"bc": jax.jit(lambda o, k=None: ac.act_deterministic(p0, o))}
     return Source(cfg.env, dyn, models[0], behaviour, expert, subset.meta["selected_episodes"], policies, cfg.penalty,
@@ -425,7 +425,7 @@ def main(argv=None):
     import tyro
 
     args = tyro.cli(DiagnoseArgs, args=argv)
-    from mboil_jax.train import UserError
+    from mboil_jax.errors import UserError
 
     try:
         out = diagnose(args)

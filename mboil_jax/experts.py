@@ -22,35 +22,19 @@ import csv
 import dataclasses
 import json
 import os
-import subprocess
 import sys
 import time
 
 import numpy as np
 
-from mboil_jax.io import atomic_savez, atomic_write_json
+from mboil_jax.io import atomic_savez, atomic_write_json, cache_root
+from mboil_jax.provenance import git_commit
 from mboil_jax.validation import Range
 from mboil_jax.policies import ASSET_DIR, NumpyPolicy
 
 
 def default_work_dir(env: str) -> str:
-    base = os.environ.get("MBOIL_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "mboil_jax"))
-    return os.path.join(base, "experts", env)
-
-
-def git_commit() -> str:
-    """HEAD of the source checkout (``MBOIL_COMMIT`` overrides it: a copied tree whose git
-    metadata may be stale, such as a remote machine's), ``+dirty`` with uncommitted edits."""
-    if os.environ.get("MBOIL_COMMIT"):
-        return os.environ["MBOIL_COMMIT"]
-    try:
-        here = os.path.dirname(__file__)
-        head = subprocess.check_output(["git", "rev-parse", "HEAD"], cwd=here, stderr=subprocess.DEVNULL, text=True).strip()
-        dirty = subprocess.check_output(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-                                        stderr=subprocess.DEVNULL, text=True).strip()
-        return head + ("+dirty" if dirty else "")
-    except Exception:
-        return "unknown"
+    return os.path.join(cache_root(), "experts", env)
 
 
 # --------------------------------------------------------------------------- evaluation

@@ -12,6 +12,12 @@ import tempfile
 import numpy as np
 
 
+def cache_root() -> str:
+    """Where datasets, fitted models and trained experts are cached: ``$MBOIL_CACHE``, default
+    ``~/.cache/mboil_jax``."""
+    return os.environ.get("MBOIL_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "mboil_jax"))
+
+
 def atomic_write(path: str, write) -> None:
     """Call ``write(f)`` on a temporary file beside ``path``, then rename it to ``path``: a
     reader sees the old file or the whole new one, never a part."""

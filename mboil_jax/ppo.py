@@ -158,12 +158,9 @@ def ppo_loss(ac: ActorCritic, cfg: PPOConfig, params: PolicyParams, batch: Batch
     v = ac.value(params, batch.obs)
     v_loss = 0.5 * jnp.sum((v - batch.returns) ** 2 * w) / wsum
     ent = entropy(std)
-    a_e = jnp.clip(expert_act, -EXPERT_ACTION_CLIP, EXPERT_ACTION_CLIP)
-    mean_e, std_e = ac.dist(params, expert_obs)
-    if cfg.bc_loss == "nll":
-        bc = -jnp.mean(log_prob(mean_e, std_e, a_e))
-    else:
-        bc = jnp.mean(jnp.sum((mean_e - a_e) ** 2, -1))
+    from mboil_jax.bc import bc_loss  # (bc.py builds on this module's actor)
+
+    bc = bc_loss(ac, cfg.bc_loss, params, expert_obs, expert_act)
     loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * ent + bc_coef * bc
     approx_kl = jnp.sum(((ratio - 1) - (logp - batch.logp)) * w) / wsum
     clip_frac = jnp.sum((jnp.abs(ratio - 1) > cfg.clip_eps) * w) / wsum

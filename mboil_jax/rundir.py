@@ -1,4 +1,4 @@
-"""Run directories: one process at a time, and no silent reuse.
+"""Run directories: one process at a time, and no unnoticed reuse.
 
 * ``RunDirLock(paths)``: an exclusive lock per directory, the file ``<dir>/.lock`` created
   with ``O_CREAT | O_EXCL`` and holding the owner's pid, host and start time. A second

@@ -120,7 +120,8 @@ def test_train_config_rejects_out_of_range_values(field, value):
     import dataclasses
 
     from mboil_jax.config import TrainConfig
-    from mboil_jax.train import UserError, validate
+    from mboil_jax.errors import UserError
+    from mboil_jax.inputs import validate
 
     cfg = dataclasses.replace(TrainConfig(), **{field: value}).resolved()
     with pytest.raises(UserError, match="--" + field.replace("_", "-")):

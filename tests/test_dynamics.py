@@ -213,7 +213,7 @@ def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, 
     """A fit is saved beside its cache path and renamed into place, its info file last; the
     second call loads it. If another run saves the same fit while this one is fitting, its
     files stay untouched (no temporary directory is left) and this run uses its own fit."""
-    from mboil_jax import checkpoint, train
+    from mboil_jax import checkpoint, lane_models
     from mboil_jax.data.schema import Dataset
 
     data, _ = linear_system(600, 7)
@@ -223,11 +223,11 @@ def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, 
     cfg = DynamicsConfig(num_members=2, num_elites=1, hidden=(8,), weight_decay=(0.0, 0.0), max_epochs=2,
                          patience=100)
     dyn = Dynamics(OBS, ACT, cfg)
-    model, info = train.fit_or_load_model(dyn, ds, 0, str(tmp_path / "a"), False, log=lambda m: None)
+    model, info = lane_models.fit_or_load_model(dyn, ds, 0, str(tmp_path / "a"), False, log=lambda m: None)
     saved = sorted(p.name for p in (tmp_path / "a").iterdir())
     assert saved == [f"model_{info['tag']}", f"model_{info['tag']}.json"]
     logs = []
-    again, info2 = train.fit_or_load_model(dyn, ds, 0, str(tmp_path / "a"), False, log=logs.append)
+    again, info2 = lane_models.fit_or_load_model(dyn, ds, 0, str(tmp_path / "a"), False, log=logs.append)
     assert logs and logs[0].startswith("loaded cached") and info2["tag"] == info["tag"]
     np.testing.assert_array_equal(np.asarray(again.elites), np.asarray(model.elites))
 
@@ -239,7 +239,7 @@ def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, 
         open(os.path.join(other, "theirs"), "w").close()
     monkeypatch.setattr(checkpoint, "save_tree", save_while_another_run_saves_first)
     logs = []
-    _, info3 = train.fit_or_load_model(dyn, ds, 0, str(tmp_path / "b"), False, log=logs.append)
+    _, info3 = lane_models.fit_or_load_model(dyn, ds, 0, str(tmp_path / "b"), False, log=logs.append)
     left = sorted(p.name for p in (tmp_path / "b").iterdir())
     assert left == [f"model_{info3['tag']}"]  # theirs kept, no .tmp-*, no info file of ours over theirs
     assert os.listdir(tmp_path / "b" / left[0]) == ["theirs"]

@@ -334,7 +334,7 @@ def test_penalty_coefficient_is_lambda_over_each_lanes_reference(assets, tmp_pat
     --penalty-scale none: lambda itself (the raw penalty)."""
     import dataclasses
 
-    from mboil_jax import train
+    from mboil_jax import epoch_data, inputs
     from mboil_jax.config import TrainConfig
     from mboil_jax.data import select_trajectories
     from mboil_jax.envs import get_task
@@ -343,15 +343,15 @@ def test_penalty_coefficient_is_lambda_over_each_lanes_reference(assets, tmp_pat
     cfg = TrainConfig(expert_data=assets["expert"], behaviour_data=assets["behaviour"], seeds=(0, 1), expert_trajs=1,
                       model_max_epochs=1, model_steps_per_epoch=5, model_finetune_epochs=1, rollouts=16,
                       data_dir=str(tmp_path), progress=False).resolved()
-    expert, behaviour, _, _ = train.load_data(cfg)
+    expert, behaviour, _, _ = inputs.load_data(cfg)
     subsets = [select_trajectories(expert, 1, s) for s in cfg.seeds]
     ac = ActorCritic(expert.observations.shape[1], expert.actions.shape[1])
-    _, data, fits = train.prepare_model_based(cfg, expert, behaviour, subsets, ac, get_task(cfg.env), lambda m: None)
+    _, data, fits = epoch_data.prepare_model_based(cfg, expert, behaviour, subsets, ac, get_task(cfg.env), lambda m: None)
     refs = [f["penalty_ref"] for f in fits]
     assert refs[0] != refs[1]  # one trajectory: a different expert subset, so a different model, per seed
     np.testing.assert_allclose(np.asarray(data.penalty_coef), [0.05 / r for r in refs], rtol=1e-6)
     raw = dataclasses.replace(cfg, penalty_scale="none", penalty_coef=None).resolved()
-    _, data_raw, fits_raw = train.prepare_model_based(raw, expert, behaviour, subsets, ac, get_task(cfg.env),
+    _, data_raw, fits_raw = epoch_data.prepare_model_based(raw, expert, behaviour, subsets, ac, get_task(cfg.env),
                                                       lambda m: None)
     np.testing.assert_allclose(np.asarray(data_raw.penalty_coef), [1.0, 1.0])
     # U_ref is still measured (the record's penalty_signal compares U along the rollouts with it)
@@ -360,7 +360,7 @@ def test_penalty_coefficient_is_lambda_over_each_lanes_reference(assets, tmp_pat
 
 FAILING_SAVE = """
 import errno, os, sys
-from mboil_jax import checkpoint, train
+from mboil_jax import checkpoint, epoch_data, inputs, lane_models, train
 real, calls = checkpoint.Checkpointer.save, []
 def save(self, step, tree):  # the second save fails part-way: data written, never finalised
     calls.append(step)
@@ -421,7 +421,7 @@ def test_fine_tunes_as_lanes_give_the_models_of_one_by_one(assets, tmp_path):
 
     import jax
 
-    from mboil_jax import train
+    from mboil_jax import inputs, lane_models
     from mboil_jax.config import TrainConfig
     from mboil_jax.data import select_trajectories
     from mboil_jax.dynamics import Dynamics
@@ -430,18 +430,18 @@ def test_fine_tunes_as_lanes_give_the_models_of_one_by_one(assets, tmp_path):
     cfg = TrainConfig(expert_data=assets["expert"], behaviour_data=assets["behaviour"], seeds=(0, 1, 2), expert_trajs=1,
                       model_max_epochs=1, model_steps_per_epoch=5, model_finetune_epochs=2, progress=False,
                       data_dir=str(tmp_path / "one")).resolved()
-    expert, behaviour, _, _ = train.load_data(cfg)
+    expert, behaviour, _, _ = inputs.load_data(cfg)
     subsets = [select_trajectories(expert, 1, s) for s in cfg.seeds]
-    dyn = Dynamics(expert.observations.shape[1], expert.actions.shape[1], train.dynamics_config(cfg), task=get_task(cfg.env))
-    one, fits_one = train.fit_lane_models(cfg, dyn, behaviour, subsets, say=lambda m: None)
+    dyn = Dynamics(expert.observations.shape[1], expert.actions.shape[1], lane_models.dynamics_config(cfg), task=get_task(cfg.env))
+    one, fits_one = lane_models.fit_lane_models(cfg, dyn, behaviour, subsets, say=lambda m: None)
     lanes_cfg = dataclasses.replace(cfg, model_finetune_lanes=True, data_dir=str(tmp_path / "lanes"))
     said = []
-    lanes, fits_lanes = train.fit_lane_models(lanes_cfg, dyn, behaviour, subsets, say=said.append)
+    lanes, fits_lanes = lane_models.fit_lane_models(lanes_cfg, dyn, behaviour, subsets, say=said.append)
     assert [f["lanes"] for f in fits_lanes] == [3, 3, 3] and "lanes" not in fits_one[0]
     for a, b in zip(one, lanes):
         for x, y in zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(b.params)):
             np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=2e-5)
     np.testing.assert_allclose([f["penalty_ref"] for f in fits_one], [f["penalty_ref"] for f in fits_lanes], rtol=1e-4)
     said.clear()
-    train.fit_lane_models(lanes_cfg, dyn, behaviour, subsets, say=said.append)
+    lane_models.fit_lane_models(lanes_cfg, dyn, behaviour, subsets, say=said.append)
     assert sum(m.startswith("loaded cached dynamics model") for m in said) == 4  # the shared fit and 3 fine-tunes

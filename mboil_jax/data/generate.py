@@ -23,8 +23,9 @@ DEFAULT_SIZES = {"expert": 50, "w": 1_000_000, "n": 1_000_000}
 
 
 def default_data_dir() -> str:
-    base = os.environ.get("MBOIL_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "mboil_jax"))
-    return os.path.join(base, "datasets")
+    from mboil_jax.io import cache_root
+
+    return os.path.join(cache_root(), "datasets")
 
 
 def collect(env_name: str, act_fn, size: int | None, rng: np.random.Generator, num_envs: int = 256,

@@ -1,0 +1,189 @@
+"""The host loop of a model-based run: jitted chunks of epochs, true-env evaluation,
+logs and checkpoints per chunk, Ctrl-C / NaN / resume handling, the final evaluation."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+from mboil_jax.epoch_data import prepare_model_based
+from mboil_jax.errors import RunFault
+from mboil_jax.io import atomic_write_json
+from mboil_jax.lane_models import FLAT_U
+from mboil_jax.variants import variant
+
+
+def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say, init_policy=None,
+                    labels=None):
+    """Algorithm 2 and its model-based variants: one code path, chosen by ``cfg.algo``.
+    ``cfg.seeds`` holds one seed per lane (``subsets``); ``labels`` name the lanes in the
+    logs (default: the seeds). ``init_policy``: stacked per-lane policy parameters to
+    start from (``--policy-init bc``). Returns (result dict, final stacked policy)."""
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.algorithms import PER_SEED_AXES, epoch_keys, make_chunk_fn
+    from mboil_jax.checkpoint import Checkpointer
+    from mboil_jax.evaluate import evaluate_seeds, normalise
+    from mboil_jax.logs import RunLogger
+    from mboil_jax.sharding import seed_mesh, shard_epoch_data, shard_seeds
+
+    seeds = list(cfg.seeds)
+    S = len(seeds)
+    algo, data, fit_infos = prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir)
+    seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
+    mesh = seed_mesh(S)
+    states = jax.vmap(algo.init)(seed_keys)
+    if init_policy is not None:
+        states = states.replace(policy=init_policy, policy_opt=jax.vmap(algo.policy_opt.init)(init_policy))
+    states = shard_seeds(states, mesh)
+    data = shard_epoch_data(data, mesh, PER_SEED_AXES)
+    if mesh.size > 1:
+        say(f"seeds sharded over {mesh.size} devices")
+    run_chunk = make_chunk_fn(algo)
+    ckpt = Checkpointer(run_dir)
+    evals_path = os.path.join(run_dir, "evals.json")
+    evals: list[dict] = []
+    last_u = None
+    epoch = 0
+    if cfg.resume and ckpt.latest_step() is not None:
+        restored = restore_newest_readable(ckpt, {"states": states, "epoch": jnp.zeros((), jnp.int32)}, say)
+        states, epoch = shard_seeds(restored["states"], mesh), int(restored["epoch"])
+        if os.path.exists(evals_path):
+            with open(evals_path) as f:
+                evals = [e for e in json.load(f) if e["epoch"] <= epoch]
+        say(f"resumed from {ckpt.dir} at epoch {epoch}")
+    logger = RunLogger(run_dir, labels or seeds, resume_epoch=epoch)
+    from tqdm import tqdm
+
+    bar = tqdm(total=cfg.epochs, initial=epoch, desc=f"{cfg.algo} {cfg.env}", disable=not cfg.progress, file=sys.stdout)
+    t_loop = time.time()
+    # Ctrl-C stops after the chunk in progress, once its checkpoint is written (a second
+    # Ctrl-C interrupts at once): an interrupt never lands inside a checkpoint save.
+    stop = {"requested": False}
+
+    def on_sigint(signum, frame):
+        if stop["requested"]:
+            raise KeyboardInterrupt
+        stop["requested"] = True
+        print("\ninterrupt: stopping after this chunk (Ctrl-C again to stop now)", flush=True)
+
+    import signal
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        def after_chunk(epoch, n, states, metrics):
+            nonlocal last_u
+            last_u = metrics["uncertainty_mean"].mean(1)  # per seed, mean over the chunk's epochs
+            rets = evaluate_seeds(cfg.env, act_fn, states.policy, S, cfg.eval_episodes, seed=epoch)
+            scores = normalise(rets.mean(1), ref)
+            evals.append({"epoch": epoch, "scores": scores.tolist(), "returns": rets.mean(1).tolist()})
+            logger.log_chunk(epoch - n, metrics, scores)
+            try:
+                ckpt.save(epoch, {"states": states, "epoch": jnp.asarray(epoch, jnp.int32)})
+            except OSError as e:
+                raise RunFault(f"the checkpoint at epoch {epoch} could not be written to {ckpt.dir} ({e}); the "
+                               f"checkpoint at epoch {ckpt.latest_step()} is kept: fix the cause (e.g. free disk "
+                               "space) and continue with --resume") from None
+            atomic_write_json(evals_path, evals)
+            bar.update(n)
+            if not cfg.progress:  # one line per chunk instead of the bar
+                print(f"{cfg.algo} {cfg.env}: epoch {epoch}/{cfg.epochs}, score {scores.mean():.3f} +- {scores.std():.3f}"
+                      f", U {metrics['uncertainty_mean'][:, -1].mean():.3f}, {time.time() - t_loop:.0f} s", flush=True)
+            bar.set_postfix(score=f"{scores.mean():.3f}+-{scores.std():.3f}", U=f"{metrics['uncertainty_mean'][:, -1].mean():.3f}")
+
+        states, epoch = run_chunks(run_chunk, states, data, lambda e, n: shard_seeds(epoch_keys(seed_keys, e, n), mesh),
+                                   epoch, cfg.epochs, cfg.chunk_epochs, after_chunk,
+                                   should_stop=lambda: stop["requested"],
+                                   fault_note=lambda: f"; the last good checkpoint (epoch {ckpt.latest_step()}) is kept")
+    except RunFault:
+        bar.close()
+        logger.close()
+        signal.signal(signal.SIGINT, previous)
+        raise
+    except KeyboardInterrupt:
+        bar.close()
+        logger.close()
+        say(f"interrupted: the checkpoint at epoch {ckpt.latest_step()} is kept; continue with --resume")
+        ckpt.close()
+        signal.signal(signal.SIGINT, previous)
+        raise SystemExit(130)
+    signal.signal(signal.SIGINT, previous)
+    bar.close()
+    logger.close()
+    ckpt.close()
+    loop_wall = time.time() - t_loop
+    rets = evaluate_seeds(cfg.env, act_fn, states.policy, S, cfg.final_eval_episodes, seed=99_991)
+    scores = normalise(rets.mean(1), ref)
+    signal = penalty_signal(last_u, fit_infos) if variant(cfg.algo).penalised else None
+    if signal and not signal["tracks_state"]:
+        say(f"warning: {signal['note']}")
+    return {"scores": scores.tolist(), "returns": rets.mean(1).tolist(), "eval_episodes": cfg.final_eval_episodes,
+            "model_fits": fit_infos, "train_loop_wall_s": round(loop_wall, 1), "evals": evals[-5:],
+            "uncertainty_mean": None if last_u is None else last_u.tolist(), "penalty_signal": signal}, states.policy
+
+
+def run_chunks(run_chunk, states, data, keys_for, epoch: int, epochs: int, chunk_epochs: int, progress_fn,
+               should_stop=lambda: False, fault_note=lambda: ""):
+    """Runs ``run_chunk(states, data, keys_for(epoch, n))`` (``algorithms.make_chunk_fn``) for
+    chunks of ``chunk_epochs`` until ``epochs``, calling ``progress_fn(epoch, n, states,
+    metrics)`` after each (as Brax's ``progress_fn``; ``metrics`` as numpy ``[S, n]``). A chunk
+    whose metrics, policy or discriminator parameters are not finite raises
+    ``FloatingPointError`` (naming the epoch, then ``fault_note()``) before anything of it is
+    kept; ``should_stop()`` true after a chunk raises ``KeyboardInterrupt``. Returns
+    ``(states, epoch)``."""
+    import jax
+
+    while epoch < epochs:
+        n = min(chunk_epochs, epochs - epoch)
+        new_states, metrics = run_chunk(states, data, keys_for(epoch, n))
+        metrics = jax.tree_util.tree_map(np.asarray, metrics)
+        bad = [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
+        bad_params = [name for name, tree in (("policy parameters", new_states.policy),
+                                              ("discriminator parameters", new_states.disc))
+                      if not all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(tree))]
+        if bad or bad_params:
+            e_bad = epoch + int(np.argmax(~np.isfinite(metrics[bad[0]]).any(0))) if bad else epoch + n - 1
+            raise FloatingPointError(f"non-finite {bad + bad_params} at epoch {e_bad}{fault_note()}")
+        states = new_states
+        epoch += n
+        progress_fn(epoch, n, states, metrics)
+        if should_stop() and epoch < epochs:
+            raise KeyboardInterrupt
+    return states, epoch
+
+
+def penalty_signal(last_u, fit_infos) -> dict | None:
+    """Does the penalty carry information? Per lane, the mean U along the last chunk's rollouts
+    over U_ref (U's mean on the model's own training data): a ratio within 1% of 1 in every
+    lane, with U nearly constant on the training data, means U did not tell the policy's
+    states from the data's."""
+    if last_u is None or not fit_infos or any("penalty_ref" not in f for f in fit_infos):
+        return None
+    ratio = [float(u) / f["penalty_ref"] for u, f in zip(last_u, fit_infos)]
+    spread = [f.get("penalty_ref_p90_p10") for f in fit_infos]
+    tracks = any(abs(r - 1.0) > 0.01 for r in ratio)
+    note = ("U along the rollouts differs from U_ref by more than 1% in at least one lane" if tracks else
+            "U along the training rollouts equals U_ref within 1% in every lane"
+            + (f" and is nearly constant on the training data (p90/p10 {min(x for x in spread if x):.4f})"
+               if all(spread) and min(spread) < FLAT_U else
+               ": the policy stays where the model's uncertainty is as on its training data"))
+    return {"u_over_ref": ratio, "ref_p90_p10": spread, "tracks_state": tracks, "note": note}
+
+
+def restore_newest_readable(ckpt, like, say):
+    """The newest checkpoint that restores; an unreadable one (truncated or corrupted files)
+    is skipped with a warning naming it. ``RunFault`` if none restores."""
+    steps = ckpt.all_steps()
+    for step in steps:
+        try:
+            return ckpt.restore(like, step=step)
+        except Exception as e:  # orbax / tensorstore raise several types for damaged files
+            where = ckpt.set_aside(step)
+            say(f"warning: the checkpoint at epoch {step} cannot be read ({type(e).__name__}: {str(e)[:200]}); "
+                f"moved to {where}, trying the one before it")
+    raise RunFault(f"--resume: none of the checkpoints {steps} in {ckpt.dir} can be read; start again with --overwrite")

@@ -1,0 +1,67 @@
+"""A run's inputs: every flag checked, its run directory prepared, its datasets loaded."""
+
+from __future__ import annotations
+
+import os
+
+from mboil_jax.config import TrainConfig
+from mboil_jax.errors import UserError
+from mboil_jax.variants import variant
+
+
+def validate(cfg: TrainConfig) -> None:
+    """Every flag checked (``config.TRAIN_RANGES`` and the rules below) before anything runs."""
+    from mboil_jax.config import TRAIN_RANGES
+    from mboil_jax.validation import check
+
+    try:
+        check(cfg, TRAIN_RANGES)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    if not cfg.seeds:
+        raise UserError("--seeds needs at least one seed")
+    if len(set(cfg.seeds)) != len(cfg.seeds):
+        raise UserError(f"--seeds must be distinct, got {list(cfg.seeds)}")
+    if cfg.resume and cfg.overwrite:
+        raise UserError("--resume and --overwrite exclude each other")
+    for p in (cfg.expert_data, cfg.behaviour_data):
+        if p is not None and not os.path.exists(p):
+            raise UserError(f"dataset file not found: {p}")
+
+
+def prepare_run_dir(cfg: TrainConfig) -> str:
+    from mboil_jax import rundir
+
+    run_dir = cfg.run_dir or cfg.default_run_dir
+    rundir.prepare(run_dir, "config.json", cfg.identity(), cfg.resume, cfg.overwrite)
+    return run_dir
+
+
+def load_data(cfg: TrainConfig):
+    """Expert dataset, behaviour dataset (or None), and their file paths."""
+    from mboil_jax.data import DatasetError, load_dataset
+    from mboil_jax.data.generate import ensure_dataset
+
+    try:
+        if cfg.expert_data:
+            expert, expert_path = load_dataset(cfg.expert_data, env=cfg.env), cfg.expert_data
+        else:
+            expert, expert_path = ensure_dataset(cfg.env, "expert", None, 0, cfg.data_dir, progress=cfg.progress)
+        behaviour, behaviour_path = None, None
+        v = variant(cfg.algo)
+        if v.behaviour == "required" and cfg.behaviour == "none":
+            raise UserError(f"--algo {cfg.algo} needs behaviour data (its reward labels): pass --behaviour w or n")
+        if cfg.behaviour != "none" and v.behaviour != "unused":
+            if cfg.behaviour_data:
+                behaviour, behaviour_path = load_dataset(cfg.behaviour_data, env=cfg.env), cfg.behaviour_data
+            else:
+                behaviour, behaviour_path = ensure_dataset(cfg.env, cfg.behaviour, cfg.behaviour_size, 0, cfg.data_dir,
+                                                           progress=cfg.progress)
+    except DatasetError as e:
+        raise UserError(str(e)) from None
+    except FileNotFoundError as e:
+        raise UserError(str(e)) from None
+    if cfg.expert_trajs > expert.num_episodes:
+        raise UserError(f"--expert-trajs {cfg.expert_trajs} is more than the {expert.num_episodes} trajectories in "
+                        f"the expert dataset {expert_path}")
+    return expert, behaviour, expert_path, behaviour_path
