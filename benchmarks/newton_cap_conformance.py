@@ -1,3 +1,9 @@
+"""What a Newton cap of 4 (``make(name, solver_iterations=4)``) costs in conformance: hopper's
+episode returns against Gymnasium's, and walker2d / halfcheetah 20- and 200-step trajectories
+against Gymnasium and against the uncapped MJX path.
+
+    python benchmarks/newton_cap_conformance.py
+"""
 import numpy as np
 from mboil_jax.envs import conformance as c
 rets, starts, acts = c.gymnasium_episode_returns("hopper", 20)

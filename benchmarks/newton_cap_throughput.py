@@ -1,3 +1,9 @@
+"""MJX env-steps/s and conformance with the Newton iterations capped (none, 4, 3) by patching
+``mjx.put_model``, at one batch size: the measurement ``make(name, solver_iterations=N)`` and
+``envs_throughput.py --solver-iterations`` now expose without the patch.
+
+    python benchmarks/newton_cap_throughput.py hopper 64
+"""
 import os, sys, time
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
 import jax, jax.numpy as jnp, numpy as np

@@ -1,3 +1,9 @@
+"""Newton iterations per MJX constraint solve, counted on the CPU: 64 lanes x 200 steps of
+uniform-random actions from MJX resets; prints the count of solves per iteration number and the
+cumulative share (the distribution behind the GPU batch cost of MJX's solver ``while_loop``).
+
+    python benchmarks/newton_iterations.py hopper
+"""
 import os, collections, sys
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_enable_concurrency_optimized_scheduler=false")
 import jax, jax.numpy as jnp, numpy as np
