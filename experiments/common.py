@@ -20,6 +20,7 @@ import sys
 import numpy as np
 
 from mboil_jax.config import TrainConfig
+from mboil_jax.evaluate import D4RL_REF, normalise
 from mboil_jax.variants import VARIANTS
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -206,7 +207,11 @@ def row(summary: dict) -> dict:
     if r["rollouts"] is None:  # recorded before summaries named it: the command's flag, else the default
         argv = (summary.get("command") or "").split()
         r["rollouts"] = int(argv[argv.index("--rollouts") + 1]) if "--rollouts" in argv else DEFAULT_ROLLOUTS
-    u = summary.get("results", {}).get(summary.get("algo"), {}).get("uncertainty_mean")
+    main = summary.get("results", {}).get(summary.get("algo"), {})
+    if main.get("returns") and summary.get("env") in D4RL_REF:  # records before d4rl_scores: the same formula
+        d4 = main.get("d4rl_scores") or normalise(np.asarray(main["returns"]), D4RL_REF[summary["env"]]).tolist()
+        r["d4rl"] = seeds_mean_std(d4)
+    u = main.get("uncertainty_mean")
     if u is not None:
         r["uncertainty_mean"] = u
     beside = summary.get("results", {}).get("bc", {}).get("scores") if trains_policy(summary.get("algo")) else None
@@ -232,7 +237,8 @@ def ours_vs_paper(r: dict, paper) -> str:
     mark = RAW_PENALTY_MARK if r.get("penalty_scale") == "none" and r.get("mean") is not None else ""
     if few_rollouts(r):
         mark += FEW_ROLLOUTS_MARK
-    return f"{fmt(r['mean'], r['std'])}{mark} | {paper[0]:.2f} ± {paper[1]:.2f}"
+    d4 = f" (D4RL {r['d4rl'][0]:.2f})" if r.get("d4rl") and r.get("mean") is not None else ""
+    return f"{fmt(r['mean'], r['std'])}{mark}{d4} | {paper[0]:.2f} ± {paper[1]:.2f}"
 
 
 def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> None:
@@ -241,6 +247,11 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
     os.makedirs(RESULTS, exist_ok=True)
     atomic_write_json(os.path.join(RESULTS, f"{name}.json"), rows)
     head = f"# {name}\n\n" + ("**Partial**: cells marked 'not run' are pending.\n\n" if partial else "")
+    if any(r.get("d4rl") for r in rows):
+        head += ("Scores: (return - random) / (expert - random) with each record's references (`reference_returns` "
+                 "in its summary: since 2026-12-16 the expert reference is the mean return of the expert dataset "
+                 "the demonstrations come from, before that the shipped manifest's expert); in brackets the "
+                 "same returns on D4RL's scale (`evaluate.D4RL_REF`).\n\n")
     if any(r.get("penalty_scale") == "none" and r.get("mean") is not None for r in rows):
         head += (f"{RAW_PENALTY_MARK}: run with the raw penalty lambda * U in state units (lambda 1.0, aleatoric; "
                  "the default before `--penalty-scale data`), not with the current default 0.05 * U / U_ref.\n\n")

@@ -6,6 +6,8 @@
 #   3. lambda tuned per task on tuning seeds 10-12 (tune_alg2.py; on hopper and walker2d
 #      also with --model-step elite_mean), then chosen (select_penalty.py lambda);
 #   4. Table 1's alg2 w cells (1, 3, 10 expert trajectories, seeds 0-4) with that penalty.
+# Every stage uses the deterministic expert demonstrations (dataset kind expert_det) of the
+# cells it replaces, so old and new cells differ in the penalty only.
 # ELITE_MEAN_ENVS (default "hopper walker2d"; empty: none) picks the tasks tuned with elite_mean.
 # A stage starts only while the time budget left covers its estimated cost (TUNE_MIN_S,
 # TABLE_MIN_S). With PENALTY and LAMBDAS set (PENALTY=<estimator> LAMBDAS="hopper=<l>
@@ -32,14 +34,14 @@ data() { OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 JAX_PLATFORM
 if [ -n "${PENALTY:-}" ] && [ -n "${LAMBDAS:-}" ]; then
   EST=$PENALTY; LAMS=$LAMBDAS
   stage "1-3: skipped (given: estimator $EST, lambda $LAMS); building the datasets"
-  for e in $ENVS; do ( for k in expert w; do data "$e" "$k"; done > "$LOG/data_$e.log" 2>&1 ) & done
+  for e in $ENVS; do ( for k in expert_det w; do data "$e" "$k"; done > "$LOG/data_$e.log" 2>&1 ) & done
   wait
 else
 stage "1: datasets and uncertainty reports (budget ${BUDGET} s)"
 for e in $ENVS; do
   # one BLAS thread per build: three builds, each stepping C MuJoCo on up to 8 threads, share
   # the host's cores (with numpy's default threading the 1M builds took 260-390 s there)
-  ( { for k in expert w; do data "$e" "$k"; done; data "$e" w --size 56000 --seed 1; } > "$LOG/data_$e.log" 2>&1
+  ( { for k in expert_det w; do data "$e" "$k"; done; data "$e" w --size 56000 --seed 1; } > "$LOG/data_$e.log" 2>&1
     python3 experiments/uncertainty.py --variant default --envs "$e" --results "$R/unc_$e" > "$LOG/unc_$e.log" 2>&1
     stage "uncertainty $e: exit $?" ) &
 done
@@ -67,7 +69,7 @@ stage "3: lambda tuning"
 GRID="0 0.05 0.2 0.5"
 tune() {  # ENV MODEL_STEP
   python3 experiments/tune_alg2.py --env "$1" --penalty "$EST" --penalty-coefs $GRID --epochs 300 --eval-every 100 \
-    --policy-stds 0.3 --model-step "$2" --model-finetune-lanes --out "$R/tune_penalty_$1_$2.json" > "$LOG/tune_$1_$2.log" 2>&1
+    --policy-stds 0.3 --model-step "$2" --model-finetune-lanes --expert-demos deterministic --out "$R/tune_penalty_$1_$2.json" > "$LOG/tune_$1_$2.log" 2>&1
   stage "tune $1 $2: exit $?"; }
 for e in $ENVS; do tune "$e" sample & done
 for e in ${ELITE_MEAN_ENVS-hopper walker2d}; do tune "$e" elite_mean & done
@@ -90,7 +92,7 @@ for e in ${TABLE_ENVS:-walker2d hopper halfcheetah}; do
     f="experiments/results/cells/$e-alg2-w-e$n-behaviour-h10.json"; [ -f "$f" ] && mv "$f" experiments/results/cells_collapsed_u/
   done
   ( python3 experiments/table1.py --envs "$e" --trajs 1 3 10 --algos alg2_w --seeds 5 \
-      --train-args "--penalty $EST --penalty-coef $lam --model-finetune-lanes" > "$LOG/table1_$e.log" 2>&1
+      --train-args "--penalty $EST --penalty-coef $lam --model-finetune-lanes --expert-demos deterministic" > "$LOG/table1_$e.log" 2>&1
     stage "table1 $e: exit $?"
     cp experiments/results/cells/"$e"-alg2-w-e*-behaviour-h10.json "$R/cells/" 2>/dev/null
     JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$R/policies" runs/table1/"$e"-alg2-w-e*-behaviour-h10 \

@@ -34,7 +34,8 @@ def one(env: str, floor: float, steps: int, start_floor: float) -> dict:
     from mboil_jax.dynamics import Dynamics, Transitions
 
     t0 = time.time()
-    src = source_from_setting(DiagnoseArgs(env=env, expert_trajs=3, seed=0, model_logvar_min=start_floor,
+    src = source_from_setting(DiagnoseArgs(env=env, expert_trajs=3, expert_demos="deterministic", seed=0,
+                                           model_logvar_min=start_floor,
                                            policy_file=os.path.join(RESULTS, "policies",
                                                                     f"{env}-alg2-w-e3-behaviour-h10.npz")))
     dyn = Dynamics(src.dyn.obs_size, src.dyn.act_size,

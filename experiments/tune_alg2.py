@@ -30,6 +30,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 class TuneConfig:
     env: str = "hopper"
     expert_trajs: int = 3
+    expert_demos: str = "sampled"
+    """as the trainer's --expert-demos (sampled or deterministic)"""
     seeds: tuple[int, ...] = (10, 11, 12)
     """tuning seeds; their expert subsets must be disjoint from those of the evaluation
     seeds 0, 1, 2 (checked: selection is modulo the dataset's trajectory count)"""
@@ -136,7 +138,7 @@ def main(tc: TuneConfig) -> dict:
     from mboil_jax.io import atomic_write_json
 
     t0 = time.time()
-    cfg = TrainConfig(env=tc.env, expert_trajs=tc.expert_trajs, seeds=tc.seeds, penalty=tc.penalty,
+    cfg = TrainConfig(env=tc.env, expert_trajs=tc.expert_trajs, expert_demos=tc.expert_demos, seeds=tc.seeds, penalty=tc.penalty,
                       penalty_scale=tc.penalty_scale, preset=tc.preset,
                       epochs=tc.epochs, model_max_epochs=tc.model_max_epochs, horizon=tc.horizon,
                       model_steps_per_epoch=tc.model_steps_per_epoch, start_states=tc.start_states,

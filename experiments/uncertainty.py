@@ -36,6 +36,9 @@ def parse(argv=None):
     ap.add_argument("--variant", default="default", help="name of this model configuration in the results")
     ap.add_argument("--envs", nargs="*", default=["hopper", "halfcheetah", "walker2d"])
     ap.add_argument("--expert-trajs", type=int, default=3)
+    ap.add_argument("--expert-demos", default="deterministic", choices=["sampled", "deterministic"],
+                    help="the expert dataset (train's --expert-demos); deterministic, as the Table 1 cells whose "
+                    "exported alg2 policies the report measures were trained")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--model-max-epochs", type=int, default=None)
@@ -57,7 +60,8 @@ def report_for(env: str, args) -> dict:
 
     t0 = time.time()
     policy_file = os.path.join(POLICIES, f"{env}-alg2-w-e{args.expert_trajs}-behaviour-h10.npz")
-    da = DiagnoseArgs(env=env, behaviour="w", expert_trajs=args.expert_trajs, seed=args.seed, preset=args.preset,
+    da = DiagnoseArgs(env=env, behaviour="w", expert_trajs=args.expert_trajs, expert_demos=args.expert_demos,
+                      seed=args.seed, preset=args.preset,
                       model_max_epochs=args.model_max_epochs, model_finetune_epochs=args.model_finetune_epochs,
                       model_logvar_bounds=args.model_logvar_bounds, model_logvar_min=args.model_logvar_min,
                       penalty=args.penalty,

@@ -53,6 +53,10 @@ class TrainConfig:
     """expert trajectories given to the run (1 -> a different one per seed)"""
     expert_data: str | None = None
     """expert dataset file (our .npz format); default: generated from the shipped expert"""
+    expert_demos: Literal["sampled", "deterministic"] = "sampled"
+    """the generated expert dataset (without --expert-data): sampled = the expert's sampled
+    actions, as a SAC demonstrator acts (the paper's demonstrations; dataset kind 'expert');
+    deterministic = a = tanh(mean(s)) (kind 'expert_det', the default before 2026-12-16)"""
     behaviour_data: str | None = None
     """behaviour dataset file; default: generated from the shipped policies"""
     behaviour_size: int | None = None

@@ -49,6 +49,8 @@ class DiagnoseArgs:
     """instead of --run-dir: the model that train fits for (env, behaviour, expert-trajs, seed)"""
     behaviour: Literal["w", "n"] = "w"
     expert_trajs: int = 3
+    expert_demos: Literal["sampled", "deterministic"] = "sampled"
+    """with --env: the generated expert dataset, as train's --expert-demos"""
     seed: int = 0
     """with --env: the run seed (it selects the expert subset, as in train)"""
     preset: Literal["quick", "paper"] = "paper"
@@ -149,6 +151,7 @@ def source_from_setting(args: DiagnoseArgs) -> Source:
     from mboil_jax.envs import get_task
 
     cfg = TrainConfig(env=args.env, behaviour=args.behaviour, expert_trajs=args.expert_trajs, seeds=(args.seed,),
+                      expert_demos=args.expert_demos,
                       preset=args.preset, model_max_epochs=args.model_max_epochs,
                       model_finetune_epochs=args.model_finetune_epochs, model_logvar_bounds=args.model_logvar_bounds,
                       model_logvar_min=args.model_logvar_min, penalty=args.penalty or TrainConfig.penalty, data_dir=args.data_dir, progress=False).resolved()
@@ -183,7 +186,8 @@ def exported_policies(path: str, seed: int, cfg) -> dict:
         rec = json.loads(bytes(z["config_json"]).decode())
     if seed not in seeds:
         raise ValueError(f"{path}: no policy for seed {seed} (the file holds seeds {seeds})")
-    for k in ("env", "behaviour", "expert_trajs"):
+    rec = dict(rec, expert_demos=rec.get("expert_demos", "deterministic"))  # runs before the flag: deterministic
+    for k in ("env", "behaviour", "expert_trajs", "expert_demos"):
         if rec.get(k) != getattr(cfg, k):
             raise ValueError(f"{path}: field '{k}': expected {getattr(cfg, k)!r}, the file's run used {rec.get(k)!r}")
     i = seeds.index(seed)

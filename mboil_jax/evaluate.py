@@ -47,6 +47,25 @@ def reference_returns(env_name: str) -> tuple[float, float]:
     return float(man["random"]["return_mean"]), float(man["expert"]["return_mean"])
 
 
+def expert_reference(env_name: str, expert, expert_path: str | None) -> tuple[tuple[float, float], dict]:
+    """The run's score references: (random, expert) and their record. The expert reference is
+    the mean return of the complete episodes of the expert dataset the demonstrations come
+    from (the paper's "expert = 1" is its demonstrator); the manifest's expert return where
+    the dataset has no complete episode or its mean is not above the random reference."""
+    from mboil_jax.data.generate import episode_returns
+
+    random_ret, manifest_expert = reference_returns(env_name)
+    rets = episode_returns(expert)
+    rec = {"random": random_ret, "manifest_expert": manifest_expert, "random_source": "the shipped manifest"}
+    if len(rets) and float(rets.mean()) > random_ret:
+        rec.update(expert=float(rets.mean()),
+                   expert_source=f"mean return of the {len(rets)} complete episodes of {expert_path}")
+    else:
+        rec.update(expert=manifest_expert, expert_source="the shipped manifest (the expert dataset has "
+                   + ("no complete episode)" if not len(rets) else "a mean return not above the random reference)"))
+    return (rec["random"], rec["expert"]), rec
+
+
 def normalise(returns, ref: tuple[float, float]):
     lo, hi = ref
     return (np.asarray(returns) - lo) / (hi - lo)

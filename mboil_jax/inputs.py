@@ -8,6 +8,9 @@ from mboil_jax.config import TrainConfig
 from mboil_jax.errors import UserError
 from mboil_jax.variants import variant
 
+EXPERT_KIND = {"sampled": "expert", "deterministic": "expert_det"}
+"""``--expert-demos`` -> the generated expert dataset's kind (``data.generate``)"""
+
 
 def validate(cfg: TrainConfig) -> None:
     """Every flag checked (``config.TRAIN_RANGES`` and the rules below) before anything runs."""
@@ -46,7 +49,8 @@ def load_data(cfg: TrainConfig):
         if cfg.expert_data:
             expert, expert_path = load_dataset(cfg.expert_data, env=cfg.env), cfg.expert_data
         else:
-            expert, expert_path = ensure_dataset(cfg.env, "expert", None, 0, cfg.data_dir, progress=cfg.progress)
+            expert, expert_path = ensure_dataset(cfg.env, EXPERT_KIND[cfg.expert_demos], None, 0, cfg.data_dir,
+                                                 progress=cfg.progress)
         behaviour, behaviour_path = None, None
         v = variant(cfg.algo)
         if v.behaviour == "required" and cfg.behaviour == "none":

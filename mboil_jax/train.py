@@ -90,11 +90,11 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     from mboil_jax.checkpoint import load_tree, save_tree
     from mboil_jax.data import select_trajectories
     from mboil_jax.envs import get_task
-    from mboil_jax.evaluate import evaluate_seeds, normalise, reference_returns
+    from mboil_jax.evaluate import D4RL_REF, evaluate_seeds, expert_reference, normalise
     from mboil_jax.ppo import ActorCritic, PolicyConfig
 
     try:
-        ref = reference_returns(base.env)
+        ref, ref_record = expert_reference(base.env, expert, expert_path)
     except FileNotFoundError as e:
         raise UserError(str(e)) from None
     for c, rd in zip(cfgs, run_dirs):
@@ -169,6 +169,8 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     for ci, (c, rd) in enumerate(zip(cfgs, run_dirs)):
         idx = [j for j, (i, _) in enumerate(lanes) if i == ci]
         res = {k: slice_lanes(v, idx, S) for k, v in results.items()}
+        for r in res.values():  # the same returns on D4RL's scale, to read against the literature
+            r["d4rl_scores"] = normalise(np.asarray(r["returns"]), D4RL_REF[c.env]).tolist()
         main_scores = res[c.algo]["scores"]
         summary = {
             "algo": c.algo, "env": c.env, "behaviour": "none" if behaviour is None else c.behaviour,
@@ -179,7 +181,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
             "penalty_coef": c.penalty_coef, "penalty_scale": c.penalty_scale, "epochs": c.epochs,
             "rollouts": c.rollouts,
             "wall_s": round(wall, 1), "device": device_name(),
-            "reference_returns": {"random": ref[0], "expert": ref[1]},
+            "reference_returns": ref_record,
             "expert_data": expert_path, "expert_sha256": expert.checksum(),
             "behaviour_data": behaviour_path, "behaviour_sha256": None if behaviour is None else behaviour.checksum(),
             "command": " ".join(sys.argv), "commit": git_commit(),

@@ -107,3 +107,39 @@ def test_episode_index_derived_from_the_end_flags_when_absent(tmp_path):
     assert "episode_derived" not in full.meta
     with pytest.raises(DatasetError, match="'episode'|'timeouts'"):  # without the end flags nothing is derived
         load_dataset(_write(tmp_path, "noflags.npz", episode=None, timeouts=None), env="hopper")
+
+
+def test_expert_demonstrations_sampled_by_default_deterministic_on_request():
+    """kind 'expert' records the expert's sampled actions (their deviation from tanh(mean)
+    reported); 'expert_det' is bit-identical to the deterministic data the committed cells
+    were trained on (their recorded checksum) and lives in another file."""
+    import json
+    import os
+
+    from mboil_jax.data.generate import dataset_path, generate
+
+    det = generate("hopper", "expert_det", progress=False)
+    cell = os.path.join(os.path.dirname(__file__), "..", "experiments", "results", "cells",
+                        "hopper-alg2-w-e3-behaviour-h10.json")
+    assert det.checksum() == json.load(open(cell))["expert_sha256"]
+    assert max(det.meta["action_noise"]["executed_minus_deterministic_std"]) < 1e-6
+    sampled = generate("hopper", "expert", size=3, progress=False)
+    assert sampled.meta["sources"][0]["mode"] == "sampled" and sampled.meta["kind"] == "expert"
+    dev = np.asarray(sampled.meta["action_noise"]["executed_minus_deterministic_std"])
+    std = np.asarray(sampled.meta["action_noise"]["policy_std"])
+    assert np.all(dev > 0.05) and np.all(std > dev * 0.5), (dev, std)
+    assert dataset_path("hopper", "expert", None, 0) != dataset_path("hopper", "expert_det", None, 0)
+    with pytest.raises(ValueError, match="expert_det"):
+        generate("hopper", "expert_sac", progress=False)
+
+
+def test_expert_reference_is_the_demonstrations_mean_return():
+    from mboil_jax.data.generate import episode_returns, generate
+    from mboil_jax.evaluate import expert_reference, reference_returns
+
+    ds = generate("hopper", "expert_det", size=2, progress=False)
+    (lo, hi), rec = expert_reference("hopper", ds, "demo.npz")
+    assert lo == reference_returns("hopper")[0] and hi == pytest.approx(episode_returns(ds).mean())
+    assert "2 complete episodes of demo.npz" in rec["expert_source"]
+    (_, hi2), rec2 = expert_reference("hopper", ds.subset(np.arange(100)), "part.npz")
+    assert hi2 == rec2["manifest_expert"] and "no complete episode" in rec2["expert_source"]

@@ -105,3 +105,27 @@ def test_results_markdown_lists_each_runs_dataset_checksums(monkeypatch, tmp_pat
     lines = [ln for ln in open(tmp_path / "t.md").read().splitlines() if ln.startswith("* hopper")]
     assert "behaviour data 375f5392, expert data 903477cb" in lines[0]
     assert "behaviour data" not in lines[1] and "expert data 903477cb" in lines[1]
+
+
+def test_bc_demos_records_each_kind_with_its_references(tmp_path):
+    """experiments/bc_demos.py: a row per (task, count, demonstration kind), scores under the
+    manifest's, the dataset's own and D4RL's references, and the demonstrations' action noise."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    env = dict(os.environ, MBOIL_CACHE=str(tmp_path / "cache"))
+    p = subprocess.run([sys.executable, os.path.join(here, "..", "experiments", "bc_demos.py"), "--envs", "hopper",
+                        "--trajs", "1", "--seeds", "2", "--bc-steps", "20", "--episodes", "1",
+                        "--out-dir", str(tmp_path)], capture_output=True, text=True, timeout=900, env=env)
+    assert p.returncode == 0, p.stderr[-2000:]
+    rows = json.load(open(tmp_path / "bc_demos.json"))
+    assert sorted(r["demos"] for r in rows) == ["deterministic", "sampled"]
+    for r in rows:
+        assert set(r["scores"]) == {"manifest", "dataset_expert", "d4rl"} and len(r["returns"]) == 2
+        dev = r["action_noise"]["executed_minus_deterministic_std"]
+        assert (max(dev) < 1e-6) == (r["demos"] == "deterministic")
+        assert r["references"]["dataset_expert"] > r["references"]["random"]
+    assert "| hopper | 1 | sampled |" in (tmp_path / "bc_demos.md").read_text()

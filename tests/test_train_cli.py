@@ -75,6 +75,22 @@ def test_cli_smoke_run_writes_summary_logs_and_table(uninterrupted):
     assert s["penalty_scale"] == "data" and s["penalty_coef"] == 0.05
     assert all(np.isfinite(f["penalty_ref"]) and f["penalty_ref"] > 0 for f in fits)
     assert "penalty: U_ref" in out
+    # scores: expert = the mean return of the expert dataset's complete episodes; D4RL's scale beside
+    from mboil_jax.data import load_dataset
+    from mboil_jax.data.generate import episode_returns
+    from mboil_jax.evaluate import D4RL_REF
+
+    ref = s["reference_returns"]
+    exp_rets = episode_returns(load_dataset(s["expert_data"]))
+    if len(exp_rets) and exp_rets.mean() > ref["random"]:
+        assert ref["expert"] == pytest.approx(float(exp_rets.mean())) and s["expert_data"] in ref["expert_source"]
+    else:
+        assert ref["expert"] == ref["manifest_expert"] and "manifest" in ref["expert_source"]
+    for res in s["results"].values():
+        np.testing.assert_allclose(res["scores"], (np.asarray(res["returns"]) - ref["random"])
+                                   / (ref["expert"] - ref["random"]), rtol=1e-6)
+        lo, hi = D4RL_REF[s["env"]]
+        np.testing.assert_allclose(res["d4rl_scores"], (np.asarray(res["returns"]) - lo) / (hi - lo), rtol=1e-6)
 
 
 def _final_params(run_dir):

@@ -18,9 +18,11 @@ class MakeArgs:
     """Generate a dataset from the shipped policies and cache it."""
 
     env: Literal["hopper", "halfcheetah", "walker2d"] = "hopper"
-    kind: Literal["expert", "w", "n"] = "expert"
+    kind: Literal["expert", "expert_det", "w", "n"] = "expert"
+    """expert: the expert's sampled actions (SAC demonstrations); expert_det: its deterministic
+    actions; w: the learning-curve policies' buffer; n: uniform random actions"""
     size: int | None = None
-    """transitions (w, n; default 1M) or episodes (expert; default 50)"""
+    """transitions (w, n; default 1M) or episodes (expert, expert_det; default 50)"""
     seed: int = 0
     data_dir: str | None = None
     """default: ~/.cache/mboil_jax/datasets"""

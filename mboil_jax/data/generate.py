@@ -1,7 +1,11 @@
 """Deterministic dataset generation from the shipped policies, in C MuJoCo (batched).
 
-* ``expert``: full episodes of the expert (deterministic mode, the one the score
-  normaliser uses), from Gymnasium's reset distribution.
+* ``expert``: full episodes of the expert acting as a SAC demonstrator does, with sampled
+  actions ``a = tanh(mean + std * eps)`` (executed and stored; the dataset's sidecar
+  reports the policy's std and the executed actions' deviation from ``tanh(mean)``), from
+  Gymnasium's reset distribution: the demonstrations of the tables.
+* ``expert_det``: the same with the deterministic action ``a = tanh(mean)`` (the mode the
+  score normaliser's expert return is measured in).
 * ``w``: ``size`` transitions from the shipped learning-curve policies in training
   order (sampled actions), an equal share each: what a slow learner's buffer holds.
 * ``n``: ``size`` transitions of uniform random actions, with resets.
@@ -19,7 +23,11 @@ import numpy as np
 from mboil_jax.data.schema import Dataset, concat, load_dataset, save_dataset
 from mboil_jax.policies import load_manifest, load_policy_file
 
-DEFAULT_SIZES = {"expert": 50, "w": 1_000_000, "n": 1_000_000}
+DEFAULT_SIZES = {"expert": 50, "expert_det": 50, "w": 1_000_000, "n": 1_000_000}
+KINDS = tuple(DEFAULT_SIZES)
+FILE_STEMS = {"expert": "expert-sampled", "expert_det": "expert_det", "w": "w", "n": "n"}
+"""the kind's part of a cached file name (sampled expert data has its own name, so a file
+built when ``expert`` meant deterministic demonstrations is never read as sampled ones)"""
 
 
 def default_data_dir() -> str:
@@ -110,18 +118,23 @@ def generate(env: str, kind: str, size: int | None = None, seed: int = 0, progre
     """Builds the dataset ``kind`` in memory (see the module docstring)."""
     from tqdm import tqdm
 
+    if kind not in KINDS:
+        raise ValueError(f"unknown dataset kind {kind!r}: expected one of {list(KINDS)}")
     size = DEFAULT_SIZES[kind] if size is None else size
     if size < 1:
         raise ValueError(f"--size must be >= 1, got {size}")
-    rng = np.random.default_rng([seed, {"expert": 1, "w": 2, "n": 3}[kind]])
+    rng = np.random.default_rng([seed, {"expert_det": 1, "w": 2, "n": 3, "expert": 4}[kind]])
     meta = {"env": env, "kind": kind, "seed": seed}
-    if kind == "expert":
+    if kind in ("expert", "expert_det"):
+        sampled = kind == "expert"
         man = load_manifest(env, policy_root)
         pol = load_policy_file(env, man["expert"]["file"], policy_root)
-        bar = tqdm(total=size * 1000, desc=f"{env} expert", disable=not progress, mininterval=2)
-        ds = collect(env, lambda o, r: pol.act(o), None, rng, num_envs=size, episodes=size, progress=bar)
+        bar = tqdm(total=size * 1000, desc=f"{env} {kind}", disable=not progress, mininterval=2)
+        ds = collect(env, lambda o, r: pol.act(o, r, deterministic=not sampled), None, rng, num_envs=size,
+                     episodes=size, progress=bar)
         bar.close()
-        meta.update(sources=[{"file": man["expert"]["file"], "mode": "deterministic"}], episodes=size, **_stats(ds))
+        meta.update(sources=[{"file": man["expert"]["file"], "mode": "sampled" if sampled else "deterministic"}],
+                    episodes=size, action_noise=action_noise(pol, ds), **_stats(ds))
     elif kind == "n":
         bar = tqdm(total=size, desc=f"{env} random", disable=not progress, mininterval=2)
         ds = collect(env, lambda o, r: r.uniform(-1, 1, size=(len(o), _act_size(env))), size, rng,
@@ -148,10 +161,18 @@ def generate(env: str, kind: str, size: int | None = None, seed: int = 0, progre
         bar.close()
         ds = concat(parts)
         meta.update(sources=sources, **_stats(ds))
-    else:
-        raise ValueError(f"unknown dataset kind {kind!r}: expected expert, w or n")
     ds.meta = meta
     return ds
+
+
+def action_noise(pol, ds: Dataset) -> dict:
+    """How far the stored actions are from the policy's deterministic ones: the policy's
+    pre-squash std per action dimension (mean over the dataset's states) and the std of
+    ``action - tanh(mean)`` per dimension (0 for deterministic data)."""
+    mean, log_std = pol.mean_logstd(ds.observations)
+    dev = ds.actions - np.tanh(mean)
+    return {"policy_std": np.exp(log_std).mean(0).round(4).tolist(),
+            "executed_minus_deterministic_std": dev.std(0).round(4).tolist()}
 
 
 def _num_envs(size: int) -> int:
@@ -181,9 +202,11 @@ def _policies_tag(env: str) -> str:
 
 
 def dataset_path(env: str, kind: str, size: int | None, seed: int, data_dir: str | None = None) -> str:
+    if kind not in KINDS:
+        raise ValueError(f"unknown dataset kind {kind!r}: expected one of {list(KINDS)}")
     size = DEFAULT_SIZES[kind] if size is None else size
     tag = "" if kind == "n" else "_" + _policies_tag(env)
-    return os.path.join(data_dir or default_data_dir(), f"{env}_{kind}_{size}_seed{seed}{tag}.npz")
+    return os.path.join(data_dir or default_data_dir(), f"{env}_{FILE_STEMS[kind]}_{size}_seed{seed}{tag}.npz")
 
 
 def ensure_dataset(env: str, kind: str, size: int | None = None, seed: int = 0, data_dir: str | None = None,
