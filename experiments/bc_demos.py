@@ -30,7 +30,26 @@ from common import RESULTS  # noqa: E402
 KIND = {"sampled": "expert", "deterministic": "expert_det"}
 
 
-def measure(env: str, n: int, demos: str, seeds: list[int], bc_steps: int, episodes: int, data_dir) -> dict:
+def scaled_demonstrations(env: str, scale: float):
+    """50 expert episodes with sampled actions a = tanh(mean + scale * std * eps): the expert's
+    own noise (scale 1, as dataset kind ``expert``, but not cached) or a noisier demonstrator."""
+    from mboil_jax.data.generate import action_noise, collect
+    from mboil_jax.policies import load_manifest, load_policy_file
+
+    pol = load_policy_file(env, load_manifest(env)["expert"]["file"])
+    rng = np.random.default_rng([0, 5])
+
+    def act(o, r):
+        mean, log_std = pol.mean_logstd(o)
+        return np.tanh(mean + scale * np.exp(log_std) * r.standard_normal(mean.shape))
+
+    ds = collect(env, act, None, rng, num_envs=50, episodes=50)
+    ds.meta = {"kind": f"expert sampled, std x {scale}", "action_noise": action_noise(pol, ds)}
+    return ds, f"in memory: 50 episodes, sampled actions with the policy std x {scale}"
+
+
+def measure(env: str, n: int, demos: str, seeds: list[int], bc_steps: int, episodes: int, data_dir,
+            std_scale: float = 1.0) -> dict:
     import jax
 
     from mboil_jax.bc import train_bc_seeds
@@ -41,7 +60,12 @@ def measure(env: str, n: int, demos: str, seeds: list[int], bc_steps: int, episo
     from mboil_jax.provenance import record
 
     t0 = time.time()
-    expert, path = ensure_dataset(env, KIND[demos], None, 0, data_dir, progress=False)
+    if std_scale == 1.0:
+        expert, path = ensure_dataset(env, KIND[demos], None, 0, data_dir, progress=False)
+    elif demos == "sampled":
+        expert, path = scaled_demonstrations(env, std_scale)
+    else:
+        raise SystemExit("--std-scale applies to sampled demonstrations only")
     subsets = [select_trajectories(expert, n, s) for s in seeds]
     d, a = expert.observations.shape[1], expert.actions.shape[1]
     from mboil_jax.config import TrainConfig
@@ -53,7 +77,7 @@ def measure(env: str, n: int, demos: str, seeds: list[int], bc_steps: int, episo
     data_expert = float(episode_returns(expert).mean())
     by = {"manifest": normalise(rets, ref), "dataset_expert": normalise(rets, (ref[0], data_expert)),
           "d4rl": normalise(rets, D4RL_REF[env])}
-    return {"env": env, "expert_trajs": n, "demos": demos, "seeds": seeds, "returns": rets.tolist(),
+    return {"env": env, "expert_trajs": n, "demos": demos, "std_scale": std_scale, "seeds": seeds, "returns": rets.tolist(),
             "scores": {k: v.tolist() for k, v in by.items()},
             "mean": {k: float(v.mean()) for k, v in by.items()}, "std": {k: float(v.std()) for k, v in by.items()},
             "references": {"random": ref[0], "manifest_expert": ref[1], "dataset_expert": data_expert,
@@ -66,21 +90,23 @@ def measure(env: str, n: int, demos: str, seeds: list[int], bc_steps: int, episo
 def write(rows: list[dict], out_dir: str) -> None:
     from mboil_jax.io import atomic_write_json, atomic_write_text
 
-    rows = sorted(rows, key=lambda r: (r["env"], r["expert_trajs"], r["demos"]))
+    rows = sorted(rows, key=lambda r: (r["env"], r["expert_trajs"], r["demos"], r.get("std_scale", 1.0)))
     atomic_write_json(os.path.join(out_dir, "bc_demos.json"), rows)
     md = ["# BC by demonstration kind", "",
           "Normalised score, mean ± std over seeds: by the manifest's references (the tables' score), with "
           "the expert reference set to the demonstrations' own mean return, and by D4RL's references.", "",
-          "| env | trajectories | demonstrations | action std (executed - tanh(mean)) | manifest | dataset expert | D4RL | seeds |",
+          "| env | trajectories | demonstrations (policy std scale) | action std (executed - tanh(mean)) | manifest | "
+          "dataset expert | D4RL | seeds |",
           "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         noise = r.get("action_noise") or {}
         dev = noise.get("executed_minus_deterministic_std")
         cells = [f"{r['mean'][k]:.3f} ± {r['std'][k]:.3f}" for k in ("manifest", "dataset_expert", "d4rl")]
-        md.append(f"| {r['env']} | {r['expert_trajs']} | {r['demos']} | "
+        scale = r.get("std_scale", 1.0)
+        md.append(f"| {r['env']} | {r['expert_trajs']} | {r['demos']}{'' if scale == 1.0 else f' (x {scale})'} | "
                   f"{'-' if dev is None else f'{np.mean(dev):.3f}'} | " + " | ".join(cells) + f" | {len(r['seeds'])} |")
     md += ["", "Runs:", ""]
-    md += [f"* {r['env']} e{r['expert_trajs']} {r['demos']}: {r['device']}, commit {str(r['commit'])[:12]}, "
+    md += [f"* {r['env']} e{r['expert_trajs']} {r['demos']} x {r.get('std_scale', 1.0)}: {r['device']}, commit {str(r['commit'])[:12]}, "
            f"{r['wall_s']} s, expert data {r['expert_sha256'][:10]} (dataset expert return "
            f"{r['references']['dataset_expert']:.0f}), BC {r['bc_steps']} steps, {r['eval_episodes']} evaluation "
            f"episodes, `{r['command']}`" for r in rows]
@@ -95,6 +121,8 @@ def main():
     ap.add_argument("--seeds", type=int, default=20, help="seeds 0 .. N-1")
     ap.add_argument("--bc-steps", type=int, default=20000, help="the trainer's default --bc-steps")
     ap.add_argument("--episodes", type=int, default=50, help="evaluation episodes per seed (the trainer's final 50)")
+    ap.add_argument("--std-scale", type=float, default=1.0,
+                    help="sampled demonstrations with the expert's std times this (1: the dataset kind 'expert')")
     ap.add_argument("--data-dir", default=None)
     ap.add_argument("--out-dir", default=RESULTS, help="folder for bc_demos.{json,md}")
     args = ap.parse_args()
@@ -103,10 +131,13 @@ def main():
     for env in args.envs:
         for n in args.trajs:
             for demos in args.demos:
-                r = measure(env, n, demos, list(range(args.seeds)), args.bc_steps, args.episodes, args.data_dir)
-                rows = [x for x in rows if (x["env"], x["expert_trajs"], x["demos"]) != (env, n, demos)] + [r]
+                r = measure(env, n, demos, list(range(args.seeds)), args.bc_steps, args.episodes, args.data_dir,
+                            args.std_scale)
+                key = (env, n, demos, args.std_scale)
+                rows = [x for x in rows
+                        if (x["env"], x["expert_trajs"], x["demos"], x.get("std_scale", 1.0)) != key] + [r]
                 write(rows, args.out_dir)
-                print(f"{env} e{n} {demos}: {r['mean']['manifest']:.3f} ± {r['std']['manifest']:.3f} "
+                print(f"{env} e{n} {demos} x {args.std_scale}: {r['mean']['manifest']:.3f} ± {r['std']['manifest']:.3f} "
                       f"({r['wall_s']} s)", flush=True)
 
 
