@@ -231,13 +231,19 @@ def fmt(mean, std) -> str:
     return "not run" if mean is None else f"{mean:.2f} ± {std:.2f}"
 
 
+def fmt_row(r: dict) -> str:
+    """A row's mean ± std, with the same returns on D4RL's scale in brackets where recorded."""
+    d4 = f" (D4RL {r['d4rl'][0]:.2f})" if r.get("d4rl") and r.get("mean") is not None else ""
+    return fmt(r["mean"], r["std"]) + d4
+
+
 def ours_vs_paper(r: dict, paper) -> str:
     """Two table cells: our mean ± std (or 'not run'; marked when the raw penalty was
     used) | the paper's [mean, std]."""
     mark = RAW_PENALTY_MARK if r.get("penalty_scale") == "none" and r.get("mean") is not None else ""
     if few_rollouts(r):
         mark += FEW_ROLLOUTS_MARK
-    d4 = f" (D4RL {r['d4rl'][0]:.2f})" if r.get("d4rl") and r.get("mean") is not None else ""
+    d4 = fmt_row(r)[len(fmt(r["mean"], r["std"])):]
     return f"{fmt(r['mean'], r['std'])}{mark}{d4} | {paper[0]:.2f} ± {paper[1]:.2f}"
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from common import Cell, cell_result, execute, fmt, parser, write_results
+from common import Cell, cell_result, execute, fmt_row, parser, write_results
 
 from mboil_jax.config import DEFAULT_PENALTY_COEF
 
@@ -45,7 +45,7 @@ def main():
             rows.append(r)
             u = r.get("uncertainty_mean")
             u_txt = "not run" if u is None else f"{np.mean(u):.3f}"
-            md.append(f"| {env} | {study} | {h} | {c:g} | {fmt(r['mean'], r['std'])} | {u_txt} |")
+            md.append(f"| {env} | {study} | {h} | {c:g} | {fmt_row(r)} | {u_txt} |")
     # H = 10 at the default lambda is one cell of both studies: listed once, under 'horizon'
     write_results("horizon", rows, "\n".join(md) + "\n", partial)
     _plot(rows, lam)

@@ -12,7 +12,7 @@ Runs the rest. Writes experiments/results/rollouts.{json,md}. Finished cells are
 
 from __future__ import annotations
 
-from common import DEFAULT_ROLLOUTS, Cell, cell_result, execute, fmt, parser, write_results
+from common import DEFAULT_ROLLOUTS, Cell, cell_result, execute, fmt, fmt_row, parser, write_results
 
 from mboil_jax.config import DEFAULT_PENALTY_COEF
 
@@ -54,7 +54,7 @@ def main():
                     raise SystemExit(f"{cell.name}: its record ran {row.get('rollouts')} rollouts per epoch, not {r}")
                 per = "" if row["scores"] is None else " / ".join(f"{s:.2f}" for s in row["scores"])
                 bc = row.get("bc_beside")
-                md.append(f"| {env} | {name} | {r} | {per} | {fmt(row['mean'], row['std'])} | "
+                md.append(f"| {env} | {name} | {r} | {per} | {fmt_row(row)} | "
                           f"{'' if bc is None else fmt(*bc)} |")
     write_results("rollouts", rows, "\n".join(md) + "\n", partial)
 
