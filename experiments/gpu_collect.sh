@@ -5,7 +5,7 @@
 # actors of every finished cell).
 # Each archive is written beside and renamed, so a copy stopped at its limit still
 # holds the last complete pair.
-#   bash experiments/device_collect.sh SECONDS_LEFT [WORKDIR] [DEST]   (DEST default: LOG/collected)
+#   bash experiments/gpu_collect.sh SECONDS_LEFT [WORKDIR] [DEST]   (DEST default: LOG/collected)
 set -u
 left=${1:?seconds}; work=${2:-$PWD}; LOG=${LOG:-/tmp/core}; DEST=${3:-$LOG/collected}; mkdir -p "$DEST"
 end=$(( $(date +%s) + left ))

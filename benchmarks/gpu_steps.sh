@@ -1,4 +1,4 @@
-# Shared by the GPU benchmark sets (device_bench.sh, device_followup.sh); source it after
+# Shared by the GPU benchmark sets (gpu_bench.sh, gpu_followup.sh); source it after
 # setting budget (seconds for the whole run) and LOG (the folder packed into
 # PACK_DIR/bench.tgz; PACK_DIR defaults to LOG).
 # step NAME SECONDS CMD... runs CMD under min(SECONDS, what is left) into $LOG/NAME.log and

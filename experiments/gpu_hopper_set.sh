@@ -7,15 +7,15 @@
 # study's remaining cells (H = 15, 25; lambda 0 and 4 x default), and Table 3's alg2_expert
 # on halfcheetah and walker2d (models fitted on the 3 given expert trajectories only; their
 # expert datasets are built here too). The hopper datasets are
-# built first on the CPU (as in device_core_set.sh, so their checksums match the other
+# built first on the CPU (as in gpu_core_set.sh, so their checksums match the other
 # hopper cells); the streams that use the shared behaviour-w model wait until the first
 # one has fitted it, so it is fitted once. AFTER=FILE: the streams wait for FILE after the
 # datasets are built (e.g. while a benchmark has the GPU to itself). Logs in $LOG (default /tmp/core);
-# `$LOG/.all_done` marks the end (device_collect.sh).
-#   bash experiments/device_hopper_set.sh ["extra train flags"]
+# `$LOG/.all_done` marks the end (gpu_collect.sh).
+#   bash experiments/gpu_hopper_set.sh ["extra train flags"]
 set -u
 cd "$(dirname "$0")/.."
-. experiments/device_lib.sh "$@"
+. experiments/gpu_lib.sh "$@"
 python3 - <<'PY'
 import glob, json, os
 os.makedirs("experiments/results/cells_raw_penalty", exist_ok=True)

@@ -1,5 +1,5 @@
-# Shared by the device_*.sh scripts, sourced from the repository root with the script's
-# arguments: `. experiments/device_lib.sh "$@"`. Sets LOG (default /tmp/core, created) and
+# Shared by the gpu_*_set.sh scripts, sourced from the repository root with the script's
+# arguments: `. experiments/gpu_lib.sh "$@"`. Sets LOG (default /tmp/core, created) and
 # TA (the extra train flags, the first argument), and turns off JAX's GPU memory
 # preallocation (several processes share the GPU).
 LOG=${LOG:-/tmp/core}

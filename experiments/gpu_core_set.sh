@@ -8,10 +8,10 @@
 # and advil 3, bc 20. Datasets are built first, on the CPU, each as soon as a stream needs it.
 # Logs go to $LOG (default /tmp/core); every finished cell is recorded under
 # experiments/results/cells/ (copy those back to the repository).
-#   bash experiments/device_core_set.sh ["extra train flags"]
+#   bash experiments/gpu_core_set.sh ["extra train flags"]
 set -u
 cd "$(dirname "$0")/.."
-. experiments/device_lib.sh "$@"
+. experiments/gpu_lib.sh "$@"
 BC=${BC-bc}  # BC=  leaves the bc cells out (e.g. run on a CPU instead)
 # ADVIL_ARGS: extra flags for the advil cells only (e.g. --rollouts 1000 where GPU time is short)
 t1() { python3 experiments/table1.py --train-args "$TA" "$@"; echo "table1 $*: exit $?"; }

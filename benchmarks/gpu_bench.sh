@@ -6,14 +6,14 @@
 # envs_throughput --gpu (MJX at batch 4096 and 32768, all three tasks). Everything lands
 # in one archive, PACK_DIR/bench.tgz (default PACK_DIR: the log folder LOG), rewritten after
 # each step.
-#   bash benchmarks/device_bench.sh [SECONDS]     (default 560: the whole time budget)
+#   bash benchmarks/gpu_bench.sh [SECONDS]     (default 560: the whole time budget)
 set -u
 cd "$(dirname "$0")/.."
 budget=${1:-560}
 LOG=${LOG:-/tmp/bench}
 mkdir -p "$LOG"
 export PYTHONUNBUFFERED=1
-. benchmarks/device_steps.sh
+. benchmarks/gpu_steps.sh
 nvidia-smi -L > "$LOG/gpu.txt" 2>&1
 step bench_epoch 420 python3 benchmarks/epoch_time.py --seeds 1 8 32 --precision highest --skip-reference --skip-vmapped --trace "$LOG/trace"
 for v in plain 32_seeds; do

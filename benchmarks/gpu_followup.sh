@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# Follow-up GPU measurements in one run (same conventions as device_bench.sh):
+# Follow-up GPU measurements in one run (same conventions as gpu_bench.sh):
 # 1. MJX throughput at batch 32768 (hopper also 4096) with Gymnasium's line-search cap (50)
 #    and the library's default cap; 2. the 32-seed epoch with its parts vmapped over 32
 #    seeds, profiler traces of the epoch and of the rollout and PPO update alone, and the
 #    optimised HLO (to attribute kernels to ops).
-#   bash benchmarks/device_followup.sh [SECONDS] [LS_CAPS...]
+#   bash benchmarks/gpu_followup.sh [SECONDS] [LS_CAPS...]
 set -u
 cd "$(dirname "$0")/.."
 budget=${1:-560}; shift || true
@@ -12,7 +12,7 @@ caps=${*:-50}
 LOG=${LOG:-/tmp/bench}
 mkdir -p "$LOG"
 export PYTHONUNBUFFERED=1
-. benchmarks/device_steps.sh
+. benchmarks/gpu_steps.sh
 nvidia-smi -L > "$LOG/gpu.txt" 2>&1
 step bench_envs_ls 200 python3 benchmarks/envs_throughput.py --gpu --envs hopper --batches 32768 --steps 100 --ls-iterations $caps
 step bench_envs_ls_all 120 python3 benchmarks/envs_throughput.py --gpu --envs walker2d halfcheetah --batches 32768 --steps 100
