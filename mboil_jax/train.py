@@ -1,7 +1,9 @@
 """``python -m mboil_jax.train``: fit T_l, train Algorithm 2 (and BC beside it), evaluate.
 
-Host loop per chunk of epochs: one ``jit(vmap over seeds)(scan over epochs)`` call,
-then true-env evaluation of every seed, CSV/TensorBoard logs and an orbax checkpoint.
+This module is the command line and the orchestration of one run (or a batch of cells as
+lanes): inputs (``inputs``), BC (``bc``), the model-based loop (``host_loop``: per chunk of
+epochs one ``jit(vmap over lanes)(scan over epochs)`` call, then true-env evaluation of every
+lane, CSV/TensorBoard logs and an orbax checkpoint) and the per-cell records.
 The run directory holds ``config.json``, ``metrics.csv``, ``evals.json``, TensorBoard
 events, ``checkpoints/`` and, at the end, ``summary.json``.
 """
