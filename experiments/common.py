@@ -231,10 +231,14 @@ def fmt(mean, std) -> str:
     return "not run" if mean is None else f"{mean:.2f} ± {std:.2f}"
 
 
+def d4rl_note(r: dict) -> str:
+    """`` (D4RL x.xx)``: a finished row's mean on D4RL's scale, or nothing."""
+    return f" (D4RL {r['d4rl'][0]:.2f})" if r.get("d4rl") and r.get("mean") is not None else ""
+
+
 def fmt_row(r: dict) -> str:
     """A row's mean ± std, with the same returns on D4RL's scale in brackets where recorded."""
-    d4 = f" (D4RL {r['d4rl'][0]:.2f})" if r.get("d4rl") and r.get("mean") is not None else ""
-    return fmt(r["mean"], r["std"]) + d4
+    return fmt(r["mean"], r["std"]) + d4rl_note(r)
 
 
 def ours_vs_paper(r: dict, paper) -> str:
@@ -243,8 +247,7 @@ def ours_vs_paper(r: dict, paper) -> str:
     mark = RAW_PENALTY_MARK if r.get("penalty_scale") == "none" and r.get("mean") is not None else ""
     if few_rollouts(r):
         mark += FEW_ROLLOUTS_MARK
-    d4 = fmt_row(r)[len(fmt(r["mean"], r["std"])):]
-    return f"{fmt(r['mean'], r['std'])}{mark}{d4} | {paper[0]:.2f} ± {paper[1]:.2f}"
+    return f"{fmt(r['mean'], r['std'])}{mark}{d4rl_note(r)} | {paper[0]:.2f} ± {paper[1]:.2f}"
 
 
 def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> None:

@@ -377,8 +377,8 @@ class Dynamics:
         ho_mask = jnp.asarray(np.stack([np.arange(x_ho.shape[1]) < len(ln["x_ho"]) for ln in lanes]), jnp.float32)
         n_tr = [len(ln["x_tr"]) for ln in lanes]
         stack = lambda t: jax.tree_util.tree_map(lambda x: jnp.stack([x] * L), t)  # noqa: E731
-        state = FitState(stack(init.params), stack(self._optimizer().init(init.params)))
         opt = self._optimizer()
+        state = FitState(stack(init.params), stack(opt.init(init.params)))
 
         def lane_epoch(st, x, y, perms, n, steps_l):
             def body(st, i):
