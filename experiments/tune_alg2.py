@@ -60,14 +60,15 @@ class TuneConfig:
     out: str = "experiments/results/tune_alg2.json"
 
 
-def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a) -> dict:
+def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref) -> dict:
+    """``ref``: the (random, expert) score references (``evaluate.expert_reference``, as the trainer's)."""
     import jax
     import jax.numpy as jnp
 
     from mboil_jax import bc, epoch_data
     from mboil_jax.algorithms import epoch_keys, make_chunk_fn
     from mboil_jax.envs import get_task
-    from mboil_jax.evaluate import evaluate_seeds, normalise, reference_returns
+    from mboil_jax.evaluate import evaluate_seeds, normalise
     from mboil_jax.host_loop import run_chunks
     from mboil_jax.ppo import ActorCritic, PolicyConfig
 
@@ -89,7 +90,6 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a) -> dict:
                                  jnp.float32),
         bc_coef=jnp.asarray([g[1] for g in grid for _ in range(S)], jnp.float32))
 
-    ref = reference_returns(cfg.env)
     act_fn = jax.jit(jax.vmap(ac.act_deterministic))
     bc_params, _ = bc.train_bc_seeds(ac, subsets, cfg.seeds, tc.bc_steps)  # as the trainer does
     bc_scores = normalise(evaluate_seeds(cfg.env, act_fn, bc_params, S, 50, seed=123).mean(1), ref)
@@ -144,7 +144,10 @@ def main(tc: TuneConfig) -> dict:
                       model_steps_per_epoch=tc.model_steps_per_epoch, start_states=tc.start_states,
                       model_step=tc.model_step, model_finetune_lanes=tc.model_finetune_lanes,
                       data_dir=tc.data_dir, progress=False).resolved()
-    expert, behaviour, _, _ = inputs.load_data(cfg)
+    from mboil_jax.evaluate import expert_reference
+
+    expert, behaviour, expert_path, _ = inputs.load_data(cfg)
+    ref, ref_record = expert_reference(cfg.env, expert, expert_path)
     subsets = [select_trajectories(expert, cfg.expert_trajs, s) for s in cfg.seeds]
     d, a = expert.observations.shape[1], expert.actions.shape[1]
     eval_subsets = [tuple(select_trajectories(expert, cfg.expert_trajs, s).meta["selected_episodes"]) for s in (0, 1, 2)]
@@ -153,11 +156,11 @@ def main(tc: TuneConfig) -> dict:
         print(f"warning: tuning seeds share expert trajectories {overlap} with evaluation seeds 0-2", flush=True)
     results = {}
     for std in tc.policy_stds:  # results are written after each std (a cut-off call keeps them)
-        results[std] = tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a)
+        results[std] = tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref)
         summary = [row for r in results.values() for row in r["summary"]]
         out = {"config": dataclasses.asdict(tc), "train_config": cfg.identity(),
                "bc_scores": {str(k): v["bc_scores"] for k, v in results.items()},
-               "eval_epochs": [c["epoch"] for c in results[std]["curves"]], "summary": summary,
+               "eval_epochs": [c["epoch"] for c in results[std]["curves"]], "summary": summary, "reference_returns": ref_record,
                "runs": [row for r in results.values() for row in r["runs"]],
                "model_fits": results[tc.policy_stds[0]]["model_fits"], "expert_trajectory_overlap_with_eval": overlap,
                "command": " ".join(["python experiments/tune_alg2.py"] + sys.argv[1:]), "commit": git_commit(),
