@@ -307,3 +307,13 @@ def superseded_cells(folder: str, why: str) -> list[str]:
         out.append(f"| {os.path.basename(p)[:-5]} | {s['seeds']} | {s['mean']:.3f} ± {s['std']:.3f} | {bc_txt} | "
                    f"{s['device']} | {str(s['commit'])[:12]} |")
     return out
+
+
+def seed_bootstrap(values, n_boot: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
+    """Mean of per-seed ``values`` and its seed-bootstrap 95% interval (paired differences:
+    pass ``a - b``)."""
+    v = np.asarray(values, float)
+    rng = np.random.default_rng(seed)
+    means = v[rng.integers(0, len(v), size=(n_boot, len(v)))].mean(1)
+    return float(v.mean()), float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
+

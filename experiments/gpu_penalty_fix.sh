@@ -7,7 +7,8 @@
 #      also with --model-step elite_mean), then chosen (select_penalty.py lambda);
 #   4. Table 1's alg2 w cells (1, 3, 10 expert trajectories, seeds 0-4) with that penalty.
 # Every stage uses the deterministic expert demonstrations (dataset kind expert_det) of the
-# cells it replaces, so old and new cells differ in the penalty only.
+# cells it replaces, and their 1000 epochs (the paper preset's length when they ran), so old
+# and new cells differ in the penalty only.
 # ELITE_MEAN_ENVS (default "hopper walker2d"; empty: none) picks the tasks tuned with elite_mean.
 # A stage starts only while the time budget left covers its estimated cost (TUNE_MIN_S,
 # TABLE_MIN_S). With PENALTY and LAMBDAS set (PENALTY=<estimator> LAMBDAS="hopper=<l>
@@ -92,7 +93,7 @@ for e in ${TABLE_ENVS:-walker2d hopper halfcheetah}; do
     f="experiments/results/cells/$e-alg2-w-e$n-behaviour-h10.json"; [ -f "$f" ] && mv "$f" experiments/results/cells_collapsed_u/
   done
   ( python3 experiments/table1.py --envs "$e" --trajs 1 3 10 --algos alg2_w --seeds 5 \
-      --train-args "--penalty $EST --penalty-coef $lam --model-finetune-lanes --expert-demos deterministic" > "$LOG/table1_$e.log" 2>&1
+      --train-args "--epochs 1000 --penalty $EST --penalty-coef $lam --model-finetune-lanes --expert-demos deterministic" > "$LOG/table1_$e.log" 2>&1
     stage "table1 $e: exit $?"
     cp experiments/results/cells/"$e"-alg2-w-e*-behaviour-h10.json "$R/cells/" 2>/dev/null
     JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$R/policies" runs/table1/"$e"-alg2-w-e*-behaviour-h10 \

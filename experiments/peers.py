@@ -24,7 +24,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common import RESULTS, Cell, cell_result, execute, parser, recorded, write_results  # noqa: E402
+from common import RESULTS, Cell, cell_result, execute, parser, recorded, seed_bootstrap, write_results  # noqa: E402
 
 METHODS = ("bc", "dwbc", "demodice", "iswbc")
 BEHAVIOURS = ("w", "n", "mix")
@@ -39,14 +39,6 @@ default since 2026-12-16 (Table 1's BC cells used the deterministic ones)"""
 def cells(args, algos=None) -> list[Cell]:
     return [Cell(env, m, beh, n, tuple(range(args.seeds)), extra=DEMOS)
             for env in args.envs for beh in args.behaviours for m in (algos or args.algos) for n in args.trajs]
-
-
-def bootstrap_diff(a, b, n_boot: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
-    """Mean of a - b over paired seeds and its seed-bootstrap 95% interval."""
-    d = np.asarray(a, float) - np.asarray(b, float)
-    rng = np.random.default_rng(seed)
-    means = d[rng.integers(0, len(d), size=(n_boot, len(d)))].mean(1)
-    return float(d.mean()), float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
 
 
 def alg2_record(env: str, beh: str, n: int) -> dict | None:
@@ -76,7 +68,7 @@ def table(rows: list[dict], args) -> str:
                     if r.get("d4rl"):
                         txt += f" [{r['d4rl'][0]:.3f}]"
                     if m != "bc" and bc and bc.get("scores") and len(bc["scores"]) == len(r["scores"]):
-                        m, lo, hi = bootstrap_diff(r["scores"], bc["scores"])
+                        m, lo, hi = seed_bootstrap(np.asarray(r["scores"], float) - np.asarray(bc["scores"], float))
                         r["minus_bc"] = {"mean": m, "ci95": [lo, hi]}
                         txt += f"; Δ {m:+.3f} [{lo:+.3f}, {hi:+.3f}]"
                     cells_md.append(txt)

@@ -16,8 +16,9 @@ PRESETS: dict[str, dict] = {
     # A fresh 2-core CPU finishes this in well under 30 minutes, data and model fit included.
     "quick": dict(seeds=(0,), epochs=200, model_max_epochs=20, model_steps_per_epoch=250, chunk_epochs=25,
                   model_finetune_epochs=4, model_min_steps_per_epoch=0),
-    # The full-length run (GPU, or a long background CPU run).
-    "paper": dict(seeds=(0, 1, 2), epochs=1000, model_max_epochs=200, model_steps_per_epoch=None, chunk_epochs=50,
+    # The full-length run (GPU, or a long background CPU run). 2000 epochs: at 1000 the
+    # evaluation curves still rise on halfcheetah and hopper (experiments/results/training_length.md).
+    "paper": dict(seeds=(0, 1, 2), epochs=2000, model_max_epochs=200, model_steps_per_epoch=None, chunk_epochs=50,
                   model_finetune_epochs=10, model_min_steps_per_epoch=1000),
 }
 
