@@ -56,6 +56,8 @@ class DiagnoseArgs:
     preset: Literal["quick", "paper"] = "paper"
     model_max_epochs: int | None = None
     model_finetune_epochs: int | None = None
+    model_finetune_expert_frac: float = 0.0
+    """as train's: the fine-tune's minibatch share of the expert subset (0: pooled)"""
     model_logvar_bounds: Literal["fixed", "learned"] = "fixed"
     model_logvar_min: float = -20.0
     penalty: str | None = None
@@ -81,6 +83,7 @@ class DiagnoseArgs:
 DIAGNOSE_RANGES = {"seed_index": Range(lo=0, integer=True), "expert_trajs": Range(lo=1, integer=True),
                    "seed": Range(lo=0, integer=True), "model_max_epochs": Range(lo=1, integer=True),
                    "model_finetune_epochs": Range(lo=1, integer=True), "model_logvar_min": Range(hi=0.5, hi_open=True),
+                   "model_finetune_expert_frac": Range(lo=0.0, hi=1.0, hi_open=True),
                    "n": Range(lo=2, integer=True), "horizon": Range(lo=1, integer=True),
                    "check_horizon": Range(lo=1, integer=True), "heldout_size": Range(lo=100, integer=True),
                    "sample_seed": Range(lo=0, integer=True)}
@@ -154,7 +157,8 @@ def source_from_setting(args: DiagnoseArgs) -> Source:
     cfg = TrainConfig(env=args.env, behaviour=args.behaviour, expert_trajs=args.expert_trajs, seeds=(args.seed,),
                       expert_demos=args.expert_demos,
                       preset=args.preset, model_max_epochs=args.model_max_epochs,
-                      model_finetune_epochs=args.model_finetune_epochs, model_logvar_bounds=args.model_logvar_bounds,
+                      model_finetune_epochs=args.model_finetune_epochs,
+                      model_finetune_expert_frac=args.model_finetune_expert_frac, model_logvar_bounds=args.model_logvar_bounds,
                       model_logvar_min=args.model_logvar_min, penalty=args.penalty or TrainConfig.penalty, data_dir=args.data_dir, progress=False).resolved()
     inputs.validate(cfg)
     expert, behaviour, _, _ = inputs.load_data(cfg)

@@ -1,6 +1,7 @@
 """Dynamics ensemble: recovery of a linear-Gaussian system, NLL reference, uncertainty,
 rollout shapes and termination/truncation."""
 
+import dataclasses
 import math
 import os
 
@@ -269,3 +270,63 @@ def test_fine_tunes_as_lanes_equal_the_fine_tunes_one_by_one():
         np.testing.assert_array_equal(np.asarray(m1.norm.in_mean), np.asarray(m2.norm.in_mean))
     assert lanes[0][1]["n_train"] != lanes[1][1]["n_train"]
     assert lanes[0][1]["epochs"] != lanes[1][1]["epochs"] and {i["stop"] for _, i in lanes} == {"early_stopping"}
+
+
+def test_stratified_fine_tunes_as_lanes_equal_the_fine_tunes_one_by_one():
+    """With ``own_batch_frac`` the own rows get their share of every minibatch and their own
+    holdout, in ``fit(..., own_rows=n)`` and in ``fit_lanes`` alike."""
+    shared, _ = linear_system(3000, 0)
+    owns = [linear_system(100, 5, scale=2.0)[0], linear_system(260, 6, scale=3.0)[0]]
+    cfg = DynamicsConfig(num_members=3, num_elites=2, hidden=(32, 32), weight_decay=(0.0, 0.0, 0.0), max_epochs=3,
+                         patience=0, improvement=0.2, own_batch_frac=0.25)
+    dyn = Dynamics(OBS, ACT, cfg)
+    base, _ = dyn.fit(shared, jax.random.PRNGKey(0), progress=False)
+    cat = lambda a, b: Transitions(*(np.concatenate([x, y]) for x, y in zip(a, b)))  # noqa: E731
+    one_by_one = [dyn.fit(cat(shared, o), jax.random.PRNGKey(1), progress=False, init=base, max_epochs=10,
+                          own_rows=len(o.obs)) for o in owns]
+    lanes = dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(1)] * 2, base, max_epochs=10, progress=False)
+    for (m1, i1), (m2, i2), o in zip(one_by_one, lanes, owns):
+        for a, b in zip(jax.tree_util.tree_leaves(m1.params), jax.tree_util.tree_leaves(m2.params)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=2e-6)
+        np.testing.assert_allclose(np.asarray(m1.holdout_mse), np.asarray(m2.holdout_mse), rtol=1e-5)
+        keys = ("epochs", "stop", "n_train", "grad_steps", "own_batch", "n_holdout_own")
+        assert [i1[k] for k in keys] == [i2[k] for k in keys]
+        assert i1["own_batch"] == 64 and i1["n_holdout_own"] == round(0.1 * len(o.obs))
+    # the pooled fit (own_batch_frac 0) is today's: the same as fit(concat) without own_rows
+    pooled = Dynamics(OBS, ACT, dataclasses.replace(cfg, own_batch_frac=0.0))
+    m_a, _ = pooled.fit(cat(shared, owns[0]), jax.random.PRNGKey(1), progress=False, init=base, max_epochs=2)
+    m_b, _ = pooled.fit(cat(shared, owns[0]), jax.random.PRNGKey(1), progress=False, init=base, max_epochs=2,
+                        own_rows=len(owns[0].obs))
+    for a, b in zip(jax.tree_util.tree_leaves(m_a.params), jax.tree_util.tree_leaves(m_b.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_own_batch_share_fits_the_own_region():
+    """A fine-tune on 3,000 shared rows plus 60 own rows from a region the shared fit never
+    saw (states around 4, where the dynamics add 1.0 to every state dimension): with a
+    quarter of every minibatch from the own rows the model's error there falls well below the
+    pooled fine-tune's (2% of a minibatch), for the same number of steps."""
+    shared, (a_mat, b_mat) = linear_system(3000, 0)
+
+    def own_region(n, seed):
+        rng = np.random.default_rng(seed)
+        s = 4.0 + rng.normal(size=(n, OBS))
+        a = rng.uniform(-1, 1, size=(n, ACT))
+        s2 = s @ a_mat.T + a @ b_mat + 1.0 + NOISE * rng.normal(size=(n, OBS))
+        return Transitions(*(v.astype(np.float32) for v in (s, a, s2)))
+
+    own, test = own_region(60, 7), own_region(2000, 8)
+    cfg = DynamicsConfig(num_members=3, num_elites=2, hidden=(64, 64), weight_decay=(0.0, 0.0, 0.0), max_epochs=20,
+                         patience=100, steps_per_epoch=50)
+    base, _ = Dynamics(OBS, ACT, cfg).fit(shared, jax.random.PRNGKey(0), progress=False)
+    cat = Transitions(*(np.concatenate([x, y]) for x, y in zip(shared, own)))
+    err, first_holdout = {}, {}
+    for frac in (0.0, 0.25):
+        dyn = Dynamics(OBS, ACT, dataclasses.replace(cfg, own_batch_frac=frac))
+        model, info = dyn.fit(cat, jax.random.PRNGKey(1), progress=False, init=base, max_epochs=10, own_rows=60)
+        pred = dyn.predict(model, jnp.asarray(test.obs), jnp.asarray(test.actions))
+        err[frac] = float(np.mean(np.linalg.norm(np.asarray(pred.mean.mean(0)) + test.obs - test.next_obs, axis=-1)))
+        first_holdout[frac] = info["history"][0]["holdout_mse"]
+    assert err[0.25] < 0.5 * err[0.0], err  # measured 0.30 vs 0.79
+    # the pooled holdout (about 6 own rows in 306) hardly sees the own region's error; the stratified one does
+    assert first_holdout[0.25] > 5 * first_holdout[0.0], first_holdout

@@ -50,6 +50,13 @@ class DynamicsConfig:
     cap or the early-stopping patience sized for the 1M-transition behaviour data (3,900
     steps a pass) would end an expert-only fit after a few hundred steps, far from
     converged (experiments/README.md, Table 3)"""
+    own_batch_frac: float = 0.0
+    """fits told their last ``own_rows`` rows are the run's own (a fine-tune on behaviour +
+    expert subset): the share of every minibatch drawn from those rows' training split (with
+    replacement), which also get a holdout of their own (``holdout_ratio`` of them), the
+    early-stopping loss then the mean of the two holdouts'. 0: pooled, the own rows are rows
+    like any other (with 3 trajectories in 1M behaviour transitions, 0.3% of every minibatch
+    and about 15 of the 5,000 holdout rows)"""
     patience: int = 5
     """stop after this many epochs in which no member improved its holdout loss by > improvement"""
     improvement: float = 0.01
@@ -88,6 +95,8 @@ class DynamicsConfig:
             raise ValueError(f"logvar_min must be below logvar_max, got {self.logvar_min} / {self.logvar_max}")
         if self.logvar_bounds not in ("fixed", "learned"):
             raise ValueError(f"unknown logvar_bounds {self.logvar_bounds!r}: expected 'fixed' or 'learned'")
+        if not 0.0 <= self.own_batch_frac < 1.0:
+            raise ValueError(f"own_batch_frac must be in [0, 1), got {self.own_batch_frac}")
         if len(self.weight_decay) != len(self.hidden) + 1:
             raise ValueError("weight_decay needs one value per hidden layer plus the output layer")
 
@@ -181,6 +190,13 @@ def gaussian_nll(mean, logvar, target):
     return 0.5 * jnp.mean((target - mean) ** 2 * jnp.exp(-logvar) + logvar + math.log(2 * math.pi))
 
 
+def own_draws(key, members: int, n_own: int, count: int):
+    """Member k's ``count`` own-row indices of one epoch ``[K, count]`` (with replacement;
+    from ``fold_in(key, 1)``, so the other rows' draws from ``key`` stay as without them)."""
+    ks = jax.random.split(jax.random.fold_in(key, 1), members)
+    return jax.vmap(lambda k: jax.random.randint(k, (count,), 0, n_own))(ks)
+
+
 class Dynamics:
     """Static definition of the ensemble for one (obs_size, act_size) and task."""
 
@@ -222,12 +238,16 @@ class Dynamics:
     def _optimizer(self):
         return optax.adam(self.config.lr)
 
-    def _train_epoch(self, state: FitState, x, y, key, steps: int, batch: int | None = None):
-        """``steps`` minibatch updates; member k reads its own permutation of the data."""
+    def _train_epoch(self, state: FitState, x, y, key, steps: int, batch: int | None = None, x_own=None, y_own=None,
+                     own_batch: int = 0):
+        """``steps`` minibatch updates; member k reads its own permutation of the data. With
+        ``own_batch`` > 0 each minibatch is ``batch - own_batch`` rows of ``x, y`` and
+        ``own_batch`` rows of ``x_own, y_own`` drawn with replacement."""
         cfg = self.config
-        batch = batch or cfg.batch_size
+        batch = (batch or cfg.batch_size) - own_batch
         n = x.shape[0]
         keys = jax.random.split(key, cfg.num_members)
+        own_idx = own_draws(key, cfg.num_members, x_own.shape[0], steps * own_batch) if own_batch else None
         if steps * batch < n // 2:
             # a partial epoch: sample rows (with replacement, a bootstrap per member) instead
             # of sorting K permutations of all N rows
@@ -239,7 +259,11 @@ class Dynamics:
 
         def body(st, i):
             idx = jax.lax.dynamic_slice_in_dim(perms, (i * batch) % (n - batch + 1), batch, axis=1)
-            (loss, nll), grads = jax.value_and_grad(self.loss, has_aux=True)(st.params, x[idx], y[idx])
+            xb, yb = x[idx], y[idx]
+            if own_batch:
+                jdx = jax.lax.dynamic_slice_in_dim(own_idx, i * own_batch, own_batch, axis=1)
+                xb, yb = jnp.concatenate([xb, x_own[jdx]], 1), jnp.concatenate([yb, y_own[jdx]], 1)
+            (loss, nll), grads = jax.value_and_grad(self.loss, has_aux=True)(st.params, xb, yb)
             upd, opt_state = opt.update(grads, st.opt_state, st.params)
             return FitState(optax.apply_updates(st.params, upd), opt_state), nll
 
@@ -254,10 +278,12 @@ class Dynamics:
         return mse, nll
 
     # ----------------------------------------------------------------- fitting
-    def _split(self, data: Transitions, key):
+    def _split(self, data: Transitions, key, own_rows: int = 0):
         """The fit's arrays and holdout split, drawn as ``fit`` draws them: ``x_all [N, in]``,
-        ``y_all [N, out]`` (s' - s), holdout and training row indices, and the keys left
-        (epoch key, init key)."""
+        ``y_all [N, out]`` (s' - s), holdout and training row indices, the keys left (epoch
+        key, init key) and the own rows' holdout and training indices (empty unless
+        stratified: ``own_rows`` > 0 and ``own_batch_frac`` > 0; the other indices then
+        cover the rows before them only)."""
         cfg = self.config
         obs = np.asarray(data.obs, np.float32)
         x_all = np.concatenate([obs, np.asarray(data.actions, np.float32)], -1)
@@ -266,23 +292,40 @@ class Dynamics:
         if n < 20:
             raise ValueError(f"need at least 20 transitions to fit the dynamics, got {n}")
         key, k_split, k_init = jax.random.split(key, 3)
-        perm = np.asarray(jax.random.permutation(k_split, n))
-        n_hold = int(min(cfg.max_holdout, max(1, round(cfg.holdout_ratio * n))))
-        return x_all, y_all, perm[:n_hold], perm[n_hold:], key, k_init
+        none = np.zeros(0, np.int64)
+        if not (own_rows and cfg.own_batch_frac):
+            perm = np.asarray(jax.random.permutation(k_split, n))
+            n_hold = int(min(cfg.max_holdout, max(1, round(cfg.holdout_ratio * n))))
+            return x_all, y_all, perm[:n_hold], perm[n_hold:], key, k_init, none, none
+        if own_rows < 2 or n - own_rows < 2:
+            raise ValueError(f"a stratified fit needs at least 2 own and 2 other rows, got {own_rows} of {n}")
+        n_sh = n - own_rows
+        perm = np.asarray(jax.random.permutation(k_split, n_sh))
+        perm_own = n_sh + np.asarray(jax.random.permutation(jax.random.fold_in(k_split, 1), own_rows))
+        n_hold = int(min(cfg.max_holdout, max(1, round(cfg.holdout_ratio * n_sh))))
+        n_hold_own = int(min(own_rows - 1, max(1, round(cfg.holdout_ratio * own_rows))))
+        return x_all, y_all, perm[:n_hold], perm[n_hold:], key, k_init, perm_own[:n_hold_own], perm_own[n_hold_own:]
+
+    def own_batch(self, batch: int, own_rows: int) -> int:
+        """Rows of each minibatch drawn from the own rows (0 unless stratified)."""
+        return min(batch - 1, max(1, round(self.config.own_batch_frac * batch))) if own_rows and \
+            self.config.own_batch_frac else 0
 
     def fit(self, data: Transitions, key, progress: bool = True, log: Callable[[dict], None] | None = None,
-            init: EnsembleModel | None = None, max_epochs: int | None = None):
+            init: EnsembleModel | None = None, max_epochs: int | None = None, own_rows: int = 0):
         """Fits the ensemble; returns ``(EnsembleModel, info)``.
 
         ``init``: start from this fitted model (its parameters and normaliser) instead of
         a fresh initialisation: fine-tuning a shared fit on a superset of its data.
-        ``max_epochs`` overrides the config's. ``info`` holds per-epoch holdout MSE/NLL,
-        the epochs run and the stop reason.
+        ``max_epochs`` overrides the config's. ``own_rows``: the last rows of ``data`` are
+        the run's own (the expert subset of a fine-tune); with ``own_batch_frac`` > 0 they
+        get their share of every minibatch and their own holdout. ``info`` holds per-epoch
+        holdout MSE/NLL, the epochs run and the stop reason.
         """
         from tqdm import tqdm
 
         cfg = self.config
-        x_all, y_all, hold, train, key, k_init = self._split(data, key)
+        x_all, y_all, hold, train, key, k_init, hold_own, train_own = self._split(data, key, own_rows)
         if init is None:
             in_mean, in_std = x_all[train].mean(0), x_all[train].std(0) + 1e-6
             out_mean, out_std = y_all[train].mean(0), y_all[train].std(0) + 1e-6
@@ -294,13 +337,21 @@ class Dynamics:
         xn = jnp.asarray((x_all - in_mean) / in_std)
         yn = jnp.asarray((y_all - out_mean) / out_std)
         x_tr, y_tr, x_ho, y_ho = xn[train], yn[train], xn[hold], yn[hold]
+        x_own, y_own, x_ho_own, y_ho_own = xn[train_own], yn[train_own], xn[hold_own], yn[hold_own]
 
         params = self.init_params(k_init) if init is None else init.params
         state = FitState(params, self._optimizer().init(params))
-        batch = min(cfg.batch_size, len(train))
-        steps = cfg.steps_per_epoch or max(1, len(train) // batch, cfg.min_steps_per_epoch)
-        epoch_fn = jax.jit(self._train_epoch, static_argnames=("steps", "batch"))
-        holdout_fn = jax.jit(self._holdout_metrics)
+        batch = min(cfg.batch_size, len(train) + len(train_own))
+        own_b = self.own_batch(batch, len(train_own))
+        steps = cfg.steps_per_epoch or max(1, len(train) // (batch - own_b), cfg.min_steps_per_epoch)
+        epoch_fn = jax.jit(self._train_epoch, static_argnames=("steps", "batch", "own_batch"))
+        base_holdout = jax.jit(self._holdout_metrics)
+
+        def holdout_fn(p, x, y):  # stratified: the mean of the two holdouts' losses
+            if not own_b:
+                return base_holdout(p, x, y)
+            (m1, n1), (m2, n2) = base_holdout(p, x, y), base_holdout(p, x_ho_own, y_ho_own)
+            return 0.5 * (m1 + m2), 0.5 * (n1 + n2)
 
         best_mse, _ = holdout_fn(params, x_ho, y_ho)
         best_mse = np.asarray(best_mse)
@@ -310,7 +361,8 @@ class Dynamics:
                    disable=not progress, mininterval=2)
         for epoch in bar:
             key, sub = jax.random.split(key)
-            state, train_nll = epoch_fn(state, x_tr, y_tr, sub, steps=steps, batch=batch)
+            state, train_nll = epoch_fn(state, x_tr, y_tr, sub, steps=steps, batch=batch,
+                                        **(dict(x_own=x_own, y_own=y_own, own_batch=own_b) if own_b else {}))
             mse, nll = (np.asarray(v) for v in holdout_fn(state.params, x_ho, y_ho))
             if not np.all(np.isfinite(mse)):
                 raise FloatingPointError(f"dynamics fit: non-finite holdout loss at epoch {epoch}: {mse}")
@@ -334,9 +386,11 @@ class Dynamics:
         elites = np.argsort(best_mse)[: cfg.num_elites]
         model = EnsembleModel(params=best_params, norm=norm, elites=jnp.asarray(elites, jnp.int32),
                               holdout_mse=jnp.asarray(best_mse))
-        info = {"history": history, "epochs": len(history), "stop": stop, "n_train": int(len(train)),
-                "n_holdout": int(len(hold)), "holdout_mse_elites": float(best_mse[elites].mean()),
+        info = {"history": history, "epochs": len(history), "stop": stop, "n_train": int(len(train) + len(train_own)),
+                "n_holdout": int(len(hold) + len(hold_own)), "holdout_mse_elites": float(best_mse[elites].mean()),
                 "grad_steps": len(history) * steps}
+        if own_b:
+            info.update(own_batch=own_b, n_holdout_own=int(len(hold_own)))
         return model, info
 
     def fit_lanes(self, shared: Transitions, owns: list[Transitions], keys, init: EnsembleModel,
@@ -356,16 +410,19 @@ class Dynamics:
         for own, key in zip(owns, keys):
             both = Transitions(*(np.concatenate([np.asarray(a, np.float32), np.asarray(b, np.float32)])
                                  for a, b in zip(shared, own)))
-            x_all, y_all, hold, train, key, _ = self._split(both, key)
+            x_all, y_all, hold, train, key, _, hold_own, train_own = self._split(both, key, len(own[0]))
             xn, yn = (x_all - in_mean) / in_std, (y_all - out_mean) / out_std
-            batch = min(cfg.batch_size, len(train))
+            batch = min(cfg.batch_size, len(train) + len(train_own))
+            own_b = self.own_batch(batch, len(train_own))
             lanes.append({"key": key, "x_tr": xn[train], "y_tr": yn[train], "x_ho": xn[hold], "y_ho": yn[hold],
-                          "batch": batch, "steps": cfg.steps_per_epoch or max(1, len(train) // batch,
-                                                                             cfg.min_steps_per_epoch)})
+                          "x_own": xn[train_own], "y_own": yn[train_own], "x_ho_own": xn[hold_own],
+                          "y_ho_own": yn[hold_own], "batch": (batch, own_b),
+                          "steps": cfg.steps_per_epoch or max(1, len(train) // (batch - own_b), cfg.min_steps_per_epoch)})
         batches = {ln["batch"] for ln in lanes}
         if len(batches) != 1:
             raise ValueError(f"fit_lanes: the lanes' minibatch sizes differ ({sorted(batches)}): fit them one by one")
-        batch, L = batches.pop(), len(lanes)
+        (batch, own_b), L = batches.pop(), len(lanes)
+        sh_b = batch - own_b  # rows of each minibatch from the shared + own pool (all of it unless stratified)
         steps = max(ln["steps"] for ln in lanes)
 
         def pad(name):
@@ -376,14 +433,25 @@ class Dynamics:
         x_tr, y_tr, x_ho, y_ho = pad("x_tr"), pad("y_tr"), pad("x_ho"), pad("y_ho")
         ho_mask = jnp.asarray(np.stack([np.arange(x_ho.shape[1]) < len(ln["x_ho"]) for ln in lanes]), jnp.float32)
         n_tr = [len(ln["x_tr"]) for ln in lanes]
+        n_own = [len(ln["x_own"]) for ln in lanes]
+        if own_b:
+            x_own, y_own, x_ho_own, y_ho_own = pad("x_own"), pad("y_own"), pad("x_ho_own"), pad("y_ho_own")
+            ho_mask_own = jnp.asarray(np.stack([np.arange(x_ho_own.shape[1]) < len(ln["x_ho_own"]) for ln in lanes]),
+                                      jnp.float32)
+        else:  # placeholders the vmapped functions ignore
+            x_own = y_own = x_ho_own = y_ho_own = ho_mask_own = jnp.zeros((L, 1, 1))
         stack = lambda t: jax.tree_util.tree_map(lambda x: jnp.stack([x] * L), t)  # noqa: E731
         opt = self._optimizer()
         state = FitState(stack(init.params), stack(opt.init(init.params)))
 
-        def lane_epoch(st, x, y, perms, n, steps_l):
+        def lane_epoch(st, x, y, perms, n, steps_l, xo, yo, own_idx):
             def body(st, i):
-                idx = jax.lax.dynamic_slice_in_dim(perms, (i * batch) % (n - batch + 1), batch, axis=1)
-                (_, nll), grads = jax.value_and_grad(self.loss, has_aux=True)(st.params, x[idx], y[idx])
+                idx = jax.lax.dynamic_slice_in_dim(perms, (i * sh_b) % (n - sh_b + 1), sh_b, axis=1)
+                xb, yb = x[idx], y[idx]
+                if own_b:
+                    jdx = jax.lax.dynamic_slice_in_dim(own_idx, i * own_b, own_b, axis=1)
+                    xb, yb = jnp.concatenate([xb, xo[jdx]], 1), jnp.concatenate([yb, yo[jdx]], 1)
+                (_, nll), grads = jax.value_and_grad(self.loss, has_aux=True)(st.params, xb, yb)
                 upd, opt_state = opt.update(grads, st.opt_state, st.params)
                 new = FitState(optax.apply_updates(st.params, upd), opt_state)
                 st = jax.tree_util.tree_map(lambda a, b: jnp.where(i < steps_l, a, b), new, st)
@@ -392,13 +460,19 @@ class Dynamics:
             st, nll = jax.lax.scan(body, st, jnp.arange(steps))
             return st, nll.mean(0)
 
-        def lane_holdout(params, x, y, mask):
+        def masked_holdout(params, x, y, mask):
             mean, logvar = self.apply_members(params, x)
             w = mask / mask.sum()
             mse = jnp.sum(jnp.mean((mean - y[None]) ** 2, axis=-1) * w, axis=-1)
             nll = jnp.sum(jnp.mean(0.5 * ((y[None] - mean) ** 2 * jnp.exp(-logvar) + logvar + math.log(2 * math.pi)),
                                    axis=-1) * w, axis=-1)
             return mse, nll
+
+        def lane_holdout(params, x, y, mask, xo, yo, mask_own):
+            if not own_b:
+                return masked_holdout(params, x, y, mask)
+            (m1, n1), (m2, n2) = masked_holdout(params, x, y, mask), masked_holdout(params, xo, yo, mask_own)
+            return 0.5 * (m1 + m2), 0.5 * (n1 + n2)
 
         @functools.partial(jax.jit, static_argnums=(1, 2))
         def draw(key, n, partial):
@@ -411,24 +485,33 @@ class Dynamics:
 
         epoch_fn = jax.jit(jax.vmap(lane_epoch))
         holdout_fn = jax.jit(jax.vmap(lane_holdout))
-        best_mse = np.asarray(holdout_fn(state.params, x_ho, y_ho, ho_mask)[0])  # [L, K]
+        ho_args = (x_ho, y_ho, ho_mask, x_ho_own, y_ho_own, ho_mask_own)
+        own_draw = jax.jit(own_draws, static_argnums=(1, 2, 3))
+        best_mse = np.asarray(holdout_fn(state.params, *ho_args)[0])  # [L, K]
         best_params = state.params
         keys = [ln["key"] for ln in lanes]
         history, since = [[] for _ in range(L)], np.zeros(L, int)
         stop, done = ["max_epochs"] * L, np.zeros(L, bool)
         n_epochs = cfg.max_epochs if max_epochs is None else max_epochs
         for epoch in tqdm(range(n_epochs), desc=f"dynamics fit ({L} lanes)", disable=not progress, mininterval=2):
-            perms, n_eff = [], []
+            perms, n_eff, own_idx = [], [], []
             for i in range(L):  # each lane draws exactly what fit() draws for its data
                 keys[i], sub = jax.random.split(keys[i])
-                partial = lanes[i]["steps"] * batch if lanes[i]["steps"] * batch < n_tr[i] // 2 else 0
+                partial = lanes[i]["steps"] * sh_b if lanes[i]["steps"] * sh_b < n_tr[i] // 2 else 0
                 perms.append(draw(sub, n_tr[i], partial))
                 n_eff.append(partial or n_tr[i])
+                own_idx.append(own_draw(sub, cfg.num_members, n_own[i], lanes[i]["steps"] * own_b) if own_b else None)
             width = max(p.shape[1] for p in perms)
             perms = jnp.stack([jnp.pad(p, ((0, 0), (0, width - p.shape[1]))) for p in perms])
+            if own_b:
+                width = steps * own_b
+                own_idx = jnp.stack([jnp.pad(p, ((0, 0), (0, width - p.shape[1]))) for p in own_idx])
+            else:
+                own_idx = jnp.zeros((L, 1, 1), jnp.int32)
             steps_l = jnp.asarray([0 if done[i] else lanes[i]["steps"] for i in range(L)], jnp.int32)
-            state, train_nll = epoch_fn(state, x_tr, y_tr, perms, jnp.asarray(n_eff, jnp.int32), steps_l)
-            mse, nll = (np.asarray(v) for v in holdout_fn(state.params, x_ho, y_ho, ho_mask))
+            state, train_nll = epoch_fn(state, x_tr, y_tr, perms, jnp.asarray(n_eff, jnp.int32), steps_l, x_own, y_own,
+                                        own_idx)
+            mse, nll = (np.asarray(v) for v in holdout_fn(state.params, *ho_args))
             if not np.all(np.isfinite(mse[~done])):
                 raise FloatingPointError(f"dynamics fit: non-finite holdout loss at epoch {epoch}: {mse}")
             better = (mse < best_mse) & ~done[:, None]
@@ -452,10 +535,13 @@ class Dynamics:
             elites = np.argsort(best_mse[i])[: cfg.num_elites]
             model = EnsembleModel(params=jax.tree_util.tree_map(lambda x: x[i], best_params), norm=norm,
                                   elites=jnp.asarray(elites, jnp.int32), holdout_mse=jnp.asarray(best_mse[i]))
-            out.append((model, {"history": history[i], "epochs": len(history[i]), "stop": stop[i],
-                                "n_train": n_tr[i], "n_holdout": int(len(ln["x_ho"])),
-                                "holdout_mse_elites": float(best_mse[i][elites].mean()),
-                                "grad_steps": len(history[i]) * ln["steps"], "lanes": L}))
+            info = {"history": history[i], "epochs": len(history[i]), "stop": stop[i],
+                    "n_train": n_tr[i] + n_own[i], "n_holdout": int(len(ln["x_ho"]) + len(ln["x_ho_own"])),
+                    "holdout_mse_elites": float(best_mse[i][elites].mean()),
+                    "grad_steps": len(history[i]) * ln["steps"], "lanes": L}
+            if own_b:
+                info.update(own_batch=own_b, n_holdout_own=int(len(ln["x_ho_own"])))
+            out.append((model, info))
         return out
 
     # ----------------------------------------------------------------- prediction

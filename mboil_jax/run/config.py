@@ -108,6 +108,11 @@ class TrainConfig:
     every run and seed on that data) and fine-tunes it per expert subset on behaviour +
     subset; 'per_subset' fits every subset's model from scratch"""
     model_finetune_epochs: int | None = None
+    model_finetune_expert_frac: float = 0.0
+    """fine-tune on behaviour + expert subset: the share of every minibatch drawn from the
+    subset's rows, which also get a holdout of their own for early stopping (stratified;
+    ``DynamicsConfig.own_batch_frac``). 0: pooled, the subset is 0.3% of the rows at 3
+    trajectories in 1M"""
     model_finetune_lanes: bool = False
     """fine-tune the models of all the run's expert subsets as lanes of one computation
     (``Dynamics.fit_lanes``: the same fits as one by one up to float rounding, tested; far
@@ -162,6 +167,7 @@ TRAIN_RANGES: dict[str, Range] = {
     "model_max_epochs": COUNT, "model_finetune_epochs": COUNT, "model_steps_per_epoch": COUNT,
     "model_min_steps_per_epoch": Range(lo=0, integer=True), "bc_steps": COUNT,
     "policy_std": Range(lo=0.0, lo_open=True), "model_logvar_min": Range(hi=0.5, hi_open=True),
+    "model_finetune_expert_frac": Range(lo=0.0, hi=1.0, hi_open=True),
 }
 """every numeric ``TrainConfig`` field's range (``inputs.validate`` checks them before anything is
 written; a new numeric field without an entry fails ``tests/test_bad_inputs.py``)"""

@@ -15,16 +15,18 @@ def dynamics_config(cfg):
 
     return DynamicsConfig(penalty=cfg.penalty, max_epochs=cfg.model_max_epochs, steps_per_epoch=cfg.model_steps_per_epoch,
                           min_steps_per_epoch=cfg.model_min_steps_per_epoch or 0, step_mode=cfg.model_step,
-                          logvar_bounds=cfg.model_logvar_bounds, logvar_min=cfg.model_logvar_min)
+                          logvar_bounds=cfg.model_logvar_bounds, logvar_min=cfg.model_logvar_min,
+                          own_batch_frac=cfg.model_finetune_expert_frac)
 
 
 def fit_or_load_model(dyn, data_ds, key_seed: int, cache_dir: str, progress: bool, log=print, init=None,
-                      init_tag: str = "", max_epochs: int | None = None):
+                      init_tag: str = "", max_epochs: int | None = None, own_rows: int = 0):
     """``model_cache.fit_or_load`` with a fit's ``ValueError`` as a ``UserError``."""
     from mboil_jax.run import model_cache
 
     try:
-        return model_cache.fit_or_load(dyn, data_ds, key_seed, cache_dir, progress, log, init, init_tag, max_epochs)
+        return model_cache.fit_or_load(dyn, data_ds, key_seed, cache_dir, progress, log, init, init_tag, max_epochs,
+                                       own_rows)
     except ValueError as e:
         raise UserError(f"dynamics fit: {e}") from None
 
@@ -71,7 +73,8 @@ def fit_lane_models(cfg, dyn, behaviour, subsets, say=print):
                 seen[key] = fit_or_load_model(dyn, fit_ds, 0, cache, cfg.progress, log=say)
             else:
                 seen[key] = fit_or_load_model(dyn, fit_ds, 0, cache, cfg.progress, log=say, init=base[0],
-                                              init_tag=base[1]["tag"], max_epochs=cfg.model_finetune_epochs)
+                                              init_tag=base[1]["tag"], max_epochs=cfg.model_finetune_epochs,
+                                              own_rows=len(sub.observations))
         m, info = seen[key]
         if "penalty_ref" not in info:
             ref = dyn.reference_uncertainty(m, fit_ds.observations, fit_ds.actions)

@@ -28,8 +28,13 @@ PREDICTION_ONLY = ("penalty", "step_mode", "terminate")
 one cached model"""
 
 
-def model_tag(dyn, data_ds, key_seed: int, init_tag: str | None = None, max_epochs: int | None = None) -> str:
+def model_tag(dyn, data_ds, key_seed: int, init_tag: str | None = None, max_epochs: int | None = None,
+              own_rows: int = 0) -> str:
     fit_cfg = dataclasses.asdict(dyn.config)
+    if own_rows and fit_cfg.get("own_batch_frac"):  # a stratified fit: its split depends on the own rows
+        fit_cfg["own_rows"] = own_rows
+    else:  # pooled: the same fit (and tag) as before the field existed
+        fit_cfg.pop("own_batch_frac", None)
     for name in PREDICTION_ONLY:  # how a fitted model is used, not how it is fitted
         fit_cfg.pop(name)
     if not fit_cfg.get("min_steps_per_epoch"):  # unset: the same tag as before the field existed
@@ -92,20 +97,22 @@ def save(cache_dir: str, tag: str, model, info: dict, log=print) -> None:
 
 
 def fit_or_load(dyn, data_ds, key_seed: int, cache_dir: str, progress: bool, log=print, init=None,
-                init_tag: str = "", max_epochs: int | None = None):
-    """Fits T_l on ``data_ds`` (from ``init`` for a fine-tune) or loads the cached fit; the
-    info dict carries the model's ``tag``."""
+                init_tag: str = "", max_epochs: int | None = None, own_rows: int = 0):
+    """Fits T_l on ``data_ds`` (from ``init`` for a fine-tune; its last ``own_rows`` rows the
+    run's own, ``Dynamics.fit``) or loads the cached fit; the info dict carries the model's
+    ``tag``."""
     import jax
 
     from mboil_jax.method.dynamics import Transitions
 
-    tag = model_tag(dyn, data_ds, key_seed, init_tag if init is not None else None, max_epochs)
+    tag = model_tag(dyn, data_ds, key_seed, init_tag if init is not None else None, max_epochs, own_rows)
     hit = load(dyn, cache_dir, tag, log)
     if hit is not None:
         return hit
     t = time.time()
     trans = Transitions(data_ds.observations, data_ds.actions, data_ds.next_observations)
-    model, info = dyn.fit(trans, jax.random.PRNGKey(key_seed), progress=progress, init=init, max_epochs=max_epochs)
+    model, info = dyn.fit(trans, jax.random.PRNGKey(key_seed), progress=progress, init=init, max_epochs=max_epochs,
+                          own_rows=own_rows)
     info["fit_wall_s"] = round(time.time() - t, 1)
     info["data_sha256"] = data_ds.checksum()
     save(cache_dir, tag, model, info, log)
@@ -124,7 +131,7 @@ def finetune_or_load_lanes(dyn, shared_ds, subsets, key_seed: int, cache_dir: st
     from mboil_jax.method.dynamics import Transitions
 
     fit_sets = [concat([shared_ds, s]) for s in subsets]
-    tags = [model_tag(dyn, ds, key_seed, base_tag, max_epochs) for ds in fit_sets]
+    tags = [model_tag(dyn, ds, key_seed, base_tag, max_epochs, len(s.observations)) for ds, s in zip(fit_sets, subsets)]
     out = [load(dyn, cache_dir, t, log) for t in tags]
     missing = [i for i, o in enumerate(out) if o is None]
     if missing:
