@@ -1,0 +1,189 @@
+"""The protocol changes, one row each, with their before / after numbers on hopper and walker2d.
+
+Reads the result files each change was measured in (no training here) and writes
+experiments/results/protocol.{md,json}. Every row names its source file and that file's
+command, commit, hardware and wall time; a change whose measurement has not run yet is a
+row marked ``pending`` with the command that produces it.
+
+* demonstrations: BC on sampled (the SAC demonstrator's own actions, the default) vs
+  deterministic expert actions (``bc_demos.json``; tuning seeds 10-12 and all 20 seeds);
+* normalisation: the same BC returns normalised by the manifest's expert, by the mean
+  return of the expert dataset the demonstrations come from (the default), and by D4RL's
+  references (``bc_demos.json``);
+* fine-tune: pooled vs stratified (``finetune_expert.json``, tuning seeds 10-12);
+* training length: 1000 vs 2000 epochs (``training_length.json``);
+* model fits to early stopping, adversarial IL at 5000 rollouts: pending (GPU jobs).
+
+    python experiments/protocol.py
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from common import RESULTS  # noqa: E402
+
+ENVS = ("hopper", "walker2d")
+TUNING_SEEDS = (10, 11, 12)
+
+
+def load(name: str):
+    path = os.path.join(RESULTS, name)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def prov(rec: dict, source: str) -> dict:
+    return {"source": source, **{k: rec.get(k) for k in ("command", "commit", "device", "wall_s")}}
+
+
+def seed_mean(rec: dict, scale: str, seeds) -> float:
+    scores = dict(zip(rec["seeds"], rec["scores"][scale]))
+    return float(np.mean([scores[s] for s in seeds]))
+
+
+def bc_rows(bc: list[dict] | None) -> list[dict]:
+    rows = []
+    for env in ENVS:
+        for n in sorted({r["expert_trajs"] for r in bc or [] if r["env"] == env}):
+            kinds = {r["demos"]: r for r in bc if r["env"] == env and r["expert_trajs"] == n
+                     and r.get("std_scale", 1.0) == 1.0}
+            if set(kinds) != {"sampled", "deterministic"}:
+                continue
+            before, after = kinds["deterministic"], kinds["sampled"]
+            tune = all(s in r["seeds"] for r in (before, after) for s in TUNING_SEEDS)
+            rows.append({
+                "change": "demonstrations", "env": env, "setting": f"BC, {n} trajectories",
+                "before": "deterministic actions", "after": "sampled actions (the demonstrator's own; default)",
+                "tuning_seeds": {"before": seed_mean(before, "dataset_expert", TUNING_SEEDS),
+                                 "after": seed_mean(after, "dataset_expert", TUNING_SEEDS)} if tune else None,
+                "all_seeds": {"before": before["mean"]["dataset_expert"], "after": after["mean"]["dataset_expert"],
+                              "seeds": len(after["seeds"])},
+                "runs": [prov(before, "bc_demos.json"), prov(after, "bc_demos.json")]})
+            rows.append({
+                "change": "normalisation", "env": env, "setting": f"BC sampled, {n} trajectories",
+                "before": "manifest expert reference", "after": "the demonstrations' dataset mean return (default)",
+                "tuning_seeds": {"before": seed_mean(after, "manifest", TUNING_SEEDS),
+                                 "after": seed_mean(after, "dataset_expert", TUNING_SEEDS),
+                                 "d4rl": seed_mean(after, "d4rl", TUNING_SEEDS)} if tune else None,
+                "all_seeds": {"before": after["mean"]["manifest"], "after": after["mean"]["dataset_expert"],
+                              "d4rl": after["mean"]["d4rl"], "seeds": len(after["seeds"])},
+                "runs": [prov(after, "bc_demos.json")]})
+    return rows
+
+
+def finetune_rows(ft: list[dict] | None) -> list[dict]:
+    rows = []
+    for rec in ft or []:
+        if rec["env"] not in ENVS:
+            continue
+        by = {r["frac"]: r for r in rec["rows"]}
+        if 0.0 not in by:
+            continue
+        pooled = by[0.0]["error"]["expert_heldout"]["mean"]
+        for frac, r in sorted(by.items()):
+            if frac == 0.0:
+                continue
+            ma = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in rec["model_args"].items()) or "paper preset"
+            rows.append({
+                "change": "fine-tune", "env": rec["env"],
+                "setting": f"T_l, behaviour {rec['behaviour']}, {rec['expert_trajs']} trajectories, model {ma}",
+                "before": "pooled fine-tune", "after": f"stratified, expert fraction {frac:g}",
+                "metric": "one-step error on held-out expert episodes (state units; lower is better)",
+                "tuning_seeds": {"before": pooled, "after": r["error"]["expert_heldout"]["mean"],
+                                 "behaviour_before": by[0.0]["error"]["behaviour_heldout"]["mean"],
+                                 "behaviour_after": r["error"]["behaviour_heldout"]["mean"]},
+                "runs": [prov(rec, "finetune_expert.json")]})
+    return rows
+
+
+def length_rows(tl: dict | None) -> list[dict]:
+    if not tl:
+        return []
+    rows = []
+    for env, v in tl["verdict"].items():
+        cells = [c for c in tl["cells"] if c["env"] == env]
+        rows.append({
+            "change": "training length", "env": env, "setting": f"{len(cells)} recorded cells, epochs 600-1000",
+            "before": "1000 epochs", "after": "2000 epochs (paper preset)",
+            "metric": "largest lower bound of the per-cell slope interval (score per 1000 epochs)",
+            "tuning_seeds": None,
+            "all_seeds": {"rising_cells": v["rising_cells"],
+                          "max_slope_lower": max(c["slope"][1] for c in cells)},
+            "note": "reported seeds' records (the evaluation curves already logged), not a tuning run",
+            "runs": [prov(tl, "training_length.json")]})
+    return rows
+
+
+PENDING = [
+    {"change": "model fits to early stopping", "before": "--model-max-epochs 30 --model-finetune-epochs 3",
+     "after": "the paper preset's early stopping (max 200 epochs, patience 5; fine-tune 10)",
+     "command": "bash experiments/gpu_penalty_fix.sh OUT_DIR BUDGET_S (stage 1 fits every task to early stopping)"},
+    {"change": "adversarial IL rollouts", "before": "--rollouts 1000", "after": "5000 rollouts per epoch (the default)",
+     "command": "python experiments/table1.py --envs hopper walker2d --trajs 3 --algos advil --seeds 3 "
+                "(tuning seeds: --train-args '--seeds 10 11 12')"},
+]
+
+
+def fmt(v) -> str:
+    return "-" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
+
+
+def markdown(rows: list[dict], pending: list[dict], p: dict) -> str:
+    lines = ["# Protocol changes: before and after", "",
+             "One row per change, on hopper and walker2d. Scores are normalised by the demonstrations' dataset "
+             "mean return unless the row says otherwise; 'tuning seeds' are seeds 10-12 (disjoint from the "
+             "reported 0-4); the fine-tune rows give the one-step model error instead of a score.", "",
+             "| change | env | setting | before | after | tuning seeds: before → after | all seeds: before → after | source |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        t, a = r.get("tuning_seeds") or {}, r.get("all_seeds") or {}
+        tune = f"{fmt(t.get('before'))} → {fmt(t.get('after'))}" if t else "-"
+        if "d4rl" in t:
+            tune += f" (D4RL {fmt(t['d4rl'])})"
+        if "behaviour_before" in t:
+            tune += f"; behaviour held-out {fmt(t['behaviour_before'])} → {fmt(t['behaviour_after'])}"
+        if "before" in a:
+            every = f"{fmt(a['before'])} → {fmt(a['after'])} ({a['seeds']} seeds)"
+            if "d4rl" in a:
+                every += f" (D4RL {fmt(a['d4rl'])})"
+        elif "rising_cells" in a:
+            every = ("rising at 1000: " + ", ".join(a["rising_cells"])) if a["rising_cells"] else "none shown rising"
+            every += f"; largest slope lower bound {a['max_slope_lower']:+.3f}"
+        else:
+            every = "-"
+        src = "; ".join(f"{x['source']} ({x['device']}, commit {str(x['commit'])[:12]}, {x['wall_s']} s)"
+                        for x in r["runs"])
+        lines.append(f"| {r['change']} | {r['env']} | {r['setting']} | {r['before']} | {r['after']} | {tune} | "
+                     f"{every} | {src} |")
+    if pending:
+        lines += ["", "## Pending", ""]
+        lines += [f"* {x['change']}: {x['before']} → {x['after']}; `{x['command']}`" for x in pending]
+    lines += ["", "Commands of the sources: see each file's `command` field (protocol.json lists them).",
+              f"Assembled by `{p['command']}`, commit {p['commit']}, {p['device']}, {p['wall_s']} s."]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    t0 = time.time()
+    rows = bc_rows(load("bc_demos.json")) + finetune_rows(load("finetune_expert.json")) + length_rows(
+        load("training_length.json"))
+    from mboil_jax.util.io import atomic_write_json, atomic_write_text
+    from mboil_jax.util.provenance import record
+
+    p = record(t0, "python experiments/protocol.py")
+    atomic_write_json(os.path.join(RESULTS, "protocol.json"), {"rows": rows, "pending": PENDING, **p})
+    atomic_write_text(os.path.join(RESULTS, "protocol.md"), markdown(rows, PENDING, p))
+    print(f"{len(rows)} rows, {len(PENDING)} pending")
+
+
+if __name__ == "__main__":
+    main()
