@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# The peers grid (experiments/peers.py: bc, dwbc, demodice, iswbc on every task x behaviour
+# {w, n, mix} x {1, 3, 10} expert trajectories, 5 seeds) on one GPU, unattended.
+# Datasets are built first on the CPU cores (one BLAS thread each); then one process per
+# (task, method) runs that method's cells (the three trajectory counts of a behaviour as one
+# batch), all processes sharing the GPU. Each process stops at the time budget (cells it
+# finished stay recorded; peers.py resumes the others). The repository is copied to
+# OUT_DIR/repo first; cell records land in OUT_DIR/results/cells, peers.{md,json,png} in
+# OUT_DIR/results, logs in OUT_DIR/logs. ENVS / ALGOS / BEHAVIOURS narrow the grid.
+#   bash experiments/gpu_peers.sh OUT_DIR BUDGET_S
+set -u
+DIR=${1:?usage: gpu_peers.sh OUT_DIR BUDGET_S}
+BUDGET=${2:?usage: gpu_peers.sh OUT_DIR BUDGET_S}
+T0=$(date +%s)
+left() { echo $(( BUDGET - ($(date +%s) - T0) )); }
+LOG=$DIR/logs; R=$DIR/results
+mkdir -p "$LOG" "$R/cells"; : > "$LOG/stages.txt"
+rm -rf "$DIR/repo"; cp -r "$(cd "$(dirname "$0")/.." && pwd)" "$DIR/repo"; cd "$DIR/repo" || exit 2
+export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
+ENVS=${ENVS:-"hopper halfcheetah walker2d"}
+ALGOS=${ALGOS:-"bc dwbc demodice iswbc"}
+BEHAVIOURS=${BEHAVIOURS:-"w n mix"}
+stage() { echo "$(( $(date +%s) - T0 )) s: $*" | tee -a "$LOG/stages.txt"; }
+
+stage "datasets (budget ${BUDGET} s)"
+for e in $ENVS; do
+  ( for k in expert $BEHAVIOURS; do
+      OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 JAX_PLATFORMS=cpu \
+        python3 -m mboil_jax.data make --env "$e" --kind "$k"
+    done > "$LOG/data_$e.log" 2>&1 ) &
+done
+wait
+stage "cells"
+for e in $ENVS; do
+  for m in $ALGOS; do
+    ( timeout "$(left)" python3 experiments/peers.py --envs "$e" --algos "$m" --behaviours $BEHAVIOURS \
+        > "$LOG/peers_${e}_$m.log" 2>&1
+      stage "peers $e $m: exit $?" ) &
+  done
+done
+wait
+cp experiments/results/cells/*-expert-demos-sampled.json "$R/cells/" 2>/dev/null
+python3 experiments/peers.py --plan-only > "$LOG/peers_plan.log" 2>&1
+cp experiments/results/peers.md experiments/results/peers.json experiments/results/peers.png "$R/" 2>/dev/null
+stage "done"
