@@ -129,3 +129,36 @@ def test_bc_demos_records_each_kind_with_its_references(tmp_path):
         assert (max(dev) < 1e-6) == (r["demos"] == "deterministic")
         assert r["references"]["dataset_expert"] > r["references"]["random"]
     assert "| hopper | 1 | sampled |" in (tmp_path / "bc_demos.md").read_text()
+
+
+def test_training_length_finds_the_rising_cell(tmp_path):
+    """training_length.py on two synthetic cell records: per-seed slopes recovered exactly
+    (score per 1000 epochs), the rising cell named, the flat task called flat."""
+    import json
+
+    import numpy as np
+    import training_length
+
+    epochs = [600, 700, 800, 900, 1000]
+    rng = np.random.default_rng(0)
+
+    def write(name, slope_per_epoch, seeds=5):
+        offsets = rng.normal(0, 0.05, seeds)
+        evals = [{"epoch": e, "returns": [0.0] * seeds,
+                  "scores": [float(0.3 + o + slope_per_epoch * e) for o in offsets]} for e in epochs]
+        rec = {"algo": "alg2", "epochs": 1000, "command": "x --eval-episodes 5", "device": "cpu", "commit": "c",
+               "results": {"alg2": {"evals": evals, "scores": [0.5] * seeds}}}
+        (tmp_path / name).write_text(json.dumps(rec))
+
+    write("hopper-alg2-w-e3-behaviour-h10.json", 4e-4)
+    write("walker2d-alg2-w-e3-behaviour-h10.json", 0.0)
+    (tmp_path / "hopper-bc-w-e3-behaviour-h10.json").write_text(json.dumps({"algo": "bc", "results": {"bc": {}}}))
+    out = tmp_path / "tl"
+    training_length.main(["--cells", str(tmp_path), "--out", str(out)])
+    res = json.loads((tmp_path / "tl.json").read_text())
+    by = {c["env"]: c for c in res["cells"]}
+    assert set(by) == {"hopper", "walker2d"}  # the BC record has no evaluations
+    assert abs(by["hopper"]["slope"][0] - 0.4) < 1e-6 and abs(by["walker2d"]["slope"][0]) < 1e-6
+    assert res["verdict"]["hopper"] == {"flat_at_1000": False, "rising_cells": ["alg2 w e3"]}
+    assert res["verdict"]["walker2d"]["flat_at_1000"] is True
+    assert "no: the tables need 2000 epochs" in (tmp_path / "tl.md").read_text()
