@@ -72,8 +72,7 @@ def measure(env: str, method: str, steps: int, seed: int, n: int) -> dict:
     sub = select_trajectories(expert, 1, seed)
     ac = ActorCritic(expert.observations.shape[1], expert.actions.shape[1], PolicyConfig(std_init=TrainConfig.policy_std))
     wbc = W.WeightedBC(ac, dataclasses.replace(W.METHODS[method], steps=steps))
-    data = jax.tree_util.tree_map(lambda x, ax: x if ax is None else x[0], W.lane_data([sub], mix), W.LANE_AXES,
-                                  is_leaf=lambda x: x is None)
+    data = W.one_lane(W.lane_data([sub], mix))
     key = jax.random.PRNGKey(seed + 20_000)  # train_seeds' key for this seed
     k_init, k_loop = jax.random.split(key)
     state = wbc.init(k_init, data)

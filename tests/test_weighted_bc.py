@@ -31,8 +31,7 @@ def setup(method, batch=8):
     exp, supp = dataset(rng, 20, 2, 1.0), dataset(rng, 60, 6)
     ac = ActorCritic(D, A, PolicyConfig(actor_hidden=(8,), critic_hidden=(8,), std_init=0.3))
     wbc = W.WeightedBC(ac, dataclasses.replace(W.METHODS[method], batch=batch, hidden=(8,)))
-    data = jax.tree_util.tree_map(lambda x, ax: x if ax is None else x[0], W.lane_data([exp], supp), W.LANE_AXES,
-                                  is_leaf=lambda x: x is None)
+    data = W.one_lane(W.lane_data([exp], supp))
     state = wbc.init(jax.random.PRNGKey(1), data)
     return wbc, data, state, wbc.sample(data, jax.random.PRNGKey(2))
 
@@ -128,8 +127,7 @@ def test_demodice_weights_match_closed_form_on_one_state():
     cfg = dataclasses.replace(W.METHODS["demodice"], alpha=0.0, gamma=0.0, disc_gp=0.0, nu_gp=0.0, steps=1500,
                               batch=256, lr=3e-3, hidden=(16,))
     wbc = W.WeightedBC(ac, cfg)
-    data = jax.tree_util.tree_map(lambda x, ax: x if ax is None else x[0], W.lane_data([ds(a_e)], ds(a_s)), W.LANE_AXES,
-                                  is_leaf=lambda x: x is None)
+    data = W.one_lane(W.lane_data([ds(a_e)], ds(a_s)))
     state = wbc.init(jax.random.PRNGKey(0), data)
     state, _ = jax.jit(lambda st: jax.lax.scan(lambda c, k: wbc.update(c, data, k), st,
                                                jax.random.split(jax.random.PRNGKey(1), cfg.steps)))(state)

@@ -316,6 +316,12 @@ LANE_AXES = WeightedBCData(expert_obs=0, expert_act=0, expert_next=0, expert_cou
 """``vmap`` axes of ``lane_data``'s result"""
 
 
+def one_lane(data: WeightedBCData, lane: int = 0) -> WeightedBCData:
+    """Lane ``lane`` of ``lane_data``'s result: the expert fields indexed, the shared ones as they are."""
+    return jax.tree_util.tree_map(lambda x, ax: x if ax is None else x[lane], data, LANE_AXES,
+                                  is_leaf=lambda x: x is None)
+
+
 def train_seeds(ac: ActorCritic, method: str, subsets, seeds, supplementary, steps: int):
     """``method`` (a ``METHODS`` key) for every seed on its expert subset and the shared
     supplementary data, vmapped: (stacked policy params, metrics). Seed s trains with key
