@@ -133,7 +133,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     v = variant(cfg.algo)
     warm = v.trains_policy and cfg.policy_init == "bc"
     bc_params = None
-    if not v.trains_policy or cfg.compare_bc or warm:
+    if not v.own_policy or cfg.compare_bc or warm:  # BC is the method, shown beside it, or its start
         if os.path.exists(bc_path) and os.path.exists(bc_dir):
             with open(bc_path) as f:
                 results["bc"] = json.load(f)

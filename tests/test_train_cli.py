@@ -218,6 +218,25 @@ def test_every_algorithm_runs_end_to_end(assets, tmp_path, algo):
         assert "reward model: train MSE" in p.stdout
 
 
+def test_weighted_bc_runs_end_to_end_without_training_bc_unless_asked(assets, tmp_path):
+    """--algo dwbc: its own result and policy; with --no-compare-bc no BC is trained at all
+    (no bc.json, no "bc" result), with the default BC is trained and shown beside it."""
+    runs = {}
+    for flag in ("--no-compare-bc", "--compare-bc"):
+        run_dir = str(tmp_path / flag.strip("-"))
+        p = subprocess.run(train_cmd(assets, run_dir, "--algo", "dwbc", "--seeds", "0", flag),
+                           env=cli_env(assets, str(tmp_path)), capture_output=True, text=True, timeout=900)
+        assert p.returncode == 0, p.stderr[-3000:]
+        runs[flag] = (run_dir, json.load(open(os.path.join(run_dir, "summary.json"))), p.stdout)
+    run_dir, s, out = runs["--no-compare-bc"]
+    assert s["algo"] == "dwbc" and set(s["results"]) == {"dwbc"} and np.isfinite(s["scores"][0])
+    assert not os.path.exists(os.path.join(run_dir, "bc.json"))
+    assert not any(line.startswith("bc: normalised score") for line in out.splitlines())
+    run_dir, s, out = runs["--compare-bc"]
+    assert set(s["results"]) == {"bc", "dwbc"}
+    assert any(line.startswith("bc: normalised score") for line in out.splitlines())
+
+
 def test_load_policy_reproduces_the_evaluated_policy(uninterrupted):
     import jax
     import jax.numpy as jnp
