@@ -20,7 +20,7 @@ import sys
 import numpy as np
 
 from mboil_jax.method.variants import VARIANTS
-from mboil_jax.run.config import TrainConfig
+from mboil_jax.run.config import PRESETS, TrainConfig
 from mboil_jax.run.evaluate import D4RL_REF, normalise
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -31,7 +31,7 @@ CELLS = os.path.join(RESULTS, "cells")
 """the committed ``summary.json`` of every finished cell, ``<cell name>.json``: the record
 a table is built from (runs made elsewhere, e.g. on the GPU device, are copied here)"""
 ROW_KEYS = ("env", "algo", "behaviour", "expert_trajs", "start_states", "horizon", "penalty", "penalty_coef",
-            "penalty_scale", "rollouts", "seeds",
+            "penalty_scale", "rollouts", "epochs", "seeds",
             "scores", "mean", "std", "command", "commit", "device", "wall_s", "expert_sha256", "behaviour_sha256")
 
 
@@ -182,6 +182,10 @@ FEW_ROLLOUTS_MARK = "‡"
 """marks a cell run with fewer rollouts per epoch than the default (``--rollouts``; Table 1's
 advil cells, to fit the GPU time available), so fewer PPO samples per update than the other columns"""
 DEFAULT_ROLLOUTS = TrainConfig.rollouts
+SHORT_MARK = "§"
+"""marks a policy-training cell run for fewer epochs than the paper preset's (Table 1's records
+before 2026-12-17 ran 1000; experiments/results/training_length.md)"""
+PAPER_EPOCHS = PRESETS["paper"]["epochs"]
 
 
 def trains_policy(algo: str | None) -> bool:
@@ -198,6 +202,13 @@ def few_rollouts(r: dict) -> bool:
     """Whether a finished row of a policy-training algorithm ran fewer rollouts per epoch
     than the default (marked ``FEW_ROLLOUTS_MARK``)."""
     return r.get("mean") is not None and trains_policy(r.get("algo")) and (r.get("rollouts") or DEFAULT_ROLLOUTS) < DEFAULT_ROLLOUTS
+
+
+def short_training(r: dict) -> bool:
+    """Whether a finished row of a policy-training algorithm ran fewer epochs than the paper
+    preset's (marked ``SHORT_MARK``)."""
+    return r.get("mean") is not None and trains_policy(r.get("algo")) and r.get("epochs") is not None \
+        and r["epochs"] < PAPER_EPOCHS
 
 
 def row(summary: dict) -> dict:
@@ -236,18 +247,25 @@ def d4rl_note(r: dict) -> str:
     return f" (D4RL {r['d4rl'][0]:.2f})" if r.get("d4rl") and r.get("mean") is not None else ""
 
 
-def fmt_row(r: dict) -> str:
-    """A row's mean ± std, with the same returns on D4RL's scale in brackets where recorded."""
-    return fmt(r["mean"], r["std"]) + d4rl_note(r)
-
-
-def ours_vs_paper(r: dict, paper) -> str:
-    """Two table cells: our mean ± std (or 'not run'; marked when the raw penalty was
-    used) | the paper's [mean, std]."""
+def marks(r: dict) -> str:
+    """The row's marks: the raw penalty, fewer rollouts, fewer epochs than the paper preset."""
     mark = RAW_PENALTY_MARK if r.get("penalty_scale") == "none" and r.get("mean") is not None else ""
     if few_rollouts(r):
         mark += FEW_ROLLOUTS_MARK
-    return f"{fmt(r['mean'], r['std'])}{mark}{d4rl_note(r)} | {paper[0]:.2f} ± {paper[1]:.2f}"
+    if short_training(r):
+        mark += SHORT_MARK
+    return mark
+
+
+def fmt_row(r: dict) -> str:
+    """A row's mean ± std with its marks, and the same returns on D4RL's scale in brackets
+    where recorded."""
+    return fmt(r["mean"], r["std"]) + marks(r) + d4rl_note(r)
+
+
+def ours_vs_paper(r: dict, paper) -> str:
+    """Two table cells: our mean ± std (or 'not run'; with its ``marks``) | the paper's [mean, std]."""
+    return f"{fmt_row(r)} | {paper[0]:.2f} ± {paper[1]:.2f}"
 
 
 def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> None:
@@ -270,6 +288,11 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
                  f"instead of the default {DEFAULT_ROLLOUTS}, so each epoch's PPO update (same "
                  "passes and minibatch count) sees that many start states' rollouts, not "
                  f"{DEFAULT_ROLLOUTS}.\n\n")
+    short = sorted({r["epochs"] for r in rows if short_training(r)})
+    if short:
+        head += (f"{SHORT_MARK}: trained for {', '.join(map(str, short))} epochs, not the paper preset's "
+                 f"{PAPER_EPOCHS} (the evaluation curves still rose at 1000 on halfcheetah and hopper: "
+                 "`results/training_length.md`).\n\n")
     runs = ["", "Runs (seeds, device, commit, wall time, dataset checksums, command):", ""]
     for r in rows:
         if r.get("command"):

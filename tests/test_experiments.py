@@ -95,6 +95,16 @@ def test_rows_mark_cells_run_with_fewer_rollouts():
     assert common.ours_vs_paper(common.row(bc), [0.14, 0.18]) == "0.27 ± 0.10 | 0.14 ± 0.18"
 
 
+def test_rows_mark_cells_trained_shorter_than_the_paper_preset():
+    """A policy-training record with fewer epochs than the paper preset's is marked; one at
+    the preset's length, a record without the field, and BC rows are not."""
+    base = {"algo": "alg2", "mean": 0.46, "std": 0.09, "penalty_scale": "data", "command": "train.py --env walker2d"}
+    n = common.PAPER_EPOCHS
+    assert common.ours_vs_paper(common.row(dict(base, epochs=n // 2)), [0.73, 0.1]) == "0.46 ± 0.09§ | 0.73 ± 0.10"
+    for r in (dict(base, epochs=n), base, dict(base, algo="bc", epochs=n // 2)):
+        assert "§" not in common.ours_vs_paper(common.row(r), [0.73, 0.1])
+
+
 def test_results_markdown_lists_each_runs_dataset_checksums(monkeypatch, tmp_path):
     """Each run line of a results file names the checksums of the data the cell trained on."""
     monkeypatch.setattr(common, "RESULTS", str(tmp_path))
