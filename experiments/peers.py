@@ -18,6 +18,7 @@ Writes experiments/results/peers.{json,md,png}; cell records in experiments/resu
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 
@@ -29,6 +30,7 @@ from common import RESULTS, Cell, cell_result, execute, parser, recorded, seed_b
 METHODS = ("bc", "dwbc", "demodice", "iswbc")
 BEHAVIOURS = ("w", "n", "mix")
 TRAJS = (1, 3, 10)
+ENVS = ("hopper", "halfcheetah", "walker2d")
 
 
 DEMOS = ("--expert-demos", "sampled")
@@ -111,7 +113,7 @@ def plot(rows: list[dict], args) -> None:
 
 
 def main():
-    ap = parser(__doc__.split("\n")[0], "peers", ["hopper", "halfcheetah", "walker2d"], seeds=5)
+    ap = parser(__doc__.split("\n")[0], "peers", list(ENVS), seeds=5)
     ap.add_argument("--behaviours", nargs="*", default=list(BEHAVIOURS), choices=list(BEHAVIOURS))
     ap.add_argument("--trajs", nargs="*", type=int, default=list(TRAJS))
     ap.add_argument("--algos", nargs="*", default=list(METHODS), choices=list(METHODS),
@@ -120,16 +122,18 @@ def main():
     if not args.train_args:
         args.train_args = "--no-compare-bc"  # BC is its own column (its own cell), not trained beside each method
     execute(cells(args), args)
-    shown = cells(args, METHODS)
+    # the table is always the whole grid (an invocation that runs part of it must not shrink it)
+    grid = argparse.Namespace(**{**vars(args), "envs": list(ENVS), "behaviours": list(BEHAVIOURS), "trajs": list(TRAJS)})
+    shown = cells(grid, METHODS)
     chosen = set(cells(args))
     rows, partial = [], False
     for c in shown:
         r, done = cell_result(c, args, c in chosen)
         rows.append(r)
         partial |= not done
-    md = table(rows, args)
+    md = table(rows, grid)
     write_results("peers", rows, md, partial)
-    plot(rows, args)
+    plot(rows, grid)
     print(md)
 
 

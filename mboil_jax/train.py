@@ -83,6 +83,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
         rundir.prepare(batch_dir, "batch.json", [c.identity() for c in cfgs], base.resume, base.overwrite)
         work_dir = batch_dir
     t_start = time.time()
+    commit = git_commit()  # the code this run executes (read now: the checkout may move on while it runs)
     expert, behaviour, expert_path, behaviour_path = load_data(max(cfgs, key=lambda c: c.expert_trajs))
 
     import jax
@@ -188,7 +189,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
             "reference_returns": ref_record,
             "expert_data": expert_path, "expert_sha256": expert.checksum(),
             "behaviour_data": behaviour_path, "behaviour_sha256": None if behaviour is None else behaviour.checksum(),
-            "command": " ".join(sys.argv), "commit": git_commit(),
+            "command": " ".join(sys.argv), "commit": commit,
             "results": res,
         }
         if multi:
