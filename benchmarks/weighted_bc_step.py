@@ -5,8 +5,11 @@ floor set by its matmul FLOPs at this machine's measured GEMM rate.
     python benchmarks/weighted_bc_step.py [--seeds 5] [--steps 200]
 
 Each method's jitted ``lax.scan`` of ``--steps`` updates is timed warm (median of 3 calls).
-The FLOP count is taken from XLA's cost analysis of one step (``jax.jit(...).lower().compile()
-.cost_analysis()``); the rate is a [512, 256] x [256, 256] float32 GEMM's, measured here.
+The FLOP count is the matmul FLOPs of the timed computation's jaxpr (every ``dot_general``,
+scan bodies times their length) divided by its steps; the rate is a [512, 256] x [256, 256]
+float32 GEMM's, measured here. (XLA's ``cost_analysis()`` is not used: it counts the body of a
+while loop that survives compilation once or not at all, and reported DemoDICE's step as
+2.2 GFLOP where its matmuls are 14.7.)
 Last line: JSON ``{method: {"step_ms", "gflop_per_step", "floor_ms", "steps_20k_min"}, "gemm_gflop_per_s", "device"}``.
 """
 
@@ -38,10 +41,31 @@ def median_time(fn, *args, reps: int = 3) -> float:
     return float(np.median(ts))
 
 
+def dot_flops(jaxpr) -> float:
+    """Matmul FLOPs of a jaxpr: 2 x output size x contracted size of every ``dot_general``,
+    nested jaxprs included (scan bodies times ``length``). A ``while`` loop (unknown trip
+    count) raises."""
+    total = 0.0
+    for eq in jaxpr.eqns:
+        name = eq.primitive.name
+        if name == "while":
+            raise ValueError("dot_flops: a while loop's trip count is unknown")
+        if name == "dot_general":
+            (lhs_contract, _), _ = eq.params["dimension_numbers"]
+            lhs = eq.invars[0].aval.shape
+            total += 2.0 * np.prod(eq.outvars[0].aval.shape) * np.prod([lhs[i] for i in lhs_contract])
+        times = eq.params.get("length", 1) if name == "scan" else 1
+        for p in eq.params.values():
+            for sub in p if isinstance(p, (list, tuple)) else (p,):
+                inner = getattr(sub, "jaxpr", sub)
+                if hasattr(inner, "eqns"):
+                    total += times * dot_flops(inner)
+    return total
+
+
 def flops(fn, *args) -> float:
-    cost = jax.jit(fn).lower(*args).compile().cost_analysis()
-    cost = cost[0] if isinstance(cost, list) else cost
-    return float(cost.get("flops", float("nan")))
+    """Matmul FLOPs of ``fn(*args)`` (``dot_flops`` of its jaxpr)."""
+    return dot_flops(jax.make_jaxpr(fn)(*args).jaxpr)
 
 
 def gemm_rate() -> float:
@@ -75,16 +99,13 @@ def main():
         if name == "bc":
             cfg = BCConfig(steps=args.steps)
             run = jax.jit(jax.vmap(lambda k, o, x: train_bc(ac, cfg, k, o, x)[0]))
-            step = jax.vmap(lambda k, o, x: train_bc(ac, BCConfig(steps=1), k, o, x)[0])
             call = (keys, data.expert_obs, data.expert_act)
         else:
             wbc = W.WeightedBC(ac, dataclasses.replace(W.METHODS[name], steps=args.steps))
-            one = W.WeightedBC(ac, dataclasses.replace(W.METHODS[name], steps=1))
             run = jax.jit(jax.vmap(lambda k, dd, w=wbc: w.train(k, dd)[0], in_axes=(0, W.LANE_AXES)))
-            step = jax.vmap(lambda k, dd, w=one: w.train(k, dd)[0], in_axes=(0, W.LANE_AXES))
             call = (keys, data)
         t = median_time(run, *call) / args.steps
-        gf = flops(step, *call) / 1e9  # one step plus one init: the init is small
+        gf = flops(run, *call) / args.steps / 1e9  # the init has no matmuls
         out[name] = {"step_ms": round(1e3 * t, 2), "gflop_per_step": round(gf, 3),
                      "floor_ms": round(1e3 * gf / rate, 2), "steps_20k_min": round(20_000 * t / 60, 1)}
         print(name, out[name], flush=True)
