@@ -65,7 +65,7 @@ def dot_flops(jaxpr) -> float:
 
 def flops(fn, *args) -> float:
     """Matmul FLOPs of ``fn(*args)`` (``dot_flops`` of its jaxpr)."""
-    return dot_flops(jax.make_jaxpr(fn)(*args).jaxpr)
+    return float(dot_flops(jax.make_jaxpr(fn)(*args).jaxpr))
 
 
 def gemm_rate() -> float:

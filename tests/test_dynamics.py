@@ -330,3 +330,48 @@ def test_own_batch_share_fits_the_own_region():
     assert err[0.25] < 0.5 * err[0.0], err  # measured 0.30 vs 0.79
     # the pooled holdout (about 6 own rows in 306) hardly sees the own region's error; the stratified one does
     assert first_holdout[0.25] > 5 * first_holdout[0.0], first_holdout
+
+
+def test_cosine_step_size_schedule_in_fit_and_fit_lanes():
+    """``lr_schedule='cosine'``: the step size falls from ``lr`` to ``lr * lr_final_frac``
+    over the fit's step budget (after a linear warm-up); a flat cosine (final fraction 1) is
+    the constant fit bit for bit, a decaying one is not; and a cosine fine-tune as lanes
+    equals the fine-tunes one by one (every lane on its own step budget)."""
+    dyn = Dynamics(OBS, ACT, DynamicsConfig(lr_schedule="cosine", lr_final_frac=0.1, lr_warmup_steps=10))
+    cos = lambda frac: 0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * frac))  # noqa: E731
+    f = np.asarray(dyn.lr_factor(jnp.asarray([0, 9, 10, 500, 1000, 2000]), 1000))
+    np.testing.assert_allclose(f, [0.1 * cos(0.0), cos(0.009), cos(0.01), 0.55, 0.1, 0.1], rtol=1e-6)
+    shared, _ = linear_system(3000, 0)
+    owns = [linear_system(100, 5, scale=2.0)[0], linear_system(260, 6, scale=3.0)[0]]
+    base_cfg = DynamicsConfig(num_members=3, num_elites=2, hidden=(32, 32), weight_decay=(0.0, 0.0, 0.0),
+                              max_epochs=4, patience=100)
+    fits = {}
+    for name, extra in (("constant", {}), ("flat", dict(lr_schedule="cosine", lr_final_frac=1.0)),
+                        ("cosine", dict(lr_schedule="cosine"))):
+        fits[name] = Dynamics(OBS, ACT, dataclasses.replace(base_cfg, **extra)).fit(
+            shared, jax.random.PRNGKey(0), progress=False)[0]
+    leaves = {k: [np.asarray(x) for x in jax.tree_util.tree_leaves(m.params)] for k, m in fits.items()}
+    for a, b in zip(leaves["constant"], leaves["flat"]):
+        np.testing.assert_array_equal(a, b)
+    assert max(np.max(np.abs(a - b)) for a, b in zip(leaves["constant"], leaves["cosine"])) > 1e-3
+    cosine = Dynamics(OBS, ACT, dataclasses.replace(base_cfg, lr_schedule="cosine"))
+    cat = lambda a, b: Transitions(*(np.concatenate([x, y]) for x, y in zip(a, b)))  # noqa: E731
+    one_by_one = [cosine.fit(cat(shared, o), jax.random.PRNGKey(1), progress=False, init=fits["constant"], max_epochs=3)
+                  for o in owns]
+    lanes = cosine.fit_lanes(shared, owns, [jax.random.PRNGKey(1)] * 2, fits["constant"], max_epochs=3, progress=False)
+    for (m1, i1), (m2, i2) in zip(one_by_one, lanes):
+        for a, b in zip(jax.tree_util.tree_leaves(m1.params), jax.tree_util.tree_leaves(m2.params)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=2e-6)
+        assert i1["grad_steps"] == i2["grad_steps"]
+    assert lanes[0][1]["grad_steps"] != lanes[1][1]["grad_steps"]
+
+
+def test_fit_stops_at_a_target_holdout_mse():
+    data, _ = linear_system(3000, 0)
+    cfg = DynamicsConfig(num_members=3, num_elites=2, hidden=(32, 32), weight_decay=(0.0, 0.0, 0.0), max_epochs=30,
+                         patience=100)
+    dyn = Dynamics(OBS, ACT, cfg)
+    _, free = dyn.fit(data, jax.random.PRNGKey(0), progress=False, max_epochs=8)
+    target = free["history"][3]["holdout_mse_elites"]
+    model, info = dyn.fit(data, jax.random.PRNGKey(0), progress=False, target_mse=target)
+    assert info["stop"] == "target" and info["epochs"] == 4 and info["holdout_mse_elites"] <= target

@@ -36,6 +36,12 @@ class DynamicsConfig:
     num_elites: int = 5
     hidden: tuple[int, ...] = (200, 200, 200, 200)
     lr: float = 1e-3
+    lr_schedule: str = "constant"
+    """'constant' (MBPO's Adam at ``lr``) or 'cosine': the step size decays from ``lr`` to
+    ``lr * lr_final_frac`` along a cosine over the fit's step budget (its epoch cap times
+    the steps per epoch), after ``lr_warmup_steps`` of linear warm-up"""
+    lr_final_frac: float = 0.0
+    lr_warmup_steps: int = 0
     batch_size: int = 256
     holdout_ratio: float = 0.1
     max_holdout: int = 5000
@@ -97,6 +103,11 @@ class DynamicsConfig:
             raise ValueError(f"unknown logvar_bounds {self.logvar_bounds!r}: expected 'fixed' or 'learned'")
         if not 0.0 <= self.own_batch_frac < 1.0:
             raise ValueError(f"own_batch_frac must be in [0, 1), got {self.own_batch_frac}")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"unknown lr_schedule {self.lr_schedule!r}: expected 'constant' or 'cosine'")
+        if not 0.0 <= self.lr_final_frac <= 1.0 or self.lr_warmup_steps < 0:
+            raise ValueError(f"lr_final_frac must be in [0, 1] and lr_warmup_steps >= 0, got "
+                             f"{self.lr_final_frac} / {self.lr_warmup_steps}")
         if len(self.weight_decay) != len(self.hidden) + 1:
             raise ValueError("weight_decay needs one value per hidden layer plus the output layer")
 
@@ -238,11 +249,29 @@ class Dynamics:
     def _optimizer(self):
         return optax.adam(self.config.lr)
 
+    def lr_factor(self, t, total):
+        """The step size of update ``t`` (0-based) of ``total`` as a fraction of ``lr``
+        (``lr_schedule``); traced ``t`` and ``total`` are fine."""
+        cfg = self.config
+        frac = jnp.clip(t / jnp.maximum(total, 1), 0.0, 1.0)
+        f = cfg.lr_final_frac + (1.0 - cfg.lr_final_frac) * 0.5 * (1.0 + jnp.cos(jnp.pi * frac))
+        if cfg.lr_warmup_steps:
+            f = f * jnp.minimum(1.0, (t + 1.0) / cfg.lr_warmup_steps)
+        return f
+
+    def scheduled(self, upd, t, total):
+        """Adam's update ``upd`` scaled by ``lr_factor(t, total)`` (unchanged when constant)."""
+        if self.config.lr_schedule == "constant":
+            return upd
+        f = self.lr_factor(t, total)
+        return jax.tree_util.tree_map(lambda u: u * f, upd)
+
     def _train_epoch(self, state: FitState, x, y, key, steps: int, batch: int | None = None, x_own=None, y_own=None,
-                     own_batch: int = 0):
+                     own_batch: int = 0, t0=0, total=1):
         """``steps`` minibatch updates; member k reads its own permutation of the data. With
         ``own_batch`` > 0 each minibatch is ``batch - own_batch`` rows of ``x, y`` and
-        ``own_batch`` rows of ``x_own, y_own`` drawn with replacement."""
+        ``own_batch`` rows of ``x_own, y_own`` drawn with replacement. ``t0``: the fit's
+        updates before this epoch, of ``total`` (the step-size schedule's position)."""
         cfg = self.config
         batch = (batch or cfg.batch_size) - own_batch
         n = x.shape[0]
@@ -265,6 +294,7 @@ class Dynamics:
                 xb, yb = jnp.concatenate([xb, x_own[jdx]], 1), jnp.concatenate([yb, y_own[jdx]], 1)
             (loss, nll), grads = jax.value_and_grad(self.loss, has_aux=True)(st.params, xb, yb)
             upd, opt_state = opt.update(grads, st.opt_state, st.params)
+            upd = self.scheduled(upd, t0 + i, total)
             return FitState(optax.apply_updates(st.params, upd), opt_state), nll
 
         state, nll = jax.lax.scan(body, state, jnp.arange(steps))
@@ -312,15 +342,17 @@ class Dynamics:
             self.config.own_batch_frac else 0
 
     def fit(self, data: Transitions, key, progress: bool = True, log: Callable[[dict], None] | None = None,
-            init: EnsembleModel | None = None, max_epochs: int | None = None, own_rows: int = 0):
+            init: EnsembleModel | None = None, max_epochs: int | None = None, own_rows: int = 0,
+            target_mse: float | None = None):
         """Fits the ensemble; returns ``(EnsembleModel, info)``.
 
         ``init``: start from this fitted model (its parameters and normaliser) instead of
         a fresh initialisation: fine-tuning a shared fit on a superset of its data.
         ``max_epochs`` overrides the config's. ``own_rows``: the last rows of ``data`` are
         the run's own (the expert subset of a fine-tune); with ``own_batch_frac`` > 0 they
-        get their share of every minibatch and their own holdout. ``info`` holds per-epoch
-        holdout MSE/NLL, the epochs run and the stop reason.
+        get their share of every minibatch and their own holdout. ``target_mse``: stop once
+        the elites' mean best holdout MSE (normalised units) is at or below it (stop reason
+        ``target``). ``info`` holds per-epoch holdout MSE/NLL, the epochs run and the stop reason.
         """
         from tqdm import tqdm
 
@@ -357,12 +389,14 @@ class Dynamics:
         best_mse = np.asarray(best_mse)
         best_params = params
         history, since, stop = [], 0, "max_epochs"
-        bar = tqdm(range(cfg.max_epochs if max_epochs is None else max_epochs), desc="dynamics fit",
-                   disable=not progress, mininterval=2)
+        n_epochs = cfg.max_epochs if max_epochs is None else max_epochs
+        bar = tqdm(range(n_epochs), desc="dynamics fit", disable=not progress, mininterval=2)
         for epoch in bar:
             key, sub = jax.random.split(key)
             state, train_nll = epoch_fn(state, x_tr, y_tr, sub, steps=steps, batch=batch,
-                                        **(dict(x_own=x_own, y_own=y_own, own_batch=own_b) if own_b else {}))
+                                        **(dict(x_own=x_own, y_own=y_own, own_batch=own_b) if own_b else {}),
+                                        **(dict(t0=epoch * steps, total=n_epochs * steps)
+                                           if cfg.lr_schedule != "constant" else {}))
             mse, nll = (np.asarray(v) for v in holdout_fn(state.params, x_ho, y_ho))
             if not np.all(np.isfinite(mse)):
                 raise FloatingPointError(f"dynamics fit: non-finite holdout loss at epoch {epoch}: {mse}")
@@ -373,12 +407,17 @@ class Dynamics:
             )
             best_mse = np.where(better, mse, best_mse)
             since = 0 if improved.any() else since + 1
+            elite_mse = float(np.sort(best_mse)[: cfg.num_elites].mean())
             rec = {"epoch": epoch, "holdout_mse": float(mse.mean()), "holdout_nll": float(nll.mean()),
-                   "train_nll": float(np.asarray(train_nll).mean()), "grad_steps": (epoch + 1) * steps}
+                   "train_nll": float(np.asarray(train_nll).mean()), "grad_steps": (epoch + 1) * steps,
+                   "holdout_mse_elites": elite_mse}
             history.append(rec)
             if log:
                 log(rec)
             bar.set_postfix(holdout_mse=f"{mse.mean():.4f}", nll=f"{nll.mean():.3f}")
+            if target_mse is not None and elite_mse <= target_mse:
+                stop = "target"
+                break
             if since > cfg.patience:
                 stop = "early_stopping"
                 break
@@ -444,7 +483,9 @@ class Dynamics:
         opt = self._optimizer()
         state = FitState(stack(init.params), stack(opt.init(init.params)))
 
-        def lane_epoch(st, x, y, perms, n, steps_l, xo, yo, own_idx):
+        n_epochs = cfg.max_epochs if max_epochs is None else max_epochs
+
+        def lane_epoch(st, x, y, perms, n, steps_l, xo, yo, own_idx, t0, total):
             def body(st, i):
                 idx = jax.lax.dynamic_slice_in_dim(perms, (i * sh_b) % (n - sh_b + 1), sh_b, axis=1)
                 xb, yb = x[idx], y[idx]
@@ -453,6 +494,7 @@ class Dynamics:
                     xb, yb = jnp.concatenate([xb, xo[jdx]], 1), jnp.concatenate([yb, yo[jdx]], 1)
                 (_, nll), grads = jax.value_and_grad(self.loss, has_aux=True)(st.params, xb, yb)
                 upd, opt_state = opt.update(grads, st.opt_state, st.params)
+                upd = self.scheduled(upd, t0 + i, total)
                 new = FitState(optax.apply_updates(st.params, upd), opt_state)
                 st = jax.tree_util.tree_map(lambda a, b: jnp.where(i < steps_l, a, b), new, st)
                 return st, nll
@@ -492,7 +534,7 @@ class Dynamics:
         keys = [ln["key"] for ln in lanes]
         history, since = [[] for _ in range(L)], np.zeros(L, int)
         stop, done = ["max_epochs"] * L, np.zeros(L, bool)
-        n_epochs = cfg.max_epochs if max_epochs is None else max_epochs
+        lane_steps = jnp.asarray([ln["steps"] for ln in lanes], jnp.int32)
         for epoch in tqdm(range(n_epochs), desc=f"dynamics fit ({L} lanes)", disable=not progress, mininterval=2):
             perms, n_eff, own_idx = [], [], []
             for i in range(L):  # each lane draws exactly what fit() draws for its data
@@ -510,7 +552,7 @@ class Dynamics:
                 own_idx = jnp.zeros((L, 1, 1), jnp.int32)
             steps_l = jnp.asarray([0 if done[i] else lanes[i]["steps"] for i in range(L)], jnp.int32)
             state, train_nll = epoch_fn(state, x_tr, y_tr, perms, jnp.asarray(n_eff, jnp.int32), steps_l, x_own, y_own,
-                                        own_idx)
+                                        own_idx, epoch * lane_steps, n_epochs * lane_steps)
             mse, nll = (np.asarray(v) for v in holdout_fn(state.params, *ho_args))
             if not np.all(np.isfinite(mse[~done])):
                 raise FloatingPointError(f"dynamics fit: non-finite holdout loss at epoch {epoch}: {mse}")

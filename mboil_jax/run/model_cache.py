@@ -39,7 +39,8 @@ def model_tag(dyn, data_ds, key_seed: int, init_tag: str | None = None, max_epoc
         fit_cfg.pop(name)
     if not fit_cfg.get("min_steps_per_epoch"):  # unset: the same tag as before the field existed
         fit_cfg.pop("min_steps_per_epoch", None)
-    for name, first in (("logvar_max", 0.5), ("logvar_min", -10.0)):  # likewise, at their first value
+    for name, first in (("logvar_max", 0.5), ("logvar_min", -10.0), ("lr_schedule", "constant"),
+                        ("lr_final_frac", 0.0), ("lr_warmup_steps", 0)):  # likewise, at their first value
         if fit_cfg.get(name) == first:
             fit_cfg.pop(name)
     return hashlib.sha256((data_ds.checksum() + json.dumps(fit_cfg, sort_keys=True) + str(key_seed)
