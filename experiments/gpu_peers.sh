@@ -9,24 +9,15 @@
 # OUT_DIR/results, logs in OUT_DIR/logs. ENVS / ALGOS / BEHAVIOURS narrow the grid.
 #   bash experiments/gpu_peers.sh OUT_DIR BUDGET_S
 set -u
-DIR=${1:?usage: gpu_peers.sh OUT_DIR BUDGET_S}
-BUDGET=${2:?usage: gpu_peers.sh OUT_DIR BUDGET_S}
-T0=$(date +%s)
-left() { echo $(( BUDGET - ($(date +%s) - T0) )); }
-LOG=$DIR/logs; R=$DIR/results
-mkdir -p "$LOG" "$R/cells"; : > "$LOG/stages.txt"
-rm -rf "$DIR/repo"; cp -r "$(cd "$(dirname "$0")/.." && pwd)" "$DIR/repo"; cd "$DIR/repo" || exit 2
-export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
+. "$(dirname "$0")/gpu_pipeline.sh" gpu_peers.sh "$@"
 ENVS=${ENVS:-"hopper halfcheetah walker2d"}
 ALGOS=${ALGOS:-"bc dwbc demodice iswbc"}
 BEHAVIOURS=${BEHAVIOURS:-"w n mix"}
-stage() { echo "$(( $(date +%s) - T0 )) s: $*" | tee -a "$LOG/stages.txt"; }
 
 stage "datasets (budget ${BUDGET} s)"
 for e in $ENVS; do
   ( for k in expert $BEHAVIOURS; do
-      OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 JAX_PLATFORMS=cpu \
-        python3 -m mboil_jax.data make --env "$e" --kind "$k"
+      cpu_data "$e" "$k"
     done > "$LOG/data_$e.log" 2>&1 ) &
 done
 wait

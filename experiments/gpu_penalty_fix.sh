@@ -18,19 +18,9 @@
 # in OUT_DIR/results (cell records in OUT_DIR/results/cells), logs in OUT_DIR/logs.
 #   bash experiments/gpu_penalty_fix.sh OUT_DIR BUDGET_S
 set -u
-DIR=${1:?usage: gpu_penalty_fix.sh OUT_DIR BUDGET_S}
-BUDGET=${2:?usage: gpu_penalty_fix.sh OUT_DIR BUDGET_S}
-T0=$(date +%s)
-left() { echo $(( BUDGET - ($(date +%s) - T0) )); }
-LOG=$DIR/logs; R=$DIR/results
-mkdir -p "$LOG" "$R/cells"; : > "$LOG/stages.txt"
-rm -rf "$DIR/repo"; cp -r "$(cd "$(dirname "$0")/.." && pwd)" "$DIR/repo"; cd "$DIR/repo" || exit 2
-export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
+. "$(dirname "$0")/gpu_pipeline.sh" gpu_penalty_fix.sh "$@"
 ENVS="hopper halfcheetah walker2d"
-stage() { echo "$(( $(date +%s) - T0 )) s: $*" | tee -a "$LOG/stages.txt"; }
-
-data() { OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 JAX_PLATFORMS=cpu \
-         python3 -m mboil_jax.data make --env "$1" --kind "$2" "${@:3}"; }
+data() { cpu_data "$@"; }
 
 if [ -n "${PENALTY:-}" ] && [ -n "${LAMBDAS:-}" ]; then
   EST=$PENALTY; LAMS=$LAMBDAS
