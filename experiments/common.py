@@ -75,10 +75,32 @@ def is_done(cell: Cell, runs_root: str) -> bool:
     return recorded(cell) is not None or os.path.exists(os.path.join(runs_root, cell.name, "summary.json"))
 
 
-def run_cell(cell: Cell, runs_root: str, preset: str, run_missing: bool = True, train_args: list[str] = ()) -> dict | None:
+def run_process(cmd: list[str], deadline: float | None = None) -> int:
+    """Runs ``cmd``; at ``deadline`` (a ``time.time()`` value) sends it SIGINT (the trainer
+    stops after its current chunk, whose checkpoint ``--resume`` continues from) and kills
+    it 120 s later. Returns its exit status."""
+    import signal
+    import time
+
+    p = subprocess.Popen(cmd, start_new_session=deadline is not None)
+    if deadline is None:
+        return p.wait()
+    try:
+        return p.wait(timeout=max(1.0, deadline - time.time()))
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGINT)
+        try:
+            return p.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            return p.wait()
+
+
+def run_cell(cell: Cell, runs_root: str, preset: str, run_missing: bool = True, train_args: list[str] = (),
+             deadline: float | None = None) -> dict | None:
     """Runs the cell unless it is recorded or its summary exists (resumes an interrupted
-    one; with ``run_missing=False`` only reads). Returns the summary and records it under
-    ``results/cells/``."""
+    one; with ``run_missing=False`` only reads; stopped at ``deadline``, see
+    ``run_process``). Returns the summary and records it under ``results/cells/``."""
     rec = recorded(cell)
     if rec is not None:
         return rec
@@ -90,9 +112,9 @@ def run_cell(cell: Cell, runs_root: str, preset: str, run_missing: bool = True, 
         resume = ["--resume"] if os.path.exists(os.path.join(runs_root, cell.name, "config.json")) else []
         cmd = [sys.executable, "-m", "mboil_jax.train", *args, *train_args, *resume]
         print("+", " ".join(shlex.quote(c) for c in cmd), flush=True)
-        p = subprocess.run(cmd)
-        if p.returncode != 0 or not os.path.exists(summary):
-            print(f"cell {cell.name} failed (exit {p.returncode})", flush=True)
+        code = run_process(cmd, deadline)
+        if code != 0 or not os.path.exists(summary):
+            print(f"cell {cell.name} failed (exit {code})", flush=True)
             return None
     with open(summary) as f:
         out = json.load(f)
@@ -145,9 +167,11 @@ def train_args(args) -> list[str]:
     return shlex.split(args.train_args or "")
 
 
-def run_batch(cells: list[Cell], runs_root: str, preset: str, extra: list[str] = ()) -> None:
+def run_batch(cells: list[Cell], runs_root: str, preset: str, extra: list[str] = (),
+              deadline: float | None = None) -> None:
     """One ``mboil_jax.batch`` invocation for cells that differ only in expert_trajs
-    (resumed if its batch directory exists); records every finished cell."""
+    (resumed if its batch directory exists; stopped at ``deadline``, see ``run_process``);
+    records every finished cell."""
     c0 = cells[0]
     name = c0.name.replace(f"-e{c0.expert_trajs}-", "-batch-" + "-".join(f"e{c.expert_trajs}" for c in cells) + "-")
     batch_dir = os.path.join(runs_root, name)
@@ -160,10 +184,10 @@ def run_batch(cells: list[Cell], runs_root: str, preset: str, extra: list[str] =
     resume = ["--resume"] if any(os.path.exists(p) for p in started) else []
     cmd = [sys.executable, "-m", "mboil_jax.batch", *args, *extra, *resume]
     print("+", " ".join(shlex.quote(c) for c in cmd), flush=True)
-    p = subprocess.run(cmd)
+    code = run_process(cmd, deadline)
     for c in cells:
         if run_cell(c, runs_root, preset, run_missing=False) is None:
-            print(f"cell {c.name} failed (batch exit {p.returncode})", flush=True)
+            print(f"cell {c.name} failed (batch exit {code})", flush=True)
 
 
 def cell_result(cell: Cell, args, wanted: bool) -> tuple[dict, bool]:
@@ -311,12 +335,25 @@ def seeds_mean_std(scores) -> tuple[float, float]:
     return float(s.mean()), float(s.std())
 
 
-def superseded_cells(folder: str, why: str) -> list[str]:
-    """Markdown lines for the records in ``results/<folder>/``: cells whose run had a fault
-    found later (``why``), kept as evidence but out of the table; such a cell is re-run."""
+STALE_FOLDER = "cells_stale"
+"""where ``run_all.py --run`` moves a record that is stale under today's protocol before re-running
+its cell (``reasons.json`` there says why, per cell)"""
+
+
+def stale_cells(cells) -> list[str]:
+    """``superseded_cells`` lines for those of ``cells`` whose stale record was set aside."""
+    return superseded_cells(STALE_FOLDER, "stale under today's protocol, reasons per cell in "
+                            f"`results/{STALE_FOLDER}/reasons.json`", {c.name for c in cells})
+
+
+def superseded_cells(folder: str, why: str, names=None) -> list[str]:
+    """Markdown lines for the records in ``results/<folder>/`` (only the cells named in
+    ``names``, if given): cells whose run had a fault found later (``why``), kept as
+    evidence but out of the table; such a cell is re-run."""
     import glob
 
-    paths = sorted(glob.glob(os.path.join(RESULTS, folder, "*.json")))
+    paths = sorted(p for p in glob.glob(os.path.join(RESULTS, folder, "*.json"))
+                   if os.path.basename(p) != "reasons.json" and (names is None or os.path.basename(p)[:-5] in names))
     if not paths:
         return []
     out = ["", f"Superseded ({why}; records in `results/{folder}/`, see experiments/README.md): "

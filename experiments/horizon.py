@@ -13,12 +13,29 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from common import Cell, cell_result, execute, fmt_row, parser, write_results
+from common import Cell, cell_result, execute, fmt_row, parser, write_results, stale_cells
 
 from mboil_jax.run.config import DEFAULT_PENALTY_COEF
 
 HORIZONS = [1, 5, 10, 15, 25]
 ENVS = ["hopper", "halfcheetah", "walker2d"]
+
+
+def plan(penalty: str = "aleatoric") -> list[tuple[str, int, float]]:
+    """(study, H, lambda) of every cell: the horizons at the default lambda, then lambda 0
+    and 4 x default at H = 10."""
+    lam = DEFAULT_PENALTY_COEF[(penalty, "data")]
+    return [("horizon", h, lam) for h in HORIZONS] + [("penalty", 10, c) for c in (0.0, 4 * lam)]
+
+
+def cell_of(env: str, h: int, c: float, seeds: int = 3, penalty: str = "aleatoric") -> Cell:
+    return Cell(env, "alg2", "w", 3, tuple(range(seeds)), horizon=h, extra=("--penalty", penalty, "--penalty-coef", str(c)))
+
+
+def cells(envs=ENVS, horizons=HORIZONS, seeds: int = 3, penalty: str = "aleatoric") -> list[Cell]:
+    """Every selected cell of the horizon and penalty study."""
+    return [cell_of(e, h, c, seeds, penalty) for e in envs for study, h, c in plan(penalty)
+            if study == "penalty" or h in horizons]
 
 
 def main():
@@ -27,18 +44,12 @@ def main():
     ap.add_argument("--penalty", default="aleatoric")
     args = ap.parse_args()
     lam = DEFAULT_PENALTY_COEF[(args.penalty, "data")]
-    seeds = tuple(range(args.seeds))
-    plan = [("horizon", h, lam) for h in HORIZONS] + [("penalty", 10, c) for c in (0.0, 4 * lam)]
     rows, partial = [], False
     md = [f"| env | study | H | lambda ({args.penalty}) | score (ours) | mean U along rollouts |", "|---|---|---|---|---|---|"]
-    def cell_of(env, h, c):
-        return Cell(env, "alg2", "w", 3, seeds, horizon=h, extra=("--penalty", args.penalty, "--penalty-coef", str(c)))
-
-    execute([cell_of(e, h, c) for e in args.envs for study, h, c in plan if study == "penalty" or h in args.horizons],
-            args)
+    execute(cells(args.envs, args.horizons, args.seeds, args.penalty), args)
     for env in ENVS:
-        for study, h, c in plan:
-            cell = cell_of(env, h, c)
+        for study, h, c in plan(args.penalty):
+            cell = cell_of(env, h, c, args.seeds, args.penalty)
             r, ok = cell_result(cell, args, env in args.envs and (study == "penalty" or h in args.horizons))
             r["study"] = study
             partial |= not ok
@@ -46,6 +57,7 @@ def main():
             u = r.get("uncertainty_mean")
             u_txt = "not run" if u is None else f"{np.mean(u):.3f}"
             md.append(f"| {env} | {study} | {h} | {c:g} | {fmt_row(r)} | {u_txt} |")
+    md += stale_cells(cells(seeds=args.seeds, penalty=args.penalty))
     # H = 10 at the default lambda is one cell of both studies: listed once, under 'horizon'
     write_results("horizon", rows, "\n".join(md) + "\n", partial)
     _plot(rows, lam)

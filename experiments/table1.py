@@ -11,16 +11,29 @@ from __future__ import annotations
 
 import os
 
-from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results
+from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results, stale_cells
 
 from mboil_jax.method.variants import VARIANTS
 
 COLUMNS = {"bc": ("bc", "w"), "advil": ("advil", "w"), "alg2_w": ("alg2", "w"), "alg2_n": ("alg2", "n")}
+ENVS = ["hopper", "halfcheetah", "walker2d"]
+TRAJS = [1, 3, 10, 30]
+
+
+def cell_of(env: str, n: int, col: str, seeds: int = 3, bc_seeds: int = 20) -> Cell:
+    """Table 1's cell for a task, trajectory count and column (BC with ``bc_seeds`` seeds)."""
+    algo, beh = COLUMNS[col]
+    return Cell(env, algo, beh, n, tuple(range(seeds if VARIANTS[algo].trains_policy else bc_seeds)))
+
+
+def cells(envs=ENVS, trajs=TRAJS, algos=tuple(COLUMNS), seeds: int = 3, bc_seeds: int = 20) -> list[Cell]:
+    """Every selected cell of Table 1."""
+    return [cell_of(e, n, c, seeds, bc_seeds) for e in envs for n in trajs for c in algos]
 
 
 def main():
-    ap = parser(__doc__, "table1", ["hopper", "halfcheetah", "walker2d"], bc_seeds=True)
-    ap.add_argument("--trajs", nargs="*", type=int, default=[1, 3, 10, 30])
+    ap = parser(__doc__, "table1", ENVS, bc_seeds=True)
+    ap.add_argument("--trajs", nargs="*", type=int, default=TRAJS)
     ap.add_argument("--algos", nargs="*", default=list(COLUMNS))
     args = ap.parse_args()
     ref = paper_reference()["table1"]
@@ -28,24 +41,21 @@ def main():
                     "|" + "---|" * (2 + 2 * len(COLUMNS))]
     partial = False
 
-    def cell_of(env, n, col):
-        algo, beh = COLUMNS[col]
-        return Cell(env, algo, beh, n, tuple(range(args.seeds if VARIANTS[algo].trains_policy else args.bc_seeds)))
-
-    execute([cell_of(e, n, c) for e in args.envs for n in args.trajs for c in args.algos], args)
-    for env in ["hopper", "halfcheetah", "walker2d"]:
-        for n in [1, 3, 10, 30]:
-            cells = []
+    execute(cells(args.envs, args.trajs, args.algos, args.seeds, args.bc_seeds), args)
+    for env in ENVS:
+        for n in TRAJS:
+            row_cells = []
             for col in COLUMNS:
-                cell = cell_of(env, n, col)
+                cell = cell_of(env, n, col, args.seeds, args.bc_seeds)
                 r, ok = cell_result(cell, args, env in args.envs and n in args.trajs and col in args.algos)
                 r["column"] = col
                 partial |= not ok
                 rows.append(r)
-                cells.append(ours_vs_paper(r, ref[env][str(n)][col]))
-            md.append(f"| {env} | {n} | " + " | ".join(cells) + " |")
+                row_cells.append(ours_vs_paper(r, ref[env][str(n)][col]))
+            md.append(f"| {env} | {n} | " + " | ".join(row_cells) + " |")
     md += headline(rows)
     md += superseded_cells("cells_raw_penalty", "raw penalty lambda * U, lambda 1.0")
+    md += stale_cells(cells(seeds=args.seeds, bc_seeds=args.bc_seeds))
     write_results("table1", rows, "\n".join(md) + "\n", partial)
     _plot(rows)
 

@@ -9,10 +9,15 @@ Writes experiments/results/table2.{json,md}. Finished cells are skipped.
 from __future__ import annotations
 
 
-from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, write_results
+from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, write_results, stale_cells
 
 STARTS = ["initial", "expert", "behaviour", "arbitrary"]
 ENVS = ["hopper", "halfcheetah", "walker2d"]
+
+
+def cells(envs=ENVS, starts=STARTS, seeds: int = 3) -> list[Cell]:
+    """Every selected cell of Table 2 (alg2 w, 3 trajectories, per start-state mode)."""
+    return [Cell(e, "alg2", "w", 3, tuple(range(seeds)), start_states=s) for e in envs for s in starts]
 
 
 def main():
@@ -22,17 +27,17 @@ def main():
     ref = paper_reference()["table2_start_states_alg2_w_3traj"]
     md = ["| env | " + " | ".join(f"{s} (ours) | {s} (paper)" for s in STARTS) + " |", "|" + "---|" * (1 + 2 * len(STARTS))]
     rows, partial = [], False
-    execute([Cell(e, "alg2", "w", 3, tuple(range(args.seeds)), start_states=s) for e in args.envs for s in args.starts],
-            args)
+    execute(cells(args.envs, args.starts, args.seeds), args)
     for env in ENVS:
-        cells = []
+        row_cells = []
         for start in STARTS:
-            cell = Cell(env, "alg2", "w", 3, tuple(range(args.seeds)), start_states=start)
+            cell = cells([env], [start], args.seeds)[0]
             r, ok = cell_result(cell, args, env in args.envs and start in args.starts)
             partial |= not ok
             rows.append(r)
-            cells.append(ours_vs_paper(r, ref[env][start]))
-        md.append(f"| {env} | " + " | ".join(cells) + " |")
+            row_cells.append(ours_vs_paper(r, ref[env][start]))
+        md.append(f"| {env} | " + " | ".join(row_cells) + " |")
+    md += stale_cells(cells(seeds=args.seeds))
     write_results("table2", rows, "\n".join(md) + "\n", partial)
 
 

@@ -14,7 +14,7 @@ import common  # noqa: E402
 def launched(monkeypatch, tmp_path):
     calls = []
     monkeypatch.setattr(common, "CELLS", str(tmp_path / "cells"))
-    monkeypatch.setattr(common.subprocess, "run", lambda cmd: calls.append(cmd) or types.SimpleNamespace(returncode=1))
+    monkeypatch.setattr(common, "run_process", lambda cmd, deadline=None: calls.append(cmd) or 1)
     return calls
 
 
@@ -172,3 +172,79 @@ def test_training_length_finds_the_rising_cell(tmp_path):
     assert res["verdict"]["hopper"] == {"flat_at_1000": False, "rising_cells": ["alg2 w e3"]}
     assert res["verdict"]["walker2d"]["flat_at_1000"] is True
     assert "no: the tables need 2000 epochs" in (tmp_path / "tl.md").read_text()
+
+
+def test_run_process_interrupts_at_the_deadline():
+    """A process still running at the deadline gets SIGINT (the trainer's "stop after this
+    chunk"), and its handler's exit status comes back."""
+    import time
+
+    prog = ("import signal, sys, time\n"
+            "signal.signal(signal.SIGINT, lambda *a: sys.exit(7))\n"
+            "time.sleep(60)\n")
+    t = time.time()
+    assert common.run_process([sys.executable, "-c", prog], deadline=time.time() + 3) == 7
+    assert time.time() - t < 30
+    assert common.run_process([sys.executable, "-c", "raise SystemExit(3)"]) == 3
+
+
+def _record(algo="alg2", epochs=2000, rollouts=5000, expert="hopper_expert-sampled_50_seed0_x.npz", stop="early_stopping",
+            u=(0.06, 0.07), ref=0.054, **kw):
+    fits = [{"stop": stop, "penalty_ref": ref, "shared_fit": {"stop": "early_stopping"}} for _ in u]
+    return {"env": "hopper", "algo": algo, "behaviour": "w", "expert_trajs": 3, "start_states": "behaviour",
+            "epochs": epochs, "rollouts": rollouts, "penalty_scale": "data", "expert_data": "/d/" + expert,
+            "device": "gpu:NVIDIA H100", "wall_s": 400.0, "batch": {"cells": ["a", "b"]},
+            "results": {algo: {"uncertainty_mean": list(u), "model_fits": fits, "train_loop_wall_s": 300.0}}, **kw}
+
+
+def test_run_all_finds_each_stale_reason_and_only_those():
+    import run_all
+
+    assert run_all.stale_reasons(_record()) == []
+    assert run_all.stale_reasons(_record(epochs=1000)) == ["fewer epochs than the paper preset"]
+    assert run_all.stale_reasons(_record(rollouts=1000)) == ["fewer rollouts than the default"]
+    assert run_all.stale_reasons(_record(penalty_scale="none")) == ["raw penalty"]
+    assert run_all.stale_reasons(_record(expert="hopper_expert_det_50_seed0_x.npz")) == ["deterministic demonstrations"]
+    assert run_all.stale_reasons(_record(expert="hopper_expert_50_seed0_x.npz")) == ["deterministic demonstrations"]
+    assert run_all.stale_reasons(_record(stop="max_epochs")) == ["model fit capped (no early stopping)"]
+    # U equal to U_ref to 1% in every lane: constant; one lane off by more: not
+    assert run_all.stale_reasons(_record(u=(2.0320, 2.0321), ref=2.03204)) == ["constant uncertainty penalty"]
+    assert run_all.stale_reasons(_record(u=(2.0320, 2.2), ref=2.03204)) == []
+    # BC trains no policy beyond BC: epochs, rollouts and penalty do not apply
+    assert run_all.stale_reasons(_record(algo="bc", epochs=1000, rollouts=1000, penalty_scale="none")) == []
+
+
+def test_run_all_estimate_scales_the_training_part_of_the_most_similar_record():
+    import run_all
+
+    rec = _record(epochs=1000, rollouts=5000)
+    est = run_all.estimate(common.Cell("hopper", "alg2", "w", 10, (0, 1, 2)), [rec])
+    # two cells in the batch: 200 s each, of which 150 s training, doubled for 2000 epochs
+    assert est["s"] == 50.0 + 300.0
+    assert run_all.estimate(common.Cell("hopper", "advil", "w", 10, (0, 1, 2)), [rec]) is None
+    other = run_all.estimate(common.Cell("walker2d", "alg2", "w", 10, (0, 1, 2)), [rec])
+    assert other["s"] == 350.0 and other["from"].startswith("hopper-alg2")
+
+
+def test_run_all_plan_covers_every_table_cell_once_and_reads_records(monkeypatch, tmp_path):
+    import json
+
+    import run_all
+    import table1
+
+    cells_dir = tmp_path / "cells"
+    cells_dir.mkdir()
+    monkeypatch.setattr(common, "CELLS", str(cells_dir))
+    monkeypatch.setattr(run_all, "CELLS", str(cells_dir))
+    current = table1.cell_of("hopper", 3, "alg2_w")
+    (cells_dir / f"{current.name}.json").write_text(json.dumps(_record()))
+    entries = run_all.plan(list(run_all.TABLES), ["hopper"])
+    names = [e["cell"].name for e in entries]
+    assert len(names) == len(set(names))
+    by = {e["cell"].name: e for e in entries}
+    assert by[current.name]["status"] == "current" and set(by[current.name]["tables"]) == {"table1", "table2", "table3"}
+    # Table 1 (16) + Table 2 (3 new: its behaviour starts are Table 1's cell) + Table 3 (1 new: alg2_expert)
+    # + the horizon study (7: its cells name their penalty flags, so H = 10 is not Table 1's cell)
+    assert len(entries) == 16 + 3 + 1 + 7
+    missing = by[table1.cell_of("hopper", 10, "alg2_w").name]
+    assert missing["status"] == "missing" and missing["estimate"]["s"] == 50.0 + 150.0

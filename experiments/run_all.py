@@ -1,0 +1,266 @@
+"""Every cell of the paper's Tables 1-3 and the horizon study: what is recorded, what is
+stale under today's protocol, what is missing, and an estimate of each missing cell's GPU
+time; with ``--run``, runs the missing and stale cells on one GPU within a time budget.
+
+    python experiments/run_all.py --plan [--tables table1 table2] [--envs hopper]
+    python experiments/run_all.py --run --budget-s 3000 [--concurrency 3] [--train-args '...']
+
+A record is **stale** when a protocol fix since it ran changes what it measures (the
+reasons, ``STALE_CHECKS``): fewer epochs than the paper preset, fewer rollouts than the
+default, the raw penalty, demonstrations with the deterministic mean action, a dynamics fit
+stopped by its epoch cap instead of early stopping, or an uncertainty penalty that is a
+constant along every lane's rollouts. A stale record stays in the table (with its marks)
+until its cell is re-run; ``--run`` moves it to ``results/cells_stale/`` first.
+
+Estimated GPU seconds (``estimate``): the measured wall time of the most similar recorded
+GPU cell (same task and algorithm, else the same algorithm on another task), that record's
+batch wall time divided among the cells it ran with, scaled by the epochs and rollouts
+ratio for the training part and with the fit part kept; cells with no similar record get
+``None`` ("no estimate"). ``--run`` executes the cells grouped as the table scripts group
+them (cells that differ only in the trajectory count are one ``mboil_jax.batch``), up to
+``--concurrency`` groups at once as separate processes sharing the GPU, starts a group only
+while the budget left covers its estimate, and stops (SIGINT, then the checkpoint at the
+last finished chunk is what a later ``--run`` resumes from) at the budget's end. Every
+invocation writes ``results/run_all.{json,md}``: the plan with estimated and measured
+seconds per cell, and rebuilds every table from the records (``--plan-only`` of each
+script).
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+
+import horizon
+import table1
+import table2
+import table3
+from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, penalised, recorded,
+                    run_batch, run_cell, trains_policy)
+
+TABLES = {"table1": table1, "table2": table2, "table3": table3, "horizon": horizon}
+STALE = os.path.join(RESULTS, STALE_FOLDER)
+U_CONSTANT_REL = 0.01
+"""an alg2 record's penalty is constant when every lane's mean U along the rollouts is within
+this fraction of its U_ref (the uncertainty issue's acceptance)"""
+
+
+# ------------------------------------------------------------------ staleness
+def capped_fits(rec: dict) -> bool:
+    """Whether any of the record's dynamics fits (shared or fine-tune) stopped at its epoch cap."""
+    fits = rec.get("results", {}).get(rec.get("algo"), {}).get("model_fits") or []
+    stops = [f.get("stop") for f in fits] + [(f.get("shared_fit") or {}).get("stop") for f in fits]
+    return "max_epochs" in stops
+
+
+def constant_penalty(rec: dict) -> bool:
+    """Whether the record's mean U along the rollouts equals U_ref to 1% in every lane."""
+    res = rec.get("results", {}).get(rec.get("algo"), {})
+    u, fits = res.get("uncertainty_mean"), res.get("model_fits") or []
+    refs = [f.get("penalty_ref") for f in fits]
+    if not u or len(refs) != len(u) or any(r is None for r in refs):
+        return False
+    return all(abs(a - b) <= U_CONSTANT_REL * abs(b) for a, b in zip(u, refs))
+
+
+def deterministic_demos(rec: dict) -> bool:
+    """Whether the expert demonstrations were the deterministic mean action (dataset kind
+    ``expert_det``; before 2026-12-16 that was kind ``expert``, file ``<env>_expert_<n>_...``)."""
+    name = os.path.basename(rec.get("expert_data") or "")
+    return bool(name) and "expert-sampled" not in name
+
+
+STALE_CHECKS = {
+    "fewer epochs than the paper preset": lambda r: trains_policy(r.get("algo")) and (r.get("epochs") or 0) < PAPER_EPOCHS,
+    "fewer rollouts than the default": lambda r: trains_policy(r.get("algo"))
+    and (r.get("rollouts") or DEFAULT_ROLLOUTS) < DEFAULT_ROLLOUTS,
+    "raw penalty": lambda r: penalised(r.get("algo")) and r.get("penalty_scale") in (None, "none"),
+    "deterministic demonstrations": deterministic_demos,
+    "model fit capped (no early stopping)": capped_fits,
+    "constant uncertainty penalty": lambda r: penalised(r.get("algo")) and constant_penalty(r),
+}
+
+
+def stale_reasons(rec: dict) -> list[str]:
+    return [why for why, check in STALE_CHECKS.items() if check(rec)]
+
+
+# ------------------------------------------------------------------ estimates
+def gpu_records() -> list[dict]:
+    out = []
+    for name in sorted(os.listdir(CELLS)) if os.path.isdir(CELLS) else []:
+        with open(os.path.join(CELLS, name)) as f:
+            rec = json.load(f)
+        if str(rec.get("device", "")).startswith("gpu") and rec.get("wall_s"):
+            out.append(rec)
+    return out
+
+
+def estimate(cell: Cell, refs: list[dict]) -> dict | None:
+    """GPU seconds for ``cell`` at the paper preset from the most similar GPU record
+    (see the module docstring): ``{"s", "from"}`` or None."""
+    similar = [r for r in refs if r.get("algo") == cell.algo and r.get("env") == cell.env] or \
+              [r for r in refs if r.get("algo") == cell.algo]
+    if not similar:
+        return None
+    ref = max(similar, key=lambda r: (r.get("start_states") == cell.start_states, r.get("behaviour") == cell.behaviour,
+                                      r.get("expert_trajs") == cell.expert_trajs))
+    n_cells = len((ref.get("batch") or {}).get("cells") or [None])
+    main = ref.get("results", {}).get(ref.get("algo"), {})
+    wall = ref["wall_s"] / n_cells
+    train = min(wall, (main.get("train_loop_wall_s") or 0.0) / n_cells)
+    scale = 1.0
+    if trains_policy(cell.algo):
+        scale = (PAPER_EPOCHS / max(ref.get("epochs") or PAPER_EPOCHS, 1)) * \
+                (DEFAULT_ROLLOUTS / max(ref.get("rollouts") or DEFAULT_ROLLOUTS, 1))
+    return {"s": round(wall - train + train * scale, 1),
+            "from": f"{ref['env']}-{ref['algo']}-{ref['behaviour']}-e{ref['expert_trajs']} ({ref['device']})"}
+
+
+# ------------------------------------------------------------------ the plan
+def plan(tables, envs) -> list[dict]:
+    """One entry per distinct cell of the selected tables: its tables, status, reasons, estimate."""
+    refs = gpu_records()
+    entries: dict[str, dict] = {}
+    for tname in tables:
+        for cell in TABLES[tname].cells(envs=envs):
+            e = entries.setdefault(cell.name, {"cell": cell, "tables": []})
+            e["tables"].append(tname)
+    for e in entries.values():
+        rec = recorded(e["cell"])
+        if rec is None:
+            e.update(status="missing", reasons=[], measured_s=None)
+        else:
+            why = stale_reasons(rec)
+            e.update(status="stale" if why else "current", reasons=why, measured_s=rec.get("wall_s"),
+                     device=rec.get("device"))
+        e["estimate"] = estimate(e["cell"], refs) if e["status"] != "current" else None
+    return list(entries.values())
+
+
+def group_key(cell: Cell) -> tuple:
+    """Cells that run as one ``mboil_jax.batch`` (``common.execute``'s grouping)."""
+    return (cell.env, cell.algo, cell.behaviour, cell.seeds, cell.start_states, cell.horizon, cell.extra)
+
+
+def write_plan(entries: list[dict], extra: dict | None = None) -> None:
+    from mboil_jax.util.io import atomic_write_json, atomic_write_text
+
+    rows = [{"cell": e["cell"].name, "tables": e["tables"], "status": e["status"], "reasons": e["reasons"],
+             "estimated_s": (e["estimate"] or {}).get("s"), "estimate_from": (e["estimate"] or {}).get("from"),
+             "measured_s": e.get("measured_s"), "device": e.get("device")} for e in entries]
+    todo = [r for r in rows if r["status"] != "current"]
+    est = [r["estimated_s"] for r in todo if r["estimated_s"] is not None]
+    from mboil_jax.util.provenance import git_commit
+
+    summary = {"command": "python experiments/run_all.py " + " ".join(sys.argv[1:]), "commit": git_commit(),
+               "cells": len(rows), "current": len(rows) - len(todo), "stale": sum(r["status"] == "stale" for r in rows),
+               "missing": sum(r["status"] == "missing" for r in rows), "estimated_s_to_do": round(sum(est), 1),
+               "without_estimate": len(todo) - len(est), **(extra or {})}
+    atomic_write_json(os.path.join(RESULTS, "run_all.json"), {"summary": summary, "cells": rows})
+    md = ["# run_all", "", f"`{summary['command']}` at commit {summary['commit']}.", "", f"{summary['cells']} cells: {summary['current']} current, {summary['stale']} stale, "
+          f"{summary['missing']} missing; estimated GPU time for the stale and missing ones "
+          f"{summary['estimated_s_to_do'] / 60:.0f} min ({summary['without_estimate']} without an estimate; "
+          "cells run as batches share fits and compiles, so the sum overstates a batched run).", "",
+          "| cell | tables | status | why stale | estimated s | from | measured s | device |",
+          "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        md.append(f"| {r['cell']} | {', '.join(r['tables'])} | {r['status']} | {'; '.join(r['reasons'])} | "
+                  f"{r['estimated_s'] if r['estimated_s'] is not None else ''} | {r['estimate_from'] or ''} | "
+                  f"{r['measured_s'] if r['measured_s'] is not None else ''} | {r['device'] or ''} |")
+    atomic_write_text(os.path.join(RESULTS, "run_all.md"), "\n".join(md) + "\n")
+
+
+# ------------------------------------------------------------------ running
+def set_aside(cell: Cell, reasons: list[str]) -> None:
+    """Moves a stale record to ``results/cells_stale/`` (with its reasons) so that the cell re-runs."""
+    from mboil_jax.util.io import atomic_write_json
+
+    os.makedirs(STALE, exist_ok=True)
+    src = os.path.join(CELLS, f"{cell.name}.json")
+    shutil.move(src, os.path.join(STALE, f"{cell.name}.json"))
+    index = os.path.join(STALE, "reasons.json")
+    known = json.load(open(index)) if os.path.exists(index) else {}
+    known[cell.name] = reasons
+    atomic_write_json(index, known)
+
+
+def run_group(group: list[Cell], runs_root: str, train_args: list[str], deadline: float) -> int:
+    """Runs one group as the table scripts do (one train or batch process, ``common``),
+    stopped at ``deadline``; records the cells that finished. Returns 0 if all did."""
+    if len(group) == 1:
+        run_cell(group[0], runs_root, "paper", train_args=train_args, deadline=deadline)
+    else:
+        run_batch(group, runs_root, "paper", train_args, deadline=deadline)
+    return 0 if all(recorded(c) is not None for c in group) else 1
+
+
+def run(entries: list[dict], args) -> dict:
+    t0 = time.time()
+    deadline = t0 + args.budget_s
+    todo = [e for e in entries if e["status"] != "current"]
+    for e in todo:
+        if e["status"] == "stale":
+            set_aside(e["cell"], e["reasons"])
+    groups: dict[tuple, list[dict]] = {}
+    for e in todo:
+        groups.setdefault(group_key(e["cell"]), []).append(e)
+    # a batch's estimate: its most expensive cell plus the others' training parts would be
+    # closer; the sum is the conservative figure the budget check uses
+    jobs = sorted(groups.values(), key=lambda g: -sum((e["estimate"] or {}).get("s") or 0 for e in g))
+    train_args = shlex.split(args.train_args or "")
+    started, skipped = [], []
+    with concurrent.futures.ThreadPoolExecutor(max_workers=args.concurrency) as pool:
+        futures = {}
+        for g in jobs:
+            est = sum((e["estimate"] or {}).get("s") or 0 for e in g)
+            if time.time() + est / args.concurrency > deadline:
+                skipped.append([e["cell"].name for e in g])
+                continue
+            cells = [e["cell"] for e in g]
+            futures[pool.submit(run_group, cells, args.runs_root, train_args, deadline)] = cells
+            started.append([c.name for c in cells])
+        for f in concurrent.futures.as_completed(futures):
+            print(f"group {[c.name for c in futures[f]]}: exit {f.result()}", flush=True)
+    return {"run_wall_s": round(time.time() - t0, 1), "budget_s": args.budget_s, "groups_started": started,
+            "groups_skipped_for_budget": skipped, "train_args": args.train_args}
+
+
+def rebuild_tables(tables) -> None:
+    here = os.path.dirname(os.path.abspath(__file__))
+    for t in tables:
+        subprocess.run([sys.executable, os.path.join(here, f"{t}.py"), "--plan-only"], cwd=here, check=False)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    mode = ap.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--plan", action="store_true", help="write results/run_all.{json,md}; run nothing")
+    mode.add_argument("--run", action="store_true", help="run the stale and missing cells within --budget-s")
+    ap.add_argument("--tables", nargs="*", default=list(TABLES), choices=list(TABLES))
+    ap.add_argument("--envs", nargs="*", default=["hopper", "halfcheetah", "walker2d"])
+    ap.add_argument("--budget-s", type=float, default=3000.0)
+    ap.add_argument("--concurrency", type=int, default=3, help="groups running at once (processes on one GPU)")
+    ap.add_argument("--runs-root", default=os.path.join(RUNS, "run_all"))
+    ap.add_argument("--train-args", default="", help="extra flags for every cell's command (recorded in it)")
+    args = ap.parse_args(argv)
+    entries = plan(args.tables, args.envs)
+    extra = None
+    if args.run:
+        extra = run(entries, args)
+        entries = plan(args.tables, args.envs)
+    write_plan(entries, extra)
+    rebuild_tables(args.tables)
+    s = json.load(open(os.path.join(RESULTS, "run_all.json")))["summary"]
+    print(json.dumps(s))
+
+
+if __name__ == "__main__":
+    main()
