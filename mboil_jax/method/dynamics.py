@@ -300,12 +300,26 @@ class Dynamics:
         state, nll = jax.lax.scan(body, state, jnp.arange(steps))
         return state, nll.mean(0)
 
-    def _holdout_metrics(self, params, x, y):
-        """Holdout MSE and NLL per member on normalised targets ``[K]``."""
+    def _holdout_metrics(self, params, x, y, mask=None):
+        """Holdout MSE and NLL per member on normalised targets ``[K]``; with ``mask [N]``
+        only the rows where it is 1 count (zero-padded lanes)."""
         mean, logvar = self.apply_members(params, x)
-        mse = jnp.mean((mean - y[None]) ** 2, axis=(1, 2))
-        nll = jax.vmap(gaussian_nll, in_axes=(0, 0, None))(mean, logvar, y)
+        if mask is None:
+            mse = jnp.mean((mean - y[None]) ** 2, axis=(1, 2))
+            nll = jax.vmap(gaussian_nll, in_axes=(0, 0, None))(mean, logvar, y)
+            return mse, nll
+        w = mask / mask.sum()
+        mse = jnp.sum(jnp.mean((mean - y[None]) ** 2, axis=-1) * w, axis=-1)
+        nll = jnp.sum(jnp.mean(0.5 * ((y[None] - mean) ** 2 * jnp.exp(-logvar) + logvar + math.log(2 * math.pi)),
+                               axis=-1) * w, axis=-1)
         return mse, nll
+
+    @staticmethod
+    def mean_of_holdouts(pooled, own):
+        """A stratified fit's early-stopping metrics: the mean of the pooled and the own
+        holdout's ``(mse, nll)``, each ``[K]``."""
+        (m1, n1), (m2, n2) = pooled, own
+        return 0.5 * (m1 + m2), 0.5 * (n1 + n2)
 
     # ----------------------------------------------------------------- fitting
     def _split(self, data: Transitions, key, own_rows: int = 0):
@@ -382,8 +396,7 @@ class Dynamics:
         def holdout_fn(p, x, y):  # stratified: the mean of the two holdouts' losses
             if not own_b:
                 return base_holdout(p, x, y)
-            (m1, n1), (m2, n2) = base_holdout(p, x, y), base_holdout(p, x_ho_own, y_ho_own)
-            return 0.5 * (m1 + m2), 0.5 * (n1 + n2)
+            return self.mean_of_holdouts(base_holdout(p, x, y), base_holdout(p, x_ho_own, y_ho_own))
 
         best_mse, _ = holdout_fn(params, x_ho, y_ho)
         best_mse = np.asarray(best_mse)
@@ -502,19 +515,11 @@ class Dynamics:
             st, nll = jax.lax.scan(body, st, jnp.arange(steps))
             return st, nll.mean(0)
 
-        def masked_holdout(params, x, y, mask):
-            mean, logvar = self.apply_members(params, x)
-            w = mask / mask.sum()
-            mse = jnp.sum(jnp.mean((mean - y[None]) ** 2, axis=-1) * w, axis=-1)
-            nll = jnp.sum(jnp.mean(0.5 * ((y[None] - mean) ** 2 * jnp.exp(-logvar) + logvar + math.log(2 * math.pi)),
-                                   axis=-1) * w, axis=-1)
-            return mse, nll
-
         def lane_holdout(params, x, y, mask, xo, yo, mask_own):
             if not own_b:
-                return masked_holdout(params, x, y, mask)
-            (m1, n1), (m2, n2) = masked_holdout(params, x, y, mask), masked_holdout(params, xo, yo, mask_own)
-            return 0.5 * (m1 + m2), 0.5 * (n1 + n2)
+                return self._holdout_metrics(params, x, y, mask)
+            return self.mean_of_holdouts(self._holdout_metrics(params, x, y, mask),
+                                         self._holdout_metrics(params, xo, yo, mask_own))
 
         @functools.partial(jax.jit, static_argnums=(1, 2))
         def draw(key, n, partial):
