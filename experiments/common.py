@@ -377,3 +377,32 @@ def seed_bootstrap(values, n_boot: int = 10_000, seed: int = 0) -> tuple[float, 
     means = v[rng.integers(0, len(v), size=(n_boot, len(v)))].mean(1)
     return float(v.mean()), float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
 
+
+
+def diff_bootstrap(a, b, n_boot: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
+    """mean(a) - mean(b) for independent seed sets and its 95% interval, each set resampled
+    over its own seeds."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    rng = np.random.default_rng(seed)
+    da = a[rng.integers(0, len(a), size=(n_boot, len(a)))].mean(1)
+    db = b[rng.integers(0, len(b), size=(n_boot, len(b)))].mean(1)
+    d = da - db
+    return float(a.mean() - b.mean()), float(np.quantile(d, 0.025)), float(np.quantile(d, 0.975))
+
+
+def order_verdict(lo: float, hi: float) -> str:
+    """'yes' / 'no' / 'tie' for "first above second" from the 95% interval of their difference."""
+    return "yes" if lo > 0 else "no" if hi < 0 else "tie"
+
+
+def ordering_row(label: str, first: dict | None, second: dict | None, paper_first: float, paper_second: float) -> str:
+    """One ordering check: the paper's (from its means) against ours (from the seed-bootstrap
+    interval of the difference of the two rows' scores; 'not run' when either is missing)."""
+    paper = "yes" if paper_first > paper_second else "no" if paper_first < paper_second else "equal"
+    if not first or not second or first.get("scores") is None or second.get("scores") is None:
+        return f"{label}: paper {paper}, ours not run"
+    d, lo, hi = diff_bootstrap(first["scores"], second["scores"])
+    ours = order_verdict(lo, hi)
+    agree = "agrees" if ours == paper or (ours, paper) == ("tie", "equal") else \
+        "tie (interval covers 0)" if ours == "tie" else "disagrees"
+    return f"{label}: paper {paper}, ours {ours} ({d:+.2f} [{lo:+.2f}, {hi:+.2f}]): {agree}"

@@ -54,10 +54,30 @@ def main():
                 row_cells.append(ours_vs_paper(r, ref[env][str(n)][col]))
             md.append(f"| {env} | {n} | " + " | ".join(row_cells) + " |")
     md += headline(rows)
+    md += orderings(rows, ref)
     md += superseded_cells("cells_raw_penalty", "raw penalty lambda * U, lambda 1.0")
     md += stale_cells(cells(seeds=args.seeds, bc_seeds=args.bc_seeds))
     write_results("table1", rows, "\n".join(md) + "\n", partial)
-    _plot(rows)
+    _plot(rows, ref)
+
+
+def orderings(rows: list[dict], ref: dict) -> list[str]:
+    """Per task and trajectory count, the paper's three orderings (alg2 w > bc, advil >= alg2 w,
+    alg2 w >= alg2 n) against ours: 'yes' / 'no' where the 95% seed-bootstrap interval of the
+    difference excludes 0, 'tie' where it covers 0."""
+    from common import ordering_row
+
+    by = {(r["env"], r["expert_trajs"], r["column"]): r for r in rows}
+    out = ["", "Does ours reproduce the paper's ordering? (difference of means, 95% seed-bootstrap interval; "
+           "'tie': the interval covers 0)", "", "| env | expert trajs | alg2 w > bc | advil > alg2 w | alg2 w > alg2 n |",
+           "|---|---|---|---|---|"]
+    for env in ENVS:
+        for n in TRAJS:
+            p = ref[env][str(n)]
+            checks = [ordering_row("", by.get((env, n, a)), by.get((env, n, b)), p[a][0], p[b][0]).lstrip(": ")
+                      for a, b in (("alg2_w", "bc"), ("advil", "alg2_w"), ("alg2_w", "alg2_n"))]
+            out.append(f"| {env} | {n} | " + " | ".join(checks) + " |")
+    return out
 
 
 GOAL_GAIN_AT_1 = 0.3
@@ -71,18 +91,19 @@ def headline(rows: list[dict]) -> list[str]:
     expert trajectories), with how many (seed) pairs favour alg2."""
     import numpy as np
 
-    from common import RAW_PENALTY_MARK, recorded
+    from common import RAW_PENALTY_MARK, recorded, seed_bootstrap
 
     out = ["", "Does alg2 w beat bc? (difference of means against bc's 20 seeds; paired: against the BC "
            "trained beside each alg2 seed on the same trajectories)", "",
-           "| env | expert trajs | alg2 w - bc (means) | paired gain, mean ± std | pairs favouring alg2 |",
-           "|---|---|---|---|---|"]
+           "| env | expert trajs | alg2 w - bc (means) | paired gain, mean ± std | paired gain, 95% seed-bootstrap "
+           "interval | pairs favouring alg2 |",
+           "|---|---|---|---|---|---|"]
     by = {(r["env"], r["expert_trajs"], r["column"]): r for r in rows}
     for env in ["hopper", "halfcheetah", "walker2d"]:
         for n in (1, 3, 10):
             a, b = by.get((env, n, "alg2_w")), by.get((env, n, "bc"))
             if not a or a["mean"] is None or not b or b["mean"] is None:
-                out.append(f"| {env} | {n} | not run | not run | |")
+                out.append(f"| {env} | {n} | not run | not run | | |")
                 continue
             rec = recorded(Cell(env, "alg2", "w", n, tuple(a["seeds"])))
             beside = (rec or {}).get("results", {}).get("bc", {}).get("scores")
@@ -91,15 +112,17 @@ def headline(rows: list[dict]) -> list[str]:
             if beside:
                 g = np.asarray(a["scores"]) - np.asarray(beside)
                 paired = f"{g.mean():+.2f} ± {g.std():.2f}"
+                _, lo, hi = seed_bootstrap(g)
+                interval = f"[{lo:+.2f}, {hi:+.2f}]"
                 pairs = f"{int((g > 0).sum())} / {g.size}"
             else:
-                paired, pairs = "no BC beside it", ""
+                paired, interval, pairs = "no BC beside it", "", ""
             dag = RAW_PENALTY_MARK if a.get("penalty_scale") == "none" else ""
-            out.append(f"| {env} | {n} | {a['mean'] - b['mean']:+.2f}{dag}{mark} | {paired} | {pairs} |")
+            out.append(f"| {env} | {n} | {a['mean'] - b['mean']:+.2f}{dag}{mark} | {paired} | {interval} | {pairs} |")
     return out
 
 
-def _plot(rows):
+def _plot(rows, ref):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -117,13 +140,16 @@ def _plot(rows):
             if pts:
                 x, m, s = zip(*sorted(pts))
                 ax.errorbar(x, m, yerr=s, marker="o", capsize=3, label=col, color=colour[col])
+            paper = [(n, *ref[env][str(n)][col]) for n in TRAJS]
+            x, m, s = zip(*paper)
+            ax.errorbar([v * 1.08 for v in x], m, yerr=s, marker="s", mfc="none", ls="--", capsize=2, alpha=0.6,
+                        label=f"{col} (paper)", color=colour[col])
         ax.set_xscale("log")
         ax.set_xticks([1, 3, 10, 30], ["1", "3", "10", "30"])
         ax.set_title(env)
         ax.set_xlabel("expert trajectories")
         ax.set_ylabel("normalised score")
-    for ax in axes:
-        ax.legend(fontsize=8)
+    axes[0].legend(fontsize=7, ncol=2)
     fig.tight_layout()
     fig.savefig(os.path.join(RESULTS, "table1.png"), dpi=100)
 

@@ -9,7 +9,7 @@ Writes experiments/results/table2.{json,md}. Finished cells are skipped.
 from __future__ import annotations
 
 
-from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, write_results, stale_cells
+from common import Cell, cell_result, execute, ordering_row, ours_vs_paper, paper_reference, parser, write_results, stale_cells
 
 STARTS = ["initial", "expert", "behaviour", "arbitrary"]
 ENVS = ["hopper", "halfcheetah", "walker2d"]
@@ -37,6 +37,15 @@ def main():
             rows.append(r)
             row_cells.append(ours_vs_paper(r, ref[env][start]))
         md.append(f"| {env} | " + " | ".join(row_cells) + " |")
+    by = {(r["env"], r["start_states"]): r for r in rows}
+    md += ["", "Does ours reproduce the paper's ordering, behaviour starts above each other mode? (difference of "
+           "means, 95% seed-bootstrap interval; 'tie': the interval covers 0)", "",
+           "| env | " + " | ".join(f"behaviour > {s}" for s in STARTS if s != "behaviour") + " |",
+           "|---|" + "---|" * (len(STARTS) - 1)]
+    for env in ENVS:
+        md.append(f"| {env} | " + " | ".join(
+            ordering_row("", by.get((env, "behaviour")), by.get((env, s)), ref[env]["behaviour"][0],
+                         ref[env][s][0]).lstrip(": ") for s in STARTS if s != "behaviour") + " |")
     md += stale_cells(cells(seeds=args.seeds))
     write_results("table2", rows, "\n".join(md) + "\n", partial)
 

@@ -248,3 +248,19 @@ def test_run_all_plan_covers_every_table_cell_once_and_reads_records(monkeypatch
     assert len(entries) == 16 + 3 + 1 + 7
     missing = by[table1.cell_of("hopper", 10, "alg2_w").name]
     assert missing["status"] == "missing" and missing["estimate"]["s"] == 50.0 + 150.0
+
+
+def test_ordering_row_reads_the_bootstrap_interval_of_the_difference():
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    high, low = {"scores": list(0.8 + 0.05 * rng.normal(size=5))}, {"scores": list(0.2 + 0.05 * rng.normal(size=20))}
+    noisy = {"scores": list(0.25 + 0.5 * rng.normal(size=5))}
+    assert common.ordering_row("", high, low, 0.9, 0.3).endswith("agrees") and "ours yes" in common.ordering_row(
+        "", high, low, 0.9, 0.3)
+    assert "ours no" in common.ordering_row("", low, high, 0.9, 0.3) and common.ordering_row(
+        "", low, high, 0.9, 0.3).endswith("disagrees")
+    assert "ours tie" in common.ordering_row("", noisy, low, 0.9, 0.3)
+    assert common.ordering_row("", high, None, 0.9, 0.3).endswith("ours not run")
+    d, lo, hi = common.diff_bootstrap([1.0, 1.0, 1.0], [0.0, 0.0])
+    assert (d, lo, hi) == (1.0, 1.0, 1.0)
