@@ -122,6 +122,14 @@ class TrainConfig:
     """dynamics fit: with model_steps_per_epoch unset, an epoch is one pass over the data but at
     least this many minibatch steps, so epoch caps mean as much training on 3 expert
     trajectories as on 1M behaviour transitions (paper preset 1000; quick 0)"""
+    model_lr: float = 1e-3
+    """T_l's Adam step size (MBPO's 1e-3; on the 2-core CPU 3e-3 reaches in 7.5k steps the holdout
+    MSE 1e-3 reaches in 30k, benchmarks/RESULTS.md, not yet measured to early stopping)"""
+    model_batch: int = 256
+    """T_l's minibatch rows per member"""
+    model_lr_schedule: Literal["constant", "cosine"] = "constant"
+    """T_l's step size over a fit: constant, or a cosine decay to 0 over the fit's epoch cap
+    (stalled hopper's fit at 30k steps on the 2-core CPU: benchmarks/RESULTS.md)"""
     bc_steps: int = 20000
     """BC budget (steps at batch 256): chosen by validation NLL with `python -m mboil_jax.bc_budget`
     (hopper, 3 trajectories: still improving at 20k, experiments/results/bc_budget_hopper_3traj.json)"""
@@ -168,6 +176,7 @@ TRAIN_RANGES: dict[str, Range] = {
     "model_min_steps_per_epoch": Range(lo=0, integer=True), "bc_steps": COUNT,
     "policy_std": Range(lo=0.0, lo_open=True), "model_logvar_min": Range(hi=0.5, hi_open=True),
     "model_finetune_expert_frac": Range(lo=0.0, hi=1.0, hi_open=True),
+    "model_lr": Range(lo=0.0, lo_open=True), "model_batch": COUNT,
 }
 """every numeric ``TrainConfig`` field's range (``inputs.validate`` checks them before anything is
 written; a new numeric field without an entry fails ``tests/test_bad_inputs.py``)"""
