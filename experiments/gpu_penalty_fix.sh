@@ -14,7 +14,8 @@
 # TABLE_MIN_S). With PENALTY and LAMBDAS set (PENALTY=<estimator> LAMBDAS="hopper=<l>
 # walker2d=<l> halfcheetah=<l>", the choices a finished run recorded in penalty_selection.json),
 # stages 1-3 are skipped and only the Table 1 cells run (TABLE_ENVS: which tasks, default all
-# three). The repository is copied to OUT_DIR/repo first, so the run is independent of later edits; results land
+# three); with PENALTY alone, stages 1-2 are skipped (the recorded penalty_selection.json is
+# carried over) and the lambda tuning starts after the datasets. The repository is copied to OUT_DIR/repo first, so the run is independent of later edits; results land
 # in OUT_DIR/results (cell records in OUT_DIR/results/cells), logs in OUT_DIR/logs.
 #   bash experiments/gpu_penalty_fix.sh OUT_DIR BUDGET_S
 set -u
@@ -25,6 +26,13 @@ data() { cpu_data "$@"; }
 if [ -n "${PENALTY:-}" ] && [ -n "${LAMBDAS:-}" ]; then
   EST=$PENALTY; LAMS=$LAMBDAS
   stage "1-3: skipped (given: estimator $EST, lambda $LAMS); building the datasets"
+  for e in $ENVS; do ( for k in expert_det w; do data "$e" "$k"; done > "$LOG/data_$e.log" 2>&1 ) & done
+  wait
+else
+if [ -n "${PENALTY:-}" ]; then  # the estimator a recorded stage 2 chose: straight to the lambda tuning
+  EST=$PENALTY
+  stage "1-2: skipped (given: estimator $EST); building the datasets"
+  cp experiments/results/penalty_selection.json "$R/" 2>/dev/null
   for e in $ENVS; do ( for k in expert_det w; do data "$e" "$k"; done > "$LOG/data_$e.log" 2>&1 ) & done
   wait
 else
@@ -53,6 +61,7 @@ EST=$(python3 experiments/select_penalty.py estimator --uncertainty "$R/uncertai
       --out "$R/penalty_selection.json" 2>>"$LOG/select.log" | tail -n 1)
 stage "2: estimator '$EST'"
 [ -n "$EST" ] && [ "$EST" != none ] || { stage "no estimator passes on every task: stopping"; exit 1; }
+fi
 
 
 if [ "$(left)" -lt "${TUNE_MIN_S:-900}" ]; then stage "3: skipped (budget left $(left) s)"; exit 0; fi
