@@ -142,6 +142,11 @@ def parser(doc: str, runs: str, envs: list[str], seeds: int = 3, bc_seeds: bool 
     return ap
 
 
+def group_key(cell: Cell) -> tuple:
+    """Cells with equal keys differ only in expert_trajs: they run as one ``mboil_jax.batch``."""
+    return (cell.env, cell.algo, cell.behaviour, cell.seeds, cell.start_states, cell.horizon, cell.extra)
+
+
 def execute(cells: list[Cell], args) -> None:
     """Runs the given cells that are not finished yet (nothing with --plan-only). Cells
     that differ only in the number of expert trajectories run together as one
@@ -152,8 +157,7 @@ def execute(cells: list[Cell], args) -> None:
     groups: dict[tuple, list[Cell]] = {}
     for c in cells:
         if not is_done(c, args.runs_root):
-            key = (c.env, c.algo, c.behaviour, c.seeds, c.start_states, c.horizon, c.extra)
-            groups.setdefault(key, []).append(c)
+            groups.setdefault(group_key(c), []).append(c)
     for group in groups.values():
         if len(group) == 1:
             run_cell(group[0], args.runs_root, args.preset, train_args=train_args(args))
@@ -397,12 +401,14 @@ def order_verdict(lo: float, hi: float) -> str:
 
 def ordering_row(label: str, first: dict | None, second: dict | None, paper_first: float, paper_second: float) -> str:
     """One ordering check: the paper's (from its means) against ours (from the seed-bootstrap
-    interval of the difference of the two rows' scores; 'not run' when either is missing)."""
+    interval of the difference of the two rows' scores; 'not run' when either is missing),
+    prefixed with ``label: `` unless ``label`` is empty."""
+    pre = f"{label}: " if label else ""
     paper = "yes" if paper_first > paper_second else "no" if paper_first < paper_second else "equal"
     if not first or not second or first.get("scores") is None or second.get("scores") is None:
-        return f"{label}: paper {paper}, ours not run"
+        return f"{pre}paper {paper}, ours not run"
     d, lo, hi = diff_bootstrap(first["scores"], second["scores"])
     ours = order_verdict(lo, hi)
     agree = "agrees" if ours == paper or (ours, paper) == ("tie", "equal") else \
         "tie (interval covers 0)" if ours == "tie" else "disagrees"
-    return f"{label}: paper {paper}, ours {ours} ({d:+.2f} [{lo:+.2f}, {hi:+.2f}]): {agree}"
+    return f"{pre}paper {paper}, ours {ours} ({d:+.2f} [{lo:+.2f}, {hi:+.2f}]): {agree}"

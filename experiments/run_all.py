@@ -42,8 +42,8 @@ import horizon
 import table1
 import table2
 import table3
-from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, penalised, recorded,
-                    run_batch, run_cell, trains_policy)
+from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, group_key, penalised,
+                    recorded, run_batch, run_cell, trains_policy)
 
 TABLES = {"table1": table1, "table2": table2, "table3": table3, "horizon": horizon}
 STALE = os.path.join(RESULTS, STALE_FOLDER)
@@ -143,11 +143,6 @@ def plan(tables, envs) -> list[dict]:
                      device=rec.get("device"))
         e["estimate"] = estimate(e["cell"], refs) if e["status"] != "current" else None
     return list(entries.values())
-
-
-def group_key(cell: Cell) -> tuple:
-    """Cells that run as one ``mboil_jax.batch`` (``common.execute``'s grouping)."""
-    return (cell.env, cell.algo, cell.behaviour, cell.seeds, cell.start_states, cell.horizon, cell.extra)
 
 
 def write_plan(entries: list[dict], extra: dict | None = None) -> None:

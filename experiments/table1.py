@@ -74,7 +74,7 @@ def orderings(rows: list[dict], ref: dict) -> list[str]:
     for env in ENVS:
         for n in TRAJS:
             p = ref[env][str(n)]
-            checks = [ordering_row("", by.get((env, n, a)), by.get((env, n, b)), p[a][0], p[b][0]).lstrip(": ")
+            checks = [ordering_row("", by.get((env, n, a)), by.get((env, n, b)), p[a][0], p[b][0])
                       for a, b in (("alg2_w", "bc"), ("advil", "alg2_w"), ("alg2_w", "alg2_n"))]
             out.append(f"| {env} | {n} | " + " | ".join(checks) + " |")
     return out

@@ -45,7 +45,7 @@ def main():
     for env in ENVS:
         md.append(f"| {env} | " + " | ".join(
             ordering_row("", by.get((env, "behaviour")), by.get((env, s)), ref[env]["behaviour"][0],
-                         ref[env][s][0]).lstrip(": ") for s in STARTS if s != "behaviour") + " |")
+                         ref[env][s][0]) for s in STARTS if s != "behaviour") + " |")
     md += stale_cells(cells(seeds=args.seeds))
     write_results("table2", rows, "\n".join(md) + "\n", partial)
 
