@@ -215,7 +215,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--envs", nargs="*", default=["halfcheetah", "hopper", "walker2d"])
     ap.add_argument("--trajs", nargs="*", type=int, default=[10])
-    ap.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1")
+    ap.add_argument("--seeds", type=int, default=4, help="seeds 0 .. N-1 (with 10 trajectories, 4 leave 10 of the 50 expert episodes held out)")
     ap.add_argument("--bc-steps", type=int, default=20000, help="the trainer's default --bc-steps")
     ap.add_argument("--episodes", type=int, default=10, help="BC episodes per seed")
     ap.add_argument("--data-dir", default=None)

@@ -56,6 +56,8 @@ def main():
     md += headline(rows)
     md += orderings(rows, ref)
     md += superseded_cells("cells_raw_penalty", "raw penalty lambda * U, lambda 1.0")
+    md += superseded_cells("cells_collapsed_u", "run before the fixed log-variance bounds: U was a constant on "
+                           "walker2d and halfcheetah (the uncertainty fix, experiments/results/uncertainty.md)")
     md += stale_cells(cells(seeds=args.seeds, bc_seeds=args.bc_seeds))
     write_results("table1", rows, "\n".join(md) + "\n", partial)
     _plot(rows, ref)
