@@ -9,6 +9,7 @@
 # Every stage uses the deterministic expert demonstrations (dataset kind expert_det) of the
 # cells it replaces, and their 1000 epochs (the paper preset's length when they ran), so old
 # and new cells differ in the penalty only.
+# TUNE_EPOCHS (default 300): the tuning runs' length (evaluated every 100 epochs).
 # ELITE_MEAN_ENVS (default "hopper walker2d"; empty: none) picks the tasks tuned with elite_mean.
 # A stage starts only while the time budget left covers its estimated cost (TUNE_MIN_S,
 # TABLE_MIN_S). With PENALTY and LAMBDAS set (PENALTY=<estimator> LAMBDAS="hopper=<l>
@@ -68,7 +69,7 @@ if [ "$(left)" -lt "${TUNE_MIN_S:-900}" ]; then stage "3: skipped (budget left $
 stage "3: lambda tuning"
 GRID="0 0.05 0.2 0.5"
 tune() {  # ENV MODEL_STEP
-  python3 experiments/tune_alg2.py --env "$1" --penalty "$EST" --penalty-coefs $GRID --epochs 300 --eval-every 100 \
+  python3 experiments/tune_alg2.py --env "$1" --penalty "$EST" --penalty-coefs $GRID --epochs ${TUNE_EPOCHS:-300} --eval-every 100 \
     --policy-stds 0.3 --model-step "$2" --model-finetune-lanes --expert-demos deterministic --out "$R/tune_penalty_$1_$2.json" > "$LOG/tune_$1_$2.log" 2>&1
   stage "tune $1 $2: exit $?"; }
 for e in $ENVS; do tune "$e" sample & done
