@@ -3,7 +3,7 @@ hopper ``w``, 1M transitions) with the given fit settings until the elites' hold
 reaches a target, or to early stopping / the epoch cap.
 
     python benchmarks/fit_time.py [--env hopper] [--batch 256] [--lr 1e-3] [--schedule constant]
-        [--target-mse X | --target-from benchmarks/fit_reference.json] [--max-epochs 200]
+        [--target-mse X | --target-from mboil_jax/assets/fit_reference.json] [--max-epochs 200]
         [--steps-per-epoch N] [--write-reference]
 
 The target is the final elite holdout MSE of a full reference fit (``--write-reference``
@@ -30,7 +30,7 @@ import time
 import mboil_jax  # noqa: F401  (before jax: importing it sets XLA_FLAGS before JAX starts)
 import jax
 
-REFERENCE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "fit_reference.json")
+from mboil_jax.run.fit_reference import REFERENCE_FILE as REFERENCE  # noqa: E402
 
 
 def matmul_flops_per_step(cfg, d: int, a: int, batch: int) -> float:
@@ -113,7 +113,7 @@ def main(argv=None):
         path = args.target_from or REFERENCE
         refs = json.load(open(path)) if os.path.exists(path) else {}
         refs[args.env] = {k: out[k] for k in ("holdout_mse", "fit_s", "steps", "batch", "lr", "schedule", "epochs",
-                                              "stop", "device", "commit", "command", "transitions")}
+                                              "stop", "device", "commit", "command", "transitions", "kind")}
         tmp = path + ".tmp"
         with open(tmp, "w") as f:
             json.dump(refs, f, indent=1)

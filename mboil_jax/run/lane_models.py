@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 
 from mboil_jax.errors import UserError
+from mboil_jax.run.fit_reference import quality as fit_quality
 
 
 def dynamics_config(cfg):
@@ -52,8 +53,13 @@ def fit_lane_models(cfg, dyn, behaviour, subsets, say=print):
         # one fit on the behaviour data (shared by every run on it), then per expert subset a
         # short fine-tune on behaviour + that subset: no model sees trajectories its run lacks
         base = fit_or_load_model(dyn, behaviour, 0, cache, cfg.progress, log=say)
-        say(f"dynamics: shared fit on the behaviour data: {base[1]['epochs']} epochs, holdout MSE "
-            f"{base[1]['holdout_mse_elites']:.4f}; fine-tuning per expert subset ({cfg.model_finetune_epochs} epochs)")
+        vs_ref = fit_quality(base[1]["holdout_mse_elites"], behaviour.meta, len(behaviour.observations))
+        say(f"dynamics: shared fit on the behaviour data: {base[1]['epochs']} epochs ({base[1]['stop']}), holdout MSE "
+            f"{base[1]['holdout_mse_elites']:.4f}"
+            + ("" if vs_ref is None else f" ({vs_ref['over_reference']:.2f}x the reference full fit of this data, "
+               f"{vs_ref['reference_holdout_mse']:.4f}: {vs_ref['reference_fit']})")
+            + f"; fine-tuning per expert subset ({cfg.model_finetune_epochs} epochs)")
+        base = (base[0], dict(base[1], vs_reference=vs_ref))
     if base is not None and cfg.model_finetune_lanes:
         from mboil_jax.run import model_cache
 
@@ -91,6 +97,6 @@ def fit_lane_models(cfg, dyn, behaviour, subsets, say=print):
         rec["fit_wall_s"] = info.get("fit_wall_s")
         if base is not None:
             rec["shared_fit"] = {k: base[1].get(k) for k in ("tag", "epochs", "stop", "holdout_mse_elites",
-                                                              "grad_steps", "fit_wall_s")}
+                                                              "grad_steps", "fit_wall_s", "vs_reference")}
         fit_infos.append(rec)
     return models, fit_infos
