@@ -264,3 +264,18 @@ def test_ordering_row_reads_the_bootstrap_interval_of_the_difference():
     assert common.ordering_row("", high, None, 0.9, 0.3).endswith("ours not run")
     d, lo, hi = common.diff_bootstrap([1.0, 1.0, 1.0], [0.0, 0.0])
     assert (d, lo, hi) == (1.0, 1.0, 1.0)
+
+
+def test_bc_drift_nearest_distance_and_leaving_run():
+    import numpy as np
+
+    import bc_drift
+
+    rng = np.random.default_rng(0)
+    ref = rng.standard_normal((300, 4))
+    x = np.concatenate([ref[:5] + 1e-3, ref[:5] + 10.0])
+    brute = np.sqrt(((x[:, None] - ref[None]) ** 2).sum(-1)).min(1)
+    assert np.allclose(bc_drift.nearest_distance(x, ref, chunk=3), brute, atol=1e-6)
+    assert (bc_drift.nearest_distance(x, ref)[:5] < 0.01).all() and (bc_drift.nearest_distance(x, ref)[5:] > 5).all()
+    flags = np.array([0, 1, 1, 0, 1, 1, 1, 0], bool)
+    assert bc_drift.first_sustained(flags, 3) == 4 and bc_drift.first_sustained(flags, 4) == -1
