@@ -191,7 +191,7 @@ def write(rows: list[dict], out_dir: str) -> None:
           "| env | trajs | score | action error: demos | held-out expert | BC steps " +
           " | ".join(f"{lo}-{hi}" for lo, hi in WINDOWS) + " | distance: held-out expert | BC steps " +
           " | ".join(f"{lo}-{hi}" for lo, hi in WINDOWS) + " | left (median step) | flipped (median step) |",
-          "|" + "---|" * (9 + 2 * len(WINDOWS) - 2)]
+          "|" + "---|" * (8 + 2 * len(WINDOWS))]
 
     def f(s):
         return "-" if not s.get("n") else f"{s['p50']:.3f} [{s['p10']:.3f}, {s['p90']:.3f}]"
