@@ -48,14 +48,27 @@ def scaled_demonstrations(env: str, scale: float):
     return ds, f"in memory: 50 episodes, sampled actions with the policy std x {scale}"
 
 
-def measure(env: str, n: int, demos: str, seeds: list[int], bc_steps: int, episodes: int, data_dir,
-            std_scale: float = 1.0) -> dict:
+def trainer_bc(expert, n: int, seeds: list[int], bc_steps: int):
+    """The trainer's BC (same actor, ``bc_steps``, seeds vmapped), seed s on
+    ``select_trajectories(expert, n, s)``: (subsets, stacked params, ``act_fn(params [S, ...],
+    obs [S, K, d]) -> [S, K, a]``, the mean action, jitted)."""
     import jax
 
     from mboil_jax.data import select_trajectories
-    from mboil_jax.data.generate import ensure_dataset, episode_returns
     from mboil_jax.method.bc import train_bc_seeds
     from mboil_jax.method.ppo import ActorCritic, PolicyConfig
+    from mboil_jax.run.config import TrainConfig
+
+    subsets = [select_trajectories(expert, n, s) for s in seeds]
+    d, a = expert.observations.shape[1], expert.actions.shape[1]
+    ac = ActorCritic(d, a, PolicyConfig(std_init=TrainConfig.policy_std))  # the trainer's actor (BC evaluates its mean)
+    params, _ = train_bc_seeds(ac, subsets, seeds, bc_steps)
+    return subsets, params, jax.jit(jax.vmap(ac.act_deterministic))
+
+
+def measure(env: str, n: int, demos: str, seeds: list[int], bc_steps: int, episodes: int, data_dir,
+            std_scale: float = 1.0) -> dict:
+    from mboil_jax.data.generate import ensure_dataset, episode_returns
     from mboil_jax.run.evaluate import D4RL_REF, evaluate_seeds, normalise, reference_returns
     from mboil_jax.util.provenance import record
 
@@ -66,13 +79,8 @@ def measure(env: str, n: int, demos: str, seeds: list[int], bc_steps: int, episo
         expert, path = scaled_demonstrations(env, std_scale)
     else:
         raise SystemExit("--std-scale applies to sampled demonstrations only")
-    subsets = [select_trajectories(expert, n, s) for s in seeds]
-    d, a = expert.observations.shape[1], expert.actions.shape[1]
-    from mboil_jax.run.config import TrainConfig
-
-    ac = ActorCritic(d, a, PolicyConfig(std_init=TrainConfig.policy_std))  # the trainer's actor (BC evaluates its mean)
-    params, _ = train_bc_seeds(ac, subsets, seeds, bc_steps)
-    rets = evaluate_seeds(env, jax.jit(jax.vmap(ac.act_deterministic)), params, len(seeds), episodes, seed=123).mean(1)
+    _, params, act_fn = trainer_bc(expert, n, seeds, bc_steps)
+    rets = evaluate_seeds(env, act_fn, params, len(seeds), episodes, seed=123).mean(1)
     ref = reference_returns(env)
     data_expert = float(episode_returns(expert).mean())
     by = {"manifest": normalise(rets, ref), "dataset_expert": normalise(rets, (ref[0], data_expert)),

@@ -61,52 +61,41 @@ def first_sustained(flags: np.ndarray, run: int) -> int:
 def measure(env: str, n: int, seeds: list[int], bc_steps: int, episodes: int, data_dir) -> dict:
     import jax
 
-    from mboil_jax.data import select_trajectories
+    from bc_demos import trainer_bc
     from mboil_jax.data.generate import ensure_dataset, episode_returns
+    from mboil_jax.data.select import episode_slices
     from mboil_jax.envs import make_cpu
     from mboil_jax.envs.episodes import run_episodes
     from mboil_jax.expert.policies import load_manifest, load_policy_file
-    from mboil_jax.method.bc import train_bc_seeds
-    from mboil_jax.method.ppo import ActorCritic, PolicyConfig
-    from mboil_jax.run.config import TrainConfig
     from mboil_jax.run.evaluate import normalise, reference_returns
     from mboil_jax.util.provenance import record
 
     t0 = time.time()
     expert, path = ensure_dataset(env, "expert", None, 0, data_dir, progress=False)
     pol = load_policy_file(env, load_manifest(env)["expert"]["file"])
-    subsets = [select_trajectories(expert, n, s) for s in seeds]
+    subsets, params, act_fn = trainer_bc(expert, n, seeds, bc_steps)
     S = len(seeds)
     d, a = expert.observations.shape[1], expert.actions.shape[1]
-    ac = ActorCritic(d, a, PolicyConfig(std_init=TrainConfig.policy_std))
-    params, _ = train_bc_seeds(ac, subsets, seeds, bc_steps)
-    act_fn = jax.jit(jax.vmap(ac.act_deterministic))
 
-    def bc_actions(obs):  # obs [S, K, d] -> [S, K, a]
-        return np.asarray(act_fn(params, obs.astype(np.float32)))
-
-    def expert_actions(obs):
-        return np.clip(pol.act(obs.reshape(-1, d)), -1, 1).reshape(obs.shape[:-1] + (a,))
+    def action_error(i, obs):  # ||a_BC(obs) - a_E(obs)||_2 for seed i: obs [K, d] -> [K]
+        pi = jax.tree_util.tree_map(lambda x: x[i:i + 1], params)
+        bc = np.asarray(act_fn(pi, obs[None].astype(np.float32)))[0]
+        return np.linalg.norm(bc - np.clip(pol.act(obs), -1, 1), axis=-1)
 
     # held-out expert states: the expert dataset's episodes that no seed's subset uses
-    from mboil_jax.data.select import episode_slices
     used = {e for sub in subsets for e in sub.meta["selected_episodes"]}
     held_idx = [np.arange(*sl) for j, sl in enumerate(episode_slices(expert)) if j not in used]
     if not held_idx:
         raise SystemExit(f"bc_drift: {n} trajectories x {S} seeds use every expert episode; none is held out")
     held = expert.observations[np.concatenate(held_idx)][:5000]
 
-    rows_fit, rows_held, support, held_dist = [], [], [], []
-    for i, sub in enumerate(subsets):
-        mu, sd = sub.observations.mean(0), sub.observations.std(0) + 1e-6
-        z_demo = (sub.observations - mu) / sd
-        pi = jax.tree_util.tree_map(lambda x: x[i:i + 1], params)
-        fit_err = np.linalg.norm(np.asarray(act_fn(pi, sub.observations[None].astype(np.float32)))[0]
-                                 - expert_actions(sub.observations), axis=-1)
-        held_err = np.linalg.norm(np.asarray(act_fn(pi, held[None].astype(np.float32)))[0] - expert_actions(held), axis=-1)
-        hd = nearest_distance((held - mu) / sd, z_demo)
-        rows_fit.append(fit_err), rows_held.append(held_err), held_dist.append(hd)
-        support.append(float(np.percentile(hd, 99)))
+    # per seed, its demonstrations in units of their per-dimension std: z(x) = (x - mu) / sd
+    scales = [(sub.observations.mean(0), sub.observations.std(0) + 1e-6) for sub in subsets]
+    z_demos = [(sub.observations - mu) / sd for sub, (mu, sd) in zip(subsets, scales)]
+    rows_fit = [action_error(i, sub.observations) for i, sub in enumerate(subsets)]
+    rows_held = [action_error(i, held) for i in range(S)]
+    held_dist = [nearest_distance((held - mu) / sd, z) for (mu, sd), z in zip(scales, z_demos)]
+    support = [float(np.percentile(hd, 99)) for hd in held_dist]
 
     # BC's own episodes: every seed on the same start states
     cpu = make_cpu(env, num_envs=S * episodes)
@@ -118,7 +107,7 @@ def measure(env: str, n: int, seeds: list[int], bc_steps: int, episodes: int, da
         obs0 = cpu.reset_to(np.tile(qpos, (S, 1)), np.tile(qvel, (S, 1)))
 
         def act(o, t):
-            return bc_actions(o.reshape(S, episodes, d)).reshape(S * episodes, a)
+            return np.asarray(act_fn(params, o.reshape(S, episodes, d).astype(np.float32))).reshape(S * episodes, a)
 
         def on_step(t, o, acts, res, alive):
             obs_log[t] = o
@@ -132,15 +121,11 @@ def measure(env: str, n: int, seeds: list[int], bc_steps: int, episodes: int, da
     err_by_window = {f"{lo}-{hi}": [] for lo, hi in WINDOWS}
     dist_by_window = {f"{lo}-{hi}": [] for lo, hi in WINDOWS}
     leave, flip = [], []
-    for i, sub in enumerate(subsets):
-        mu, sd = sub.observations.mean(0), sub.observations.std(0) + 1e-6
-        z_demo = (sub.observations - mu) / sd
+    for i, ((mu, sd), z_demo) in enumerate(zip(scales, z_demos)):
         o = obs_log[:, i]  # [T, E, d]
         al = alive_log[:, i]
         flat = np.nan_to_num(o.reshape(-1, d))
-        pi = jax.tree_util.tree_map(lambda x: x[i:i + 1], params)
-        err = np.linalg.norm(np.asarray(act_fn(pi, flat[None].astype(np.float32)))[0] - expert_actions(flat),
-                             axis=-1).reshape(T, episodes)
+        err = action_error(i, flat).reshape(T, episodes)
         dist = nearest_distance((flat - mu) / sd, z_demo).reshape(T, episodes)
         for lo, hi in WINDOWS:
             m = al[lo:hi]
