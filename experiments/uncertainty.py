@@ -43,6 +43,8 @@ def parse(argv=None):
     ap.add_argument("--model-finetune-epochs", type=int, default=None)
     ap.add_argument("--model-logvar-bounds", default="fixed", choices=["fixed", "learned"])
     ap.add_argument("--model-logvar-min", type=float, default=-20.0)
+    ap.add_argument("--model-lr", type=float, default=None, help="train's --model-lr (default: train's)")
+    ap.add_argument("--model-batch", type=int, default=None, help="train's --model-batch (default: train's)")
     ap.add_argument("--penalty", default=None, help="the estimator the acceptance checks (default: train's)")
     ap.add_argument("--n", type=int, default=256)
     ap.add_argument("--check-horizon", type=int, default=25)
@@ -62,7 +64,7 @@ def report_for(env: str, args) -> dict:
                       seed=args.seed, preset=args.preset,
                       model_max_epochs=args.model_max_epochs, model_finetune_epochs=args.model_finetune_epochs,
                       model_logvar_bounds=args.model_logvar_bounds, model_logvar_min=args.model_logvar_min,
-                      penalty=args.penalty,
+                      model_lr=args.model_lr, model_batch=args.model_batch, penalty=args.penalty,
                       policy_file=policy_file if os.path.exists(policy_file) else None, n=args.n,
                       check_horizon=args.check_horizon, data_dir=args.data_dir)
     src = source_from_setting(da)

@@ -60,6 +60,10 @@ class DiagnoseArgs:
     """as train's: the fine-tune's minibatch share of the expert subset (0: pooled)"""
     model_logvar_bounds: Literal["fixed", "learned"] = "fixed"
     model_logvar_min: float = -20.0
+    model_lr: float | None = None
+    """as train's --model-lr (default: train's)"""
+    model_batch: int | None = None
+    """as train's --model-batch (default: train's)"""
     penalty: str | None = None
     """the estimator called the default in the report (default: the run's, or train's)"""
     policy_file: str | None = None
@@ -159,7 +163,8 @@ def source_from_setting(args: DiagnoseArgs) -> Source:
                       preset=args.preset, model_max_epochs=args.model_max_epochs,
                       model_finetune_epochs=args.model_finetune_epochs,
                       model_finetune_expert_frac=args.model_finetune_expert_frac, model_logvar_bounds=args.model_logvar_bounds,
-                      model_logvar_min=args.model_logvar_min, penalty=args.penalty or TrainConfig.penalty, data_dir=args.data_dir, progress=False).resolved()
+                      model_logvar_min=args.model_logvar_min, penalty=args.penalty or TrainConfig.penalty, data_dir=args.data_dir, progress=False,
+                      **{k: v for k, v in (("model_lr", args.model_lr), ("model_batch", args.model_batch)) if v is not None}).resolved()
     inputs.validate(cfg)
     expert, behaviour, _, _ = inputs.load_data(cfg)
     subset = select_trajectories(expert, cfg.expert_trajs, args.seed)
