@@ -3,7 +3,7 @@ stale under today's protocol, what is missing, and an estimate of each missing c
 time; with ``--run``, runs the missing and stale cells on one GPU within a time budget.
 
     python experiments/run_all.py --plan [--tables table1 table2] [--envs hopper]
-    python experiments/run_all.py --run --budget-s 3000 [--concurrency 3] [--train-args '...']
+    python experiments/run_all.py --run --budget-s 3000 [--concurrency 3] [--train-args '...'] [--algos bc]
 
 A record is **stale** when a protocol fix since it ran changes what it measures (the
 reasons, ``STALE_CHECKS``): fewer epochs than the paper preset, fewer rollouts than the
@@ -42,6 +42,7 @@ import horizon
 import table1
 import table2
 import table3
+from mboil_jax.method.variants import VARIANTS
 from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, group_key, penalised,
                     recorded, run_batch, run_cell, trains_policy)
 
@@ -200,7 +201,7 @@ def run_group(group: list[Cell], runs_root: str, train_args: list[str], deadline
 def run(entries: list[dict], args) -> dict:
     t0 = time.time()
     deadline = t0 + args.budget_s
-    todo = [e for e in entries if e["status"] != "current"]
+    todo = [e for e in entries if e["status"] != "current" and (not args.algos or e["cell"].algo in args.algos)]
     for e in todo:
         if e["status"] == "stale":
             set_aside(e["cell"], e["reasons"])
@@ -241,6 +242,8 @@ def main(argv=None):
     mode.add_argument("--run", action="store_true", help="run the stale and missing cells within --budget-s")
     ap.add_argument("--tables", nargs="*", default=list(TABLES), choices=list(TABLES))
     ap.add_argument("--envs", nargs="*", default=["hopper", "halfcheetah", "walker2d"])
+    ap.add_argument("--algos", nargs="*", default=None, choices=sorted(VARIANTS),
+                    help="with --run: only these algorithms' cells (e.g. bc, which needs no GPU, on a CPU)")
     ap.add_argument("--budget-s", type=float, default=3000.0)
     ap.add_argument("--concurrency", type=int, default=3, help="groups running at once (processes on one GPU)")
     ap.add_argument("--runs-root", default=os.path.join(RUNS, "run_all"))

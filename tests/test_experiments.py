@@ -250,6 +250,36 @@ def test_run_all_plan_covers_every_table_cell_once_and_reads_records(monkeypatch
     assert missing["status"] == "missing" and missing["estimate"]["s"] == 50.0 + 150.0
 
 
+def test_run_all_algos_filter_runs_and_sets_aside_only_those_cells(monkeypatch, tmp_path):
+    """``--run --algos bc``: only BC's stale records move aside and only BC's groups start."""
+    import argparse
+    import json
+
+    import run_all
+    import table1
+
+    cells_dir = tmp_path / "cells"
+    cells_dir.mkdir()
+    for mod in (common, run_all):
+        monkeypatch.setattr(mod, "CELLS", str(cells_dir))
+    monkeypatch.setattr(run_all, "STALE", str(tmp_path / "stale"))
+    bc, alg2 = table1.cell_of("hopper", 3, "bc"), table1.cell_of("hopper", 3, "alg2_w")
+    (cells_dir / f"{bc.name}.json").write_text(json.dumps(_record(algo="bc", expert="hopper_expert_det_50_seed0_x.npz")))
+    (cells_dir / f"{alg2.name}.json").write_text(json.dumps(_record(epochs=1000)))
+    started = []
+    monkeypatch.setattr(run_all, "run_group", lambda cells, *a: started.append([c.algo for c in cells]) or 0)
+    entries = run_all.plan(["table1"], ["hopper"])
+    args = argparse.Namespace(budget_s=1e9, concurrency=1, train_args="", runs_root=str(tmp_path / "runs"), algos=["bc"])
+    run_all.run(entries, args)
+    assert started and all(set(g) == {"bc"} for g in started)
+    assert sorted(os.listdir(tmp_path / "stale")) == sorted([f"{bc.name}.json", "reasons.json"])
+    assert (cells_dir / f"{alg2.name}.json").exists()  # the alg2 record stays: not selected
+    args.algos = None
+    started.clear()
+    run_all.run(run_all.plan(["table1"], ["hopper"]), args)
+    assert any("alg2" in g for g in started)
+
+
 def test_ordering_row_reads_the_bootstrap_interval_of_the_difference():
     import numpy as np
 
