@@ -88,6 +88,7 @@ DIAGNOSE_RANGES = {"seed_index": Range(lo=0, integer=True), "expert_trajs": Rang
                    "seed": Range(lo=0, integer=True), "model_max_epochs": Range(lo=1, integer=True),
                    "model_finetune_epochs": Range(lo=1, integer=True), "model_logvar_min": Range(hi=0.5, hi_open=True),
                    "model_finetune_expert_frac": Range(lo=0.0, hi=1.0, hi_open=True),
+                   "model_lr": Range(lo=0.0, lo_open=True), "model_batch": Range(lo=1, integer=True),
                    "n": Range(lo=2, integer=True), "horizon": Range(lo=1, integer=True),
                    "check_horizon": Range(lo=1, integer=True), "heldout_size": Range(lo=100, integer=True),
                    "sample_seed": Range(lo=0, integer=True)}
