@@ -165,7 +165,8 @@ def source_from_setting(args: DiagnoseArgs) -> Source:
                       model_finetune_epochs=args.model_finetune_epochs,
                       model_finetune_expert_frac=args.model_finetune_expert_frac, model_logvar_bounds=args.model_logvar_bounds,
                       model_logvar_min=args.model_logvar_min, penalty=args.penalty or TrainConfig.penalty, data_dir=args.data_dir, progress=False,
-                      **{k: v for k, v in (("model_lr", args.model_lr), ("model_batch", args.model_batch)) if v is not None}).resolved()
+                      model_lr=args.model_lr or TrainConfig.model_lr,
+                      model_batch=args.model_batch or TrainConfig.model_batch).resolved()
     inputs.validate(cfg)
     expert, behaviour, _, _ = inputs.load_data(cfg)
     subset = select_trajectories(expert, cfg.expert_trajs, args.seed)
