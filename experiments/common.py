@@ -32,7 +32,8 @@ CELLS = os.path.join(RESULTS, "cells")
 a table is built from (runs made elsewhere, e.g. on the GPU device, are copied here)"""
 ROW_KEYS = ("env", "algo", "behaviour", "expert_trajs", "start_states", "horizon", "penalty", "penalty_coef",
             "penalty_scale", "rollouts", "epochs", "seeds",
-            "scores", "mean", "std", "command", "commit", "device", "wall_s", "expert_sha256", "behaviour_sha256")
+            "scores", "mean", "std", "command", "commit", "device", "wall_s", "expert_sha256", "behaviour_sha256",
+            "expert_data")
 
 
 def paper_reference() -> dict:
@@ -214,6 +215,9 @@ SHORT_MARK = "§"
 """marks a policy-training cell run for fewer epochs than the paper preset's (Table 1's records
 before 2026-12-17 ran 1000; experiments/results/training_length.md)"""
 PAPER_EPOCHS = PRESETS["paper"]["epochs"]
+DETERMINISTIC_DEMOS_MARK = "¶"
+"""marks a cell whose expert demonstrations are the expert's deterministic mean actions (dataset
+kind ``expert_det``), not the default sampled ones the paper's demonstrator recorded"""
 
 
 def trains_policy(algo: str | None) -> bool:
@@ -230,6 +234,21 @@ def few_rollouts(r: dict) -> bool:
     """Whether a finished row of a policy-training algorithm ran fewer rollouts per epoch
     than the default (marked ``FEW_ROLLOUTS_MARK``)."""
     return r.get("mean") is not None and trains_policy(r.get("algo")) and (r.get("rollouts") or DEFAULT_ROLLOUTS) < DEFAULT_ROLLOUTS
+
+
+def deterministic_demos(rec: dict) -> bool:
+    """Whether a record's (or finished row's) expert demonstrations were the deterministic mean
+    action (dataset kind ``expert_det``; before 2026-12-16 that was kind ``expert``, file
+    ``<env>_expert_<n>_...``); False where the record names no expert file."""
+    name = os.path.basename(rec.get("expert_data") or "")
+    return bool(name) and "expert-sampled" not in name
+
+
+def demos_differ(a: dict | None, b: dict | None) -> bool:
+    """Whether two finished rows were trained on different kinds of demonstrations (one
+    deterministic, one sampled), so that a difference of their means mixes the two."""
+    return bool(a and b and a.get("mean") is not None and b.get("mean") is not None
+                and deterministic_demos(a) != deterministic_demos(b))
 
 
 def short_training(r: dict) -> bool:
@@ -276,12 +295,15 @@ def d4rl_note(r: dict) -> str:
 
 
 def marks(r: dict) -> str:
-    """The row's marks: the raw penalty, fewer rollouts, fewer epochs than the paper preset."""
+    """The row's marks: the raw penalty, fewer rollouts, fewer epochs than the paper preset,
+    deterministic demonstrations."""
     mark = RAW_PENALTY_MARK if r.get("penalty_scale") == "none" and r.get("mean") is not None else ""
     if few_rollouts(r):
         mark += FEW_ROLLOUTS_MARK
     if short_training(r):
         mark += SHORT_MARK
+    if r.get("mean") is not None and deterministic_demos(r):
+        mark += DETERMINISTIC_DEMOS_MARK
     return mark
 
 
@@ -321,6 +343,11 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
         head += (f"{SHORT_MARK}: trained for {', '.join(map(str, short))} epochs, not the paper preset's "
                  f"{PAPER_EPOCHS} (the evaluation curves still rose at 1000 on halfcheetah and hopper: "
                  "`results/training_length.md`).\n\n")
+    if any(r.get("mean") is not None and deterministic_demos(r) for r in rows):
+        head += (f"{DETERMINISTIC_DEMOS_MARK}: the demonstrations are the expert's deterministic mean actions (dataset "
+                 "kind `expert_det`), not the default sampled actions of the paper's demonstrator "
+                 "(`results/bc_demos.md`); a comparison of means between a marked and an unmarked cell mixes the "
+                 "two kinds, a paired comparison against the BC trained beside each seed does not.\n\n")
     runs = ["", "Runs (seeds, device, commit, wall time, dataset checksums, command):", ""]
     for r in rows:
         if r.get("command"):

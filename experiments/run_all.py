@@ -43,7 +43,7 @@ import table1
 import table2
 import table3
 from mboil_jax.method.variants import VARIANTS
-from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, group_key, penalised,
+from common import (CELLS, deterministic_demos, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, group_key, penalised,
                     recorded, run_batch, run_cell, trains_policy)
 
 TABLES = {"table1": table1, "table2": table2, "table3": table3, "horizon": horizon}
@@ -69,13 +69,6 @@ def constant_penalty(rec: dict) -> bool:
     if not u or len(refs) != len(u) or any(r is None for r in refs):
         return False
     return all(abs(a - b) <= U_CONSTANT_REL * abs(b) for a, b in zip(u, refs))
-
-
-def deterministic_demos(rec: dict) -> bool:
-    """Whether the expert demonstrations were the deterministic mean action (dataset kind
-    ``expert_det``; before 2026-12-16 that was kind ``expert``, file ``<env>_expert_<n>_...``)."""
-    name = os.path.basename(rec.get("expert_data") or "")
-    return bool(name) and "expert-sampled" not in name
 
 
 STALE_CHECKS = {

@@ -67,7 +67,7 @@ def orderings(rows: list[dict], ref: dict) -> list[str]:
     """Per task and trajectory count, the paper's three orderings (alg2 w > bc, advil >= alg2 w,
     alg2 w >= alg2 n) against ours: 'yes' / 'no' where the 95% seed-bootstrap interval of the
     difference excludes 0, 'tie' where it covers 0."""
-    from common import ordering_row
+    from common import DETERMINISTIC_DEMOS_MARK, demos_differ, ordering_row
 
     by = {(r["env"], r["expert_trajs"], r["column"]): r for r in rows}
     out = ["", "Does ours reproduce the paper's ordering? (difference of means, 95% seed-bootstrap interval; "
@@ -77,6 +77,7 @@ def orderings(rows: list[dict], ref: dict) -> list[str]:
         for n in TRAJS:
             p = ref[env][str(n)]
             checks = [ordering_row("", by.get((env, n, a)), by.get((env, n, b)), p[a][0], p[b][0])
+                      + (f" {DETERMINISTIC_DEMOS_MARK}" if demos_differ(by.get((env, n, a)), by.get((env, n, b))) else "")
                       for a, b in (("alg2_w", "bc"), ("advil", "alg2_w"), ("alg2_w", "alg2_n"))]
             out.append(f"| {env} | {n} | " + " | ".join(checks) + " |")
     return out
@@ -93,7 +94,7 @@ def headline(rows: list[dict]) -> list[str]:
     expert trajectories), with how many (seed) pairs favour alg2."""
     import numpy as np
 
-    from common import RAW_PENALTY_MARK, recorded, seed_bootstrap
+    from common import DETERMINISTIC_DEMOS_MARK, RAW_PENALTY_MARK, demos_differ, recorded, seed_bootstrap
 
     out = ["", "Does alg2 w beat bc? (difference of means against bc's 20 seeds; paired: against the BC "
            "trained beside each alg2 seed on the same trajectories)", "",
@@ -120,6 +121,7 @@ def headline(rows: list[dict]) -> list[str]:
             else:
                 paired, interval, pairs = "no BC beside it", "", ""
             dag = RAW_PENALTY_MARK if a.get("penalty_scale") == "none" else ""
+            dag += DETERMINISTIC_DEMOS_MARK if demos_differ(a, b) else ""
             out.append(f"| {env} | {n} | {a['mean'] - b['mean']:+.2f}{dag}{mark} | {paired} | {interval} | {pairs} |")
     return out
 

@@ -105,6 +105,23 @@ def test_rows_mark_cells_trained_shorter_than_the_paper_preset():
         assert "§" not in common.ours_vs_paper(common.row(r), [0.73, 0.1])
 
 
+def test_rows_mark_cells_trained_on_deterministic_demonstrations():
+    """A record whose expert file is a deterministic one (kind ``expert_det``, or the old
+    ``<env>_expert_<n>_`` name) is marked and differs in kind from a sampled one; a sampled
+    record and one naming no file are not marked."""
+    base = {"algo": "bc", "mean": 0.05, "std": 0.02, "command": "train.py --env hopper"}
+    det = dict(base, expert_data="/d/hopper_expert_det_50_seed0_cf0cfc8434.npz")
+    old = dict(base, expert_data="/d/hopper_expert_50_seed0_cf0cfc8434.npz")
+    sampled = dict(base, expert_data="/d/hopper_expert-sampled_50_seed0_cf0cfc8434.npz")
+    for r in (det, old):
+        assert common.ours_vs_paper(common.row(r), [0.15, 0.16]) == "0.05 ± 0.02¶ | 0.15 ± 0.16"
+        assert common.demos_differ(common.row(r), common.row(sampled))
+    for r in (sampled, base):
+        assert "¶" not in common.ours_vs_paper(common.row(r), [0.15, 0.16])
+    assert not common.demos_differ(common.row(det), common.row(old))
+    assert not common.demos_differ(common.row(det), common.row(dict(sampled, mean=None)))
+
+
 def test_results_markdown_lists_each_runs_dataset_checksums(monkeypatch, tmp_path):
     """Each run line of a results file names the checksums of the data the cell trained on."""
     monkeypatch.setattr(common, "RESULTS", str(tmp_path))
