@@ -43,8 +43,8 @@ import table1
 import table2
 import table3
 from mboil_jax.method.variants import VARIANTS
-from common import (CELLS, deterministic_demos, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, group_key, penalised,
-                    recorded, run_batch, run_cell, trains_policy)
+from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, deterministic_demos,
+                    group_key, penalised, recorded, run_batch, run_cell, trains_policy)
 
 TABLES = {"table1": table1, "table2": table2, "table3": table3, "horizon": horizon}
 STALE = os.path.join(RESULTS, STALE_FOLDER)

@@ -11,7 +11,6 @@ events, ``checkpoints/`` and, at the end, ``summary.json``.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import shutil
 import sys
@@ -23,6 +22,7 @@ from mboil_jax.errors import RunFault, UserError
 from mboil_jax.method.lanes import slice_lanes
 from mboil_jax.method.variants import POLICY_TRAINING, variant
 from mboil_jax.run.config import TrainConfig
+from mboil_jax.run.dataset_policy import train_then_evaluate
 from mboil_jax.run.host_loop import run_model_based
 from mboil_jax.run.inputs import load_data, prepare_run_dir, validate
 from mboil_jax.util.io import atomic_write_json
@@ -93,7 +93,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     from mboil_jax.envs import get_task
     from mboil_jax.method.bc import train_bc_seeds
     from mboil_jax.method.ppo import ActorCritic, PolicyConfig
-    from mboil_jax.run.checkpoint import load_tree, save_tree
+    from mboil_jax.run.checkpoint import save_tree
     from mboil_jax.run.evaluate import D4RL_REF, evaluate_seeds, expert_reference, normalise
 
     try:
@@ -129,34 +129,28 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
 
     # ---------------------------------------------------------------- BC
     results: dict = {}
-    bc_path = os.path.join(work_dir, "bc.json")
-    bc_dir = os.path.join(work_dir, "bc_policy")
     v = variant(cfg.algo)
     warm = v.trains_policy and cfg.policy_init == "bc"
     bc_params = None
+
+    def like():  # the structure of every lane's policy params
+        return jax.vmap(ac.init)(jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds)))
+
+    def evaluate(params, n):  # [n, final_eval_episodes] returns of n lanes on common start states
+        return evaluate_seeds(cfg.env, act_fn, params, n, cfg.final_eval_episodes, seed=123)
+
     if not v.own_policy or cfg.compare_bc or warm:  # BC is the method, shown beside it, or its start
-        if os.path.exists(bc_path) and os.path.exists(bc_dir):
-            with open(bc_path) as f:
-                results["bc"] = json.load(f)
-            like = jax.vmap(ac.init)(jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds)))
-            bc_params = load_tree(bc_dir, {"policy": like})["policy"]
-        else:
-            t = time.time()
-            bc_params, bc_m = train_bc_seeds(ac, subsets, seeds, cfg.bc_steps)
-            rets = evaluate_seeds(cfg.env, act_fn, bc_params, S, cfg.final_eval_episodes, seed=123)
-            scores = normalise(rets.mean(1), ref)
-            results["bc"] = {"scores": scores.tolist(), "returns": rets.mean(1).tolist(),
-                             "final_train_loss": np.asarray(bc_m["train_loss"][:, -1]).tolist(),
-                             "steps": cfg.bc_steps, "wall_s": round(time.time() - t, 1)}
-            if os.path.exists(bc_dir):
-                shutil.rmtree(bc_dir)
-            save_tree(bc_dir, {"policy": bc_params})
-            atomic_write_json(bc_path, results["bc"])  # last: bc.json marks the BC result complete
+        def train():
+            params, m = train_bc_seeds(ac, subsets, seeds, cfg.bc_steps)
+            return params, {"final_train_loss": np.asarray(m["train_loss"][:, -1]).tolist(), "steps": cfg.bc_steps}
+
+        results["bc"], bc_params = train_then_evaluate(work_dir, "bc", "bc_policy", train, like, evaluate, ref, S)
         say(f"bc: normalised score {np.mean(results['bc']['scores']):.3f} +- {np.std(results['bc']['scores']):.3f}")
 
     final_policy = bc_params
     if v.weighting is not None:
-        results[cfg.algo], final_policy = train_weighted(cfg, work_dir, behaviour, subsets, ac, act_fn, ref, S, say)
+        results[cfg.algo], final_policy = train_weighted(cfg, work_dir, behaviour, subsets, ac, like, evaluate, ref,
+                                                         S, say)
     if v.trains_policy:
         results[cfg.algo], final_policy = run_model_based(cfg, work_dir, expert, behaviour, subsets, ac, act_fn, ref,
                                                           task, say, init_policy=bc_params if warm else None,
@@ -209,31 +203,17 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     return summaries
 
 
-def train_weighted(cfg: TrainConfig, work_dir: str, behaviour, subsets, ac, act_fn, ref, S: int, say):
+def train_weighted(cfg: TrainConfig, work_dir: str, behaviour, subsets, ac, like, evaluate, ref, S: int, say):
     """A dataset-only weighted-BC method (``cfg.algo``'s ``Variant.weighting``) for every lane,
     vmapped, with the same step budget and final evaluation as BC: (result, policy params).
-    The policy is saved to ``work_dir/final_policy``; a finished result (``<algo>.json``) is reused."""
-    import jax
-
+    The policy is saved to ``work_dir/final_policy`` before it is evaluated (``dataset_policy``)."""
     from mboil_jax.method.weighted_bc import train_seeds
-    from mboil_jax.run.checkpoint import load_tree, save_tree
-    from mboil_jax.run.evaluate import evaluate_seeds, normalise
 
-    path, pdir = os.path.join(work_dir, f"{cfg.algo}.json"), os.path.join(work_dir, "final_policy")
-    if os.path.exists(path) and os.path.exists(pdir):
-        like = jax.vmap(ac.init)(jax.vmap(jax.random.PRNGKey)(jax.numpy.asarray(list(cfg.seeds))))
-        with open(path) as f:
-            return json.load(f), load_tree(pdir, {"policy": like})["policy"]
-    t = time.time()
-    params, m = train_seeds(ac, variant(cfg.algo).weighting, subsets, cfg.seeds, behaviour, cfg.bc_steps)
-    rets = evaluate_seeds(cfg.env, act_fn, params, S, cfg.final_eval_episodes, seed=123)
-    res = {"scores": normalise(rets.mean(1), ref).tolist(), "returns": rets.mean(1).tolist(), "steps": cfg.bc_steps,
-           "final_metrics": {k: np.asarray(x[:, -1]).tolist() for k, x in m.items()},
-           "wall_s": round(time.time() - t, 1)}
-    if os.path.exists(pdir):
-        shutil.rmtree(pdir)
-    save_tree(pdir, {"policy": params})
-    atomic_write_json(path, res)  # last: marks the result complete
+    def train():
+        params, m = train_seeds(ac, variant(cfg.algo).weighting, subsets, cfg.seeds, behaviour, cfg.bc_steps)
+        return params, {"steps": cfg.bc_steps, "final_metrics": {k: np.asarray(x[:, -1]).tolist() for k, x in m.items()}}
+
+    res, params = train_then_evaluate(work_dir, cfg.algo, "final_policy", train, like, evaluate, ref, S)
     say(f"{cfg.algo}: normalised score {np.mean(res['scores']):.3f} +- {np.std(res['scores']):.3f} "
         f"({res['wall_s']:.0f} s)")
     return res, params
