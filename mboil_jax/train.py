@@ -91,7 +91,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
 
     from mboil_jax.data import select_trajectories
     from mboil_jax.envs import get_task
-    from mboil_jax.method.bc import train_bc_seeds
+    from mboil_jax.method.bc import bc_lanes
     from mboil_jax.method.ppo import ActorCritic, PolicyConfig
     from mboil_jax.run.checkpoint import save_tree
     from mboil_jax.run.evaluate import D4RL_REF, evaluate_seeds, expert_reference, normalise
@@ -133,24 +133,18 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     warm = v.trains_policy and cfg.policy_init == "bc"
     bc_params = None
 
-    def like():  # the structure of every lane's policy params
-        return jax.vmap(ac.init)(jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds)))
-
     def evaluate(params, n):  # [n, final_eval_episodes] returns of n lanes on common start states
         return evaluate_seeds(cfg.env, act_fn, params, n, cfg.final_eval_episodes, seed=123)
 
     if not v.own_policy or cfg.compare_bc or warm:  # BC is the method, shown beside it, or its start
-        def train():
-            params, m = train_bc_seeds(ac, subsets, seeds, cfg.bc_steps)
-            return params, {"final_train_loss": np.asarray(m["train_loss"][:, -1]).tolist(), "steps": cfg.bc_steps}
-
-        results["bc"], bc_params = train_then_evaluate(work_dir, "bc", "bc_policy", train, like, evaluate, ref, S)
+        results["bc"], bc_params = train_then_evaluate(work_dir, "bc", "bc_policy",
+                                                       bc_lanes(ac, subsets, seeds, cfg.bc_steps), evaluate, ref, S)
         say(f"bc: normalised score {np.mean(results['bc']['scores']):.3f} +- {np.std(results['bc']['scores']):.3f}")
 
     final_policy = bc_params
     if v.weighting is not None:
-        results[cfg.algo], final_policy = train_weighted(cfg, work_dir, behaviour, subsets, ac, like, evaluate, ref,
-                                                         S, say)
+        results[cfg.algo], final_policy = train_weighted(cfg, work_dir, behaviour, subsets, ac, evaluate, ref, S,
+                                                         say)
     if v.trains_policy:
         results[cfg.algo], final_policy = run_model_based(cfg, work_dir, expert, behaviour, subsets, ac, act_fn, ref,
                                                           task, say, init_policy=bc_params if warm else None,
@@ -203,17 +197,14 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     return summaries
 
 
-def train_weighted(cfg: TrainConfig, work_dir: str, behaviour, subsets, ac, like, evaluate, ref, S: int, say):
+def train_weighted(cfg: TrainConfig, work_dir: str, behaviour, subsets, ac, evaluate, ref, S: int, say):
     """A dataset-only weighted-BC method (``cfg.algo``'s ``Variant.weighting``) for every lane,
     vmapped, with the same step budget and final evaluation as BC: (result, policy params).
     The policy is saved to ``work_dir/final_policy`` before it is evaluated (``dataset_policy``)."""
-    from mboil_jax.method.weighted_bc import train_seeds
+    from mboil_jax.method.weighted_bc import lanes_training
 
-    def train():
-        params, m = train_seeds(ac, variant(cfg.algo).weighting, subsets, cfg.seeds, behaviour, cfg.bc_steps)
-        return params, {"steps": cfg.bc_steps, "final_metrics": {k: np.asarray(x[:, -1]).tolist() for k, x in m.items()}}
-
-    res, params = train_then_evaluate(work_dir, cfg.algo, "final_policy", train, like, evaluate, ref, S)
+    training = lanes_training(ac, variant(cfg.algo).weighting, subsets, cfg.seeds, behaviour, cfg.bc_steps)
+    res, params = train_then_evaluate(work_dir, cfg.algo, "final_policy", training, evaluate, ref, S)
     say(f"{cfg.algo}: normalised score {np.mean(res['scores']):.3f} +- {np.std(res['scores']):.3f} "
         f"({res['wall_s']:.0f} s)")
     return res, params

@@ -3,6 +3,9 @@ arrays are zero-padded to a common length; per-lane results are sliced back per 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
 import numpy as np
 
 
@@ -31,3 +34,17 @@ def pad_stack(arrays):
     m = max(len(x) for x in arrays)
     out = np.stack([np.concatenate([x, np.zeros((m - len(x),) + x.shape[1:], x.dtype)]) for x in arrays])
     return jnp.asarray(out), jnp.asarray([len(x) for x in arrays], jnp.int32)
+
+
+class LaneTraining(NamedTuple):
+    """A dataset-only policy trainer of every lane, run in chunks of steps (BC, weighted BC):
+    ``init() -> state`` (every lane's, stacked), ``advance(state, start, num) -> (state,
+    metrics {name: [S, num]})`` runs steps ``start .. start + num - 1`` of ``steps`` (any split
+    into chunks gives the same state), ``policy(state) -> params [S, ...]`` and ``record(last)
+    -> dict`` (the result's training fields from the last step's metrics ``{name: [S]}``)."""
+
+    steps: int
+    init: Callable[[], Any]
+    advance: Callable[[Any, int, int], tuple]
+    policy: Callable[[Any], Any]
+    record: Callable[[dict], dict]

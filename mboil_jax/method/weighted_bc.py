@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from mboil_jax.method.lanes import LaneTraining
 from mboil_jax.method.networks import MLP
 from mboil_jax.method.ppo import EXPERT_ACTION_CLIP, ActorCritic, PolicyParams
 
@@ -281,12 +282,18 @@ class WeightedBC:
         upd, opt_state = self.opt.update(grads, state.opt_state, state.nets)
         return WeightedBCState(nets=optax.apply_updates(state.nets, upd), opt_state=opt_state), metrics
 
+    def advance(self, key, state: WeightedBCState, data: WeightedBCData, start, num: int):
+        """Updates ``start .. start + num - 1`` of ``cfg.steps`` (``num`` static): update i uses the
+        i-th of ``cfg.steps`` keys split from the lane's ``key``, so any division into chunks gives
+        the result of ``train``. Returns (state, metrics ``{name: [num]}``)."""
+        keys = jax.random.split(jax.random.split(key)[1], self.cfg.steps)
+        return jax.lax.scan(lambda st, k: self.update(st, data, k), state,
+                            jax.lax.dynamic_slice_in_dim(keys, start, num))
+
     def train(self, key, data: WeightedBCData):
         """``cfg.steps`` updates from a fresh init: (policy params, metrics ``{name: [steps]}``)."""
-        k_init, k_loop = jax.random.split(key)
-        state = self.init(k_init, data)
-        state, metrics = jax.lax.scan(lambda st, k: self.update(st, data, k), state,
-                                      jax.random.split(k_loop, self.cfg.steps))
+        state = self.init(jax.random.split(key)[0], data)
+        state, metrics = self.advance(key, state, data, 0, self.cfg.steps)
         return state.nets.policy, metrics
 
 
@@ -322,11 +329,29 @@ def one_lane(data: WeightedBCData, lane: int = 0) -> WeightedBCData:
                                   is_leaf=lambda x: x is None)
 
 
-def train_seeds(ac: ActorCritic, method: str, subsets, seeds, supplementary, steps: int):
-    """``method`` (a ``METHODS`` key) for every seed on its expert subset and the shared
-    supplementary data, vmapped: (stacked policy params, metrics). Seed s trains with key
-    ``PRNGKey(s + 20000)``."""
+def lanes_training(ac: ActorCritic, method: str, subsets, seeds, supplementary, steps: int) -> LaneTraining:
+    """``method`` (a ``METHODS`` key) for every seed (lane) on its expert subset and the shared
+    supplementary data, vmapped, in chunks of steps. Seed s trains with key ``PRNGKey(s + 20000)``."""
+    import numpy as np
+
     wbc = WeightedBC(ac, dataclasses.replace(METHODS[method], steps=steps))
     data = lane_data(subsets, supplementary)
     keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(list(seeds)) + 20_000)
-    return jax.jit(jax.vmap(wbc.train, in_axes=(0, LANE_AXES)))(keys, data)
+    init = jax.jit(jax.vmap(lambda k, dt: wbc.init(jax.random.split(k)[0], dt), in_axes=(0, LANE_AXES)))
+    advance = jax.jit(jax.vmap(lambda k, st, dt, start, num: wbc.advance(k, st, dt, start, num),
+                               in_axes=(0, 0, LANE_AXES, None, None)), static_argnums=4)
+
+    def record(last):
+        return {"steps": steps, "final_metrics": {k: np.asarray(x).tolist() for k, x in last.items()}}
+
+    return LaneTraining(steps=steps, init=lambda: init(keys, data),
+                        advance=lambda st, start, num: advance(keys, st, data, jnp.asarray(start, jnp.int32), num),
+                        policy=lambda st: st.nets.policy, record=record)
+
+
+def train_seeds(ac: ActorCritic, method: str, subsets, seeds, supplementary, steps: int):
+    """``method`` for every seed, vmapped, in one call (``lanes_training``): (stacked policy
+    params, metrics ``{name: [S, steps]}``)."""
+    t = lanes_training(ac, method, subsets, seeds, supplementary, steps)
+    state, metrics = t.advance(t.init(), 0, steps)
+    return t.policy(state), metrics
