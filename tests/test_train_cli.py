@@ -398,7 +398,9 @@ import errno, os, sys
 from mboil_jax import train
 from mboil_jax.run import checkpoint, epoch_data, inputs, lane_models
 real, calls = checkpoint.Checkpointer.save, []
-def save(self, step, tree):  # the second save fails part-way: data written, never finalised
+def save(self, step, tree):  # the loop's second save fails part-way: data written, never finalised
+    if os.path.basename(os.path.dirname(self.dir)) == "bc_training":  # BC's own checkpoints
+        return real(self, step, tree)
     calls.append(step)
     if len(calls) != 2:
         return real(self, step, tree)
