@@ -40,16 +40,18 @@ def _read(path: str):
 def train_in_chunks(work_dir: str, name: str, training: LaneTraining, chunk_steps: int = TRAIN_CHUNK_STEPS):
     """Runs ``training`` to its last step, resuming from ``name``'s checkpoint in ``work_dir``,
     and saving one after every ``chunk_steps``: (final state, record with ``train_wall_s``)."""
+    import jax
+
     from mboil_jax.run.checkpoint import Checkpointer
 
     meta_path = os.path.join(work_dir, f"{name}.training.json")
     ck = Checkpointer(os.path.join(work_dir, f"{name}_training"))
     try:
-        state = training.init()
-        meta = {"step": 0, "last": None, "wall_s": 0.0}
-        if os.path.exists(meta_path) and _read(meta_path)["step"] in ck.all_steps():
-            meta = _read(meta_path)
-            state = ck.restore(state, meta["step"])
+        meta = _read(meta_path) if os.path.exists(meta_path) else None
+        if meta is not None and meta["step"] in ck.all_steps():
+            state = ck.restore(jax.eval_shape(training.init), meta["step"])
+        else:
+            state, meta = training.init(), {"step": 0, "last": None, "wall_s": 0.0}
         while meta["step"] < training.steps:
             t = time.time()
             num = min(chunk_steps, training.steps - meta["step"])
@@ -81,11 +83,14 @@ def train_then_evaluate(work_dir: str, name: str, policy_dir: str, training: Lan
 
     done, trained = os.path.join(work_dir, f"{name}.json"), os.path.join(work_dir, f"{name}.trained.json")
     partial, pdir = os.path.join(work_dir, f"{name}.eval.json"), os.path.join(work_dir, policy_dir)
+    def load_policy():  # the params' structure from an abstract init: nothing computed
+        return load_tree(pdir, {"policy": jax.eval_shape(lambda: training.policy(training.init()))})["policy"]
+
     if os.path.exists(done) and os.path.exists(pdir):
-        return _read(done), load_tree(pdir, {"policy": training.policy(training.init())})["policy"]
+        return _read(done), load_policy()
     if os.path.exists(trained) and os.path.exists(pdir):
         record = _read(trained)
-        params = load_tree(pdir, {"policy": training.policy(training.init())})["policy"]
+        params = load_policy()
     else:
         state, record = train_in_chunks(work_dir, name, training, chunk_steps)
         params = training.policy(state)
