@@ -9,16 +9,26 @@ import sys
 import time
 
 
-def git_commit() -> str:
+RESULT_PATHS = ("experiments/results", "benchmarks/logs")
+"""Where runs write their records: edits there (a record written or set aside by the run
+itself) do not make the source ``+dirty``."""
+
+
+def git_commit(checkout: str | None = None) -> str:
     """HEAD of the source checkout (``MBOIL_COMMIT`` overrides it: a copied tree whose git
-    metadata may be stale, such as a remote machine's), ``+dirty`` with uncommitted edits."""
+    metadata may be stale, such as a remote machine's), ``+dirty`` with uncommitted edits to
+    tracked files outside ``RESULT_PATHS``. ``checkout``: a directory inside the repository
+    (default: this package's)."""
     if os.environ.get("MBOIL_COMMIT"):
         return os.environ["MBOIL_COMMIT"]
+    here = checkout or os.path.dirname(__file__)
     try:
-        here = os.path.dirname(__file__)
-        head = subprocess.check_output(["git", "rev-parse", "HEAD"], cwd=here, stderr=subprocess.DEVNULL, text=True).strip()
-        dirty = subprocess.check_output(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-                                        stderr=subprocess.DEVNULL, text=True).strip()
+        top = subprocess.check_output(["git", "rev-parse", "--show-toplevel"], cwd=here,
+                                      stderr=subprocess.DEVNULL, text=True).strip()
+        head = subprocess.check_output(["git", "rev-parse", "HEAD"], cwd=top, stderr=subprocess.DEVNULL, text=True).strip()
+        excluded = [f":(exclude){p}" for p in RESULT_PATHS]
+        dirty = subprocess.check_output(["git", "status", "--porcelain", "--untracked-files=no", "--", "."] + excluded,
+                                        cwd=top, stderr=subprocess.DEVNULL, text=True).strip()
         return head + ("+dirty" if dirty else "")
     except Exception:
         return "unknown"
