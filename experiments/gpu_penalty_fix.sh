@@ -15,13 +15,15 @@
 # TABLE_MIN_S). With PENALTY and LAMBDAS set (PENALTY=<estimator> LAMBDAS="hopper=<l>
 # walker2d=<l> halfcheetah=<l>", the choices a finished run recorded in penalty_selection.json),
 # stages 1-3 are skipped and only the Table 1 cells run (TABLE_ENVS: which tasks, default all
-# three); with PENALTY alone, stages 1-2 are skipped (the recorded penalty_selection.json is
-# carried over) and the lambda tuning starts after the datasets. The repository is copied to OUT_DIR/repo first, so the run is independent of later edits; results land
+# three, or PIPE_ENVS); with PENALTY alone, stages 1-2 are skipped (the recorded penalty_selection.json is
+# carried over) and the lambda tuning starts after the datasets. PIPE_ENVS (default all three)
+# restricts the datasets and the lambda tuning to some tasks: select_penalty.py adds their
+# choices to the recorded ones, so the tasks can be tuned in separate runs. The repository is copied to OUT_DIR/repo first, so the run is independent of later edits; results land
 # in OUT_DIR/results (cell records in OUT_DIR/results/cells), logs in OUT_DIR/logs.
 #   bash experiments/gpu_penalty_fix.sh OUT_DIR BUDGET_S
 set -u
 . "$(dirname "$0")/gpu_pipeline.sh" gpu_penalty_fix.sh "$@"
-ENVS="hopper halfcheetah walker2d"
+ENVS="${PIPE_ENVS:-hopper halfcheetah walker2d}"
 data() { cpu_data "$@"; }
 
 if [ -n "${PENALTY:-}" ] && [ -n "${LAMBDAS:-}" ]; then
@@ -84,7 +86,7 @@ fi
 
 if [ "$(left)" -lt "${TABLE_MIN_S:-660}" ]; then stage "4: skipped (budget left $(left) s)"; exit 0; fi
 stage "4: Table 1 alg2 w cells"
-for e in ${TABLE_ENVS:-walker2d hopper halfcheetah}; do
+for e in ${TABLE_ENVS:-${PIPE_ENVS:-walker2d hopper halfcheetah}}; do
   lam=$(echo "$LAMS" | tr ' ' '\n' | sed -n "s/^$e=//p")
   [ -n "$lam" ] || { stage "table1 $e: no lambda"; continue; }
   # the records run before the fix make table1.py skip these cells: set them aside in this copy
