@@ -18,7 +18,6 @@ def _repo(tmp_path):
     git("init", "-q")
     git("add", ".")
     git("commit", "-q", "-m", "init")
-    return git
 
 
 def test_result_edits_keep_the_commit_clean_and_source_edits_mark_it_dirty(tmp_path, monkeypatch):
