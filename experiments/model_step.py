@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # this checkout's package
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import RESULTS, RUNS, run_process, seed_bootstrap  # noqa: E402
 
