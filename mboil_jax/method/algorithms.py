@@ -39,15 +39,24 @@ class EpochConfig:
     """'state' (Algorithm 2) or 'state_action' (Algorithm 1)"""
     use_disc: bool = True
     """False: no discriminator reward (offline_rl uses a reward model instead)"""
+    episode_envs: int = 0
+    """> 0 (true-env rollouts only): instead of ``rollouts`` segments of ``horizon`` steps from
+    start states, ``episode_envs`` copies run ``episode_length`` steps of whole episodes from
+    the env's reset distribution (``rollout.true_env_episodes``; start_states unused)"""
+    episode_length: int = 0
 
     def __post_init__(self):
         if self.start_states not in START_STATES:
             raise ValueError(f"unknown start_states {self.start_states!r}: expected one of {START_STATES}")
         if self.horizon < 1 or self.rollouts < 1:
             raise ValueError("horizon and rollouts must be >= 1")
+        if self.episode_envs < 0 or (self.episode_envs > 0 and self.episode_length < 1):
+            raise ValueError("episode_envs must be >= 0, and episode_length >= 1 where it is > 0")
 
     @property
     def samples_per_epoch(self) -> int:
+        if self.episode_envs:
+            return self.episode_envs * self.episode_length
         return self.horizon * self.rollouts
 
 
@@ -148,8 +157,11 @@ class Algorithm2:
         k_start, k_roll = jax.random.split(key)
         start = self.sample_start(data, k_start)
         if self.true_env is not None:
-            from mboil_jax.method.rollout import true_env_rollout
+            from mboil_jax.method.rollout import true_env_episodes, true_env_rollout
 
+            if self.cfg.episode_envs:
+                return true_env_episodes(self.true_env, self.policy_apply, state.policy, self.cfg.episode_envs,
+                                         self.cfg.episode_length, k_roll)
             return true_env_rollout(self.true_env, self.policy_apply, state.policy, start, self.cfg.horizon, k_roll)
         return self.dyn.rollout(data.model, self.policy_apply, state.policy, start, self.cfg.horizon, k_roll)
 

@@ -22,6 +22,10 @@ class Variant:
     """False: behavioural cloning is the whole method (no model, no adversarial loop)"""
     rollouts: Literal["model", "true_env"] = "model"
     """where the policy's rollouts run: the learned T_l or the true (MJX) environment"""
+    episodes_from_reset: bool = False
+    """true-env rollouts only: whole episodes from the env's reset distribution d0 (reset on
+    termination, ``--episode-steps`` steps per copy per epoch) instead of ``--horizon``-step
+    segments from the start states"""
     disc_input: Literal["state", "state_action"] = "state"
     """what the discriminator sees: states (Algorithm 2) or state-action pairs (Algorithm 1)"""
     reward: Literal["discriminator", "reward_model"] = "discriminator"
@@ -57,6 +61,10 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
             penalised=False),
     Variant("advil", "Adversarial IL: Algorithm 2's loop with rollouts in the true MJX env (no model, no penalty)",
             rollouts="true_env", penalised=False),
+    Variant("advil_episodes", "Adversarial IL as the authors' public code collects it (rollout_real_ppo): whole "
+            "episodes in the true MJX env from its reset distribution d0, reset on termination; the same env steps "
+            "per epoch as advil (--rollouts x --horizon, as copies of --episode-steps steps)",
+            rollouts="true_env", episodes_from_reset=True, penalised=False),
     Variant("alg1", "Algorithm 1: a state-action discriminator, no BC term", disc_input="state_action",
             bc_term=False),
     Variant("alg2_expert", "Algorithm 2 with T_l fitted on the given expert trajectories only, rollouts from "
@@ -74,7 +82,7 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
             weighting="iswbc"),
 )}
 
-AlgoName = Literal["alg2", "bc", "advil", "alg1", "alg2_expert", "offline_rl", "dwbc", "demodice", "iswbc"]
+AlgoName = Literal["alg2", "bc", "advil", "advil_episodes", "alg1", "alg2_expert", "offline_rl", "dwbc", "demodice", "iswbc"]
 """``--algo``'s choices (tests/test_variants.py checks they are ``VARIANTS``' keys)"""
 
 POLICY_TRAINING = tuple(k for k, v in VARIANTS.items() if v.own_policy)

@@ -44,7 +44,8 @@ class TrainConfig:
     algo: AlgoName = "alg2"
     """alg2: Algorithm 2 (model-based adversarial IL + BC); bc: behavioural cloning;
     advil: Algorithm 2's loop with rollouts in the true MJX env (no model, no penalty);
-    alg1: state-action discriminator, no BC term; alg2_expert: Algorithm 2 with T_l fitted
+    advil_episodes: advil with whole episodes from the env's reset distribution (the authors'
+    public variant, --episode-steps); alg1: state-action discriminator, no BC term; alg2_expert: Algorithm 2 with T_l fitted
     on the given expert trajectories only, rollouts from expert states; offline_rl: PPO in
     T_l on a reward model fitted to the behaviour data's reward labels (no expert data).
     Each is a ``variants.Variant``."""
@@ -79,6 +80,10 @@ class TrainConfig:
     lambda means the same on every task; none: lambda * U in state units (the paper's formula)"""
     bc_coef: float = 2.0
     start_states: Literal["behaviour", "expert", "initial", "arbitrary"] = "behaviour"
+    episode_steps: int | None = None
+    """--algo advil_episodes: the steps each env copy runs per epoch (default: the task's
+    1000-step episode limit, whole episodes); the copies are --rollouts x --horizon /
+    episode_steps, so an epoch holds as many env steps as advil's"""
     disc_clip: float = 0.05
     disc_loss: Literal["gail", "ipm"] = "gail"
     preset: Literal["quick", "paper"] = "quick"
@@ -169,7 +174,7 @@ class TrainConfig:
 COUNT = Range(lo=1, integer=True)
 TRAIN_RANGES: dict[str, Range] = {
     "expert_trajs": COUNT, "behaviour_size": Range(lo=1000, integer=True), "seeds": Range(lo=0, integer=True),
-    "epochs": COUNT, "horizon": COUNT, "rollouts": COUNT,
+    "epochs": COUNT, "horizon": COUNT, "rollouts": COUNT, "episode_steps": COUNT,
     "penalty_coef": Range(lo=0.0), "bc_coef": Range(lo=0.0), "disc_clip": Range(lo=0.0, lo_open=True),
     "chunk_epochs": COUNT, "eval_episodes": COUNT, "final_eval_episodes": COUNT,
     "model_max_epochs": COUNT, "model_finetune_epochs": COUNT, "model_steps_per_epoch": COUNT,

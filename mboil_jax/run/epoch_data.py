@@ -12,6 +12,7 @@ import numpy as np
 from mboil_jax.errors import UserError
 from mboil_jax.method.lanes import pad_stack
 from mboil_jax.method.variants import variant
+from mboil_jax.run.inputs import episode_envs
 from mboil_jax.run.lane_models import dynamics_config, fit_lane_models
 
 
@@ -95,7 +96,9 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
                                     behaviour.rewards, jax.random.PRNGKey(7))
         say(f"reward model: train MSE {rmse:.4f} (reward units)")
         data = data.replace(reward_params=jax.tree_util.tree_map(lambda x: jnp.stack([x] * S), rp))
-    epoch_cfg = dataclasses.replace(epoch_cfg, disc_input=v.disc_input, use_disc=v.reward == "discriminator")
+    n_envs, n_steps = episode_envs(cfg)
+    epoch_cfg = dataclasses.replace(epoch_cfg, disc_input=v.disc_input, use_disc=v.reward == "discriminator",
+                                    episode_envs=n_envs, episode_length=n_steps)
     algo = Algorithm2(d, a, dyn, ac, epoch_cfg, PPOConfig(),
                       DiscConfig(loss=cfg.disc_loss, clip=cfg.disc_clip), reward_model=reward_model,
                       true_env=envs.make(cfg.env) if v.rollouts == "true_env" else None)

@@ -30,6 +30,27 @@ def validate(cfg: TrainConfig) -> None:
     for p in (cfg.expert_data, cfg.behaviour_data):
         if p is not None and not os.path.exists(p):
             raise UserError(f"dataset file not found: {p}")
+    episode_envs(cfg)
+
+
+def episode_envs(cfg: TrainConfig) -> tuple[int, int]:
+    """(env copies, steps per copy) of an epoch of ``--algo advil_episodes``; (0, 0) for the
+    other algorithms. ``UserError`` where ``--episode-steps`` does not fit."""
+    from mboil_jax.envs.tasks import get_task
+
+    if not variant(cfg.algo).episodes_from_reset:
+        if cfg.episode_steps is not None:
+            raise UserError(f"--episode-steps applies to --algo advil_episodes only, not --algo {cfg.algo}")
+        return 0, 0
+    limit = get_task(cfg.env).max_episode_steps
+    steps = limit if cfg.episode_steps is None else cfg.episode_steps
+    if steps > limit:
+        raise UserError(f"--episode-steps must be <= {limit} ({cfg.env}'s episode limit), got {steps}")
+    total = cfg.rollouts * cfg.horizon
+    if total < steps:
+        raise UserError(f"--algo advil_episodes: --rollouts x --horizon ({cfg.rollouts} x {cfg.horizon} = {total} env "
+                        f"steps per epoch) must be at least --episode-steps ({steps}), one copy's episode")
+    return total // steps, steps
 
 
 def prepare_run_dir(cfg: TrainConfig) -> str:
