@@ -326,3 +326,22 @@ def test_bc_drift_nearest_distance_and_leaving_run():
     assert (bc_drift.nearest_distance(x, ref)[:5] < 0.01).all() and (bc_drift.nearest_distance(x, ref)[5:] > 5).all()
     flags = np.array([0, 1, 1, 0, 1, 1, 1, 0], bool)
     assert bc_drift.first_sustained(flags, 3) == 4 and bc_drift.first_sustained(flags, 4) == -1
+
+
+def test_model_step_comparison_is_paired_and_flags_unequal_fits():
+    """model_step.py: the difference is per seed (elite_mean - sample) and the record says
+    when the arms' model fits (or BC) differ, so an unpaired comparison cannot pass as paired."""
+    import model_step
+
+    arm = lambda scores, mse, bc: {"scores": scores, "holdout_mse_elites": mse, "penalty_ref": [1.0, 1.0, 1.0],  # noqa: E731
+                                   "bc_scores": bc}
+    same = model_step.compare("hopper", {"sample": arm([0.2, 0.4, 0.6], [0.1, 0.2, 0.3], [0.1] * 3),
+                                         "elite_mean": arm([0.3, 0.4, 0.9], [0.1, 0.2, 0.3], [0.1] * 3)})
+    assert same["same_model_fits"] and same["bc_identical"]
+    assert same["elite_mean_minus_sample"] == pytest.approx(0.4 / 3)
+    assert same["pairs_favouring_elite_mean"] == 2
+    lo, hi = same["interval95"]
+    assert 0.0 <= lo <= same["elite_mean_minus_sample"] <= hi <= 0.3 + 1e-9
+    other = model_step.compare("hopper", {"sample": arm([0.2] * 3, [0.1, 0.2, 0.3], [0.1] * 3),
+                                          "elite_mean": arm([0.2] * 3, [0.1, 0.2, 0.31], [0.2] * 3)})
+    assert not other["same_model_fits"] and not other["bc_identical"]
