@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The peers grid (experiments/peers.py: bc, dwbc, demodice, iswbc on every task x behaviour
 # {w, n, mix} x {1, 3, 10} expert trajectories, 5 seeds) on one GPU, unattended.
-# Datasets are built first on the CPU cores (one BLAS thread each); then one process per
+# Datasets are built first on the CPU cores (one thread each outside the policies' products, which run on 2 BLAS threads); then one process per
 # (task, method) runs that method's cells (the three trajectory counts of a behaviour as one
 # batch), all processes sharing the GPU. Each process stops at the time budget (cells it
 # finished stay recorded; peers.py resumes the others). The repository is copied to

@@ -38,3 +38,22 @@ def test_expert_return_matches_manifest(env):
     returns, lengths = evaluate_policy(env, expert, episodes=3, seed=2024)
     ref, std = man["expert"]["return_mean"], man["expert"]["return_std"]
     assert abs(np.mean(returns) - ref) <= max(3 * std, 0.03 * abs(ref)), (returns, ref, std)
+
+
+def test_generated_datasets_do_not_depend_on_the_process_blas_threads(tmp_path):
+    """The 50 sampled walker2d expert episodes, built in processes started with 1 and with 2 BLAS
+    threads, are the same arrays (without ``generate.BLAS_THREADS`` they differed: OpenBLAS splits
+    the 50-row products over 2 threads, and MuJoCo's chaos turns the rounding into other episodes)."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import sys, json; from mboil_jax.data.generate import generate; "
+            "ds = generate('walker2d', 'expert', progress=False); print(json.dumps(ds.checksum()))")
+    sums = []
+    for t in ("1", "2"):
+        env = dict(os.environ, OMP_NUM_THREADS=t, OPENBLAS_NUM_THREADS=t, JAX_PLATFORMS="cpu")
+        p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, p.stderr[-2000:]
+        sums.append(json.loads(p.stdout.strip().splitlines()[-1]))
+    assert sums[0] == sums[1]

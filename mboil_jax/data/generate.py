@@ -13,7 +13,8 @@
   (sampled actions, as ``expert``, from another random stream, so disjoint from the
   demonstrations) followed by ``MIX_RANDOM_PER_EXPERT * size`` uniform-random episodes.
 
-Same arguments -> identical arrays (numpy Generators seeded from ``seed``).
+Same arguments -> identical arrays (numpy Generators seeded from ``seed``, and the policies'
+matrix products on ``BLAS_THREADS`` threads whatever the process's thread settings).
 """
 
 from __future__ import annotations
@@ -31,6 +32,13 @@ MIX_RANDOM_PER_EXPERT = 10
 """``mix``: random episodes per expert episode (DWBC's DemoDICE setting: 200 expert + 2000
 random trajectories, ``main_setting_demodice.py``)"""
 KINDS = tuple(DEFAULT_SIZES)
+BLAS_THREADS = 2
+"""BLAS threads for the policies' forward passes while a dataset is built. The arrays depend
+on it: OpenBLAS splits a product over its threads above a size, the rounding changes, and
+MuJoCo's chaos carries a last-bit difference in one action into different episodes
+(walker2d ``expert``, 50 episodes: sha256 098ff2fd... on 2 threads, ef9ffb30... on 1; the 1M
+``w`` sets came out the same). 2: the thread count the recorded datasets were built with (the
+2-core CPU's default)."""
 FILE_STEMS = {"expert": "expert-sampled", "expert_det": "expert_det", "w": "w", "n": "n", "mix": "mix"}
 """the kind's part of a cached file name (sampled expert data has its own name, so a file
 built when ``expert`` meant deterministic demonstrations is never read as sampled ones)"""
@@ -122,6 +130,13 @@ def _stats(ds: Dataset) -> dict:
 def generate(env: str, kind: str, size: int | None = None, seed: int = 0, progress: bool = True,
              policy_root: str | None = None) -> Dataset:
     """Builds the dataset ``kind`` in memory (see the module docstring)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+        return _generate(env, kind, size, seed, progress, policy_root)
+
+
+def _generate(env: str, kind: str, size: int | None, seed: int, progress: bool, policy_root: str | None) -> Dataset:
     from tqdm import tqdm
 
     if kind not in KINDS:
