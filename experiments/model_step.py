@@ -60,6 +60,7 @@ def arm_row(s: dict) -> dict:
             "bc_scores": s["results"]["bc"]["scores"], "u_over_ref": a["penalty_signal"]["u_over_ref"],
             "holdout_mse_elites": [m["holdout_mse_elites"] for m in a["model_fits"]],
             "penalty_ref": [m["penalty_ref"] for m in a["model_fits"]],
+            "expert_sha256": s["expert_sha256"], "behaviour_sha256": s["behaviour_sha256"],
             "command": s["command"], "commit": s["commit"], "device": s["device"], "wall_s": s["wall_s"]}
 
 
@@ -92,7 +93,9 @@ def markdown(rows: dict, cmps: list[dict], cmd: str) -> str:
         out.append(f"| {c['env']} | {c['elite_mean_minus_sample']:+.3f} | [{c['interval95'][0]:+.3f}, "
                    f"{c['interval95'][1]:+.3f}] | {c['pairs_favouring_elite_mean']} / {len(rows[c['env']]['sample']['scores'])} | "
                    f"{'yes' if c['same_model_fits'] else 'NO'} | {'yes' if c['bc_identical'] else 'NO'} |")
-    out += ["", f"Assembled by `{cmd}`; each arm's own command is in model_step.json."]
+    shas = sorted({(env, r["expert_sha256"][:8], r["behaviour_sha256"][:8]) for env, arms in rows.items() for r in arms.values()})
+    out += ["", "Datasets (sha256 prefixes, expert / behaviour): " + "; ".join(f"{e} {x} / {b}" for e, x, b in shas) + ".",
+            "", f"Assembled by `{cmd}`; each arm's own command is in model_step.json."]
     return "\n".join(out) + "\n"
 
 
