@@ -4,13 +4,14 @@
 #      report (experiments/uncertainty.py) on hopper, halfcheetah and walker2d;
 #   2. the estimator chosen from those reports (select_penalty.py estimator);
 #   3. lambda tuned per task on tuning seeds 10-12 (tune_alg2.py; on hopper and walker2d
-#      also with --model-step elite_mean), then chosen (select_penalty.py lambda);
+#      optionally also with --model-step elite_mean), then chosen (select_penalty.py lambda);
 #   4. Table 1's alg2 w cells (1, 3, 10 expert trajectories, seeds 0-4) with that penalty.
 # Every stage uses the deterministic expert demonstrations (dataset kind expert_det) of the
 # cells it replaces, and their 1000 epochs (the paper preset's length when they ran), so old
 # and new cells differ in the penalty only.
 # TUNE_EPOCHS (default 300): the tuning runs' length (evaluated every 100 epochs).
-# ELITE_MEAN_ENVS (default "hopper walker2d"; empty: none) picks the tasks tuned with elite_mean.
+# ELITE_MEAN_ENVS (default none; e.g. "hopper walker2d") picks tasks also tuned with elite_mean
+# (experiments/model_step.py measured it below sample on walker2d, quick preset).
 # A stage starts only while the time budget left covers its estimated cost (TUNE_MIN_S,
 # TABLE_MIN_S). With PENALTY and LAMBDAS set (PENALTY=<estimator> LAMBDAS="hopper=<l>
 # walker2d=<l> halfcheetah=<l>", the choices a finished run recorded in penalty_selection.json),
@@ -75,12 +76,14 @@ tune() {  # ENV MODEL_STEP
     --policy-stds 0.3 --model-step "$2" --model-finetune-lanes --expert-demos deterministic --out "$R/tune_penalty_$1_$2.json" > "$LOG/tune_$1_$2.log" 2>&1
   stage "tune $1 $2: exit $?"; }
 for e in $ENVS; do tune "$e" sample & done
-for e in ${ELITE_MEAN_ENVS-hopper walker2d}; do tune "$e" elite_mean & done
+for e in ${ELITE_MEAN_ENVS-}; do tune "$e" elite_mean & done
 wait
 LAMS=$(python3 experiments/select_penalty.py lambda --tune-files "$R"/tune_penalty_*_sample.json \
        --out "$R/penalty_selection.json" 2>>"$LOG/select.log" | tail -n 1)
-python3 experiments/select_penalty.py lambda --tune-files "$R"/tune_penalty_*_elite_mean.json \
-  --out "$R/penalty_selection.json" >> "$LOG/select.log" 2>&1
+if ls "$R"/tune_penalty_*_elite_mean.json > /dev/null 2>&1; then
+  python3 experiments/select_penalty.py lambda --tune-files "$R"/tune_penalty_*_elite_mean.json \
+    --out "$R/penalty_selection.json" >> "$LOG/select.log" 2>&1
+fi
 stage "3: lambda per task: $LAMS"
 fi
 
