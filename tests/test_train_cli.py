@@ -194,9 +194,6 @@ def test_existing_run_dir_needs_resume_or_overwrite(assets, uninterrupted):
     (["--behaviour-size", "10"], "--behaviour-size must be >= 1000"),
     (["--model-logvar-min", "1"], "--model-logvar-min must be < 0.5"),
     (["--seeds", "-1"], "--seeds must be >= 0"),
-    (["--episode-steps", "20"], "--episode-steps applies to --algo advil_episodes only"),
-    (["--algo", "advil_episodes", "--episode-steps", "1001"], "--episode-steps must be <= 1000"),
-    (["--algo", "advil_episodes", "--rollouts", "4", "--horizon", "10"], "must be at least --episode-steps (1000)"),
 ])
 def test_bad_arguments_exit_2_and_write_nothing(assets, tmp_path, extra, needle):
     run_dir = str(tmp_path / "run")
@@ -206,11 +203,10 @@ def test_bad_arguments_exit_2_and_write_nothing(assets, tmp_path, extra, needle)
     assert not os.path.exists(run_dir)
 
 
-@pytest.mark.parametrize("algo", ["bc", "advil", "advil_episodes", "alg1", "alg2_expert", "offline_rl"])
+@pytest.mark.parametrize("algo", ["bc", "advil", "alg1", "alg2_expert", "offline_rl"])
 def test_every_algorithm_runs_end_to_end(assets, tmp_path, algo):
     run_dir = str(tmp_path / "run")
-    small = {"advil": ["--rollouts", "16", "--horizon", "3"],  # MJX on CPU is slow
-             "advil_episodes": ["--rollouts", "2", "--horizon", "15", "--episode-steps", "15"]}.get(algo, [])
+    small = ["--rollouts", "16", "--horizon", "3"] if algo == "advil" else []  # MJX on CPU is slow
     p = subprocess.run(train_cmd(assets, run_dir, "--algo", algo, "--epochs", "2", "--seeds", "0", *small),
                        env=cli_env(assets, str(tmp_path)), capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]

@@ -64,3 +64,20 @@ def test_length_beyond_the_episode_limit_is_refused():
     env = envs.make("hopper")
     with pytest.raises(ValueError, match="episode limit"):
         true_env_episodes(env, None, None, 1, 1001, jax.random.PRNGKey(0))
+
+
+def test_episode_envs_follow_the_step_budget_and_refuse_what_does_not_fit():
+    """--algo advil_episodes: copies = rollouts x horizon / episode steps (advil's env steps per
+    epoch); the epoch config gets them; misuse is a UserError naming the flag."""
+    from mboil_jax.errors import UserError
+    from mboil_jax.run.config import TrainConfig
+    from mboil_jax.run.inputs import episode_envs
+
+    assert episode_envs(TrainConfig(algo="advil_episodes")) == (50, 1000)
+    assert episode_envs(TrainConfig(algo="advil_episodes", rollouts=2, horizon=15, episode_steps=15)) == (2, 15)
+    assert episode_envs(TrainConfig(algo="advil")) == (0, 0)
+    for cfg, needle in ((TrainConfig(episode_steps=20), "applies to --algo advil_episodes only"),
+                        (TrainConfig(algo="advil_episodes", episode_steps=1001), "must be <= 1000"),
+                        (TrainConfig(algo="advil_episodes", rollouts=4, horizon=10), "at least --episode-steps (1000)")):
+        with pytest.raises(UserError, match=needle.replace("(", r"\(").replace(")", r"\)")):
+            episode_envs(cfg)
