@@ -155,13 +155,15 @@ class Algorithm2:
 
     def rollout(self, state: TrainState, data: EpochData, key):
         k_start, k_roll = jax.random.split(key)
+        if self.true_env is not None and self.cfg.episode_envs:  # whole episodes from reset: no start states
+            from mboil_jax.method.rollout import true_env_episodes
+
+            return true_env_episodes(self.true_env, self.policy_apply, state.policy, self.cfg.episode_envs,
+                                     self.cfg.episode_length, k_roll)
         start = self.sample_start(data, k_start)
         if self.true_env is not None:
-            from mboil_jax.method.rollout import true_env_episodes, true_env_rollout
+            from mboil_jax.method.rollout import true_env_rollout
 
-            if self.cfg.episode_envs:
-                return true_env_episodes(self.true_env, self.policy_apply, state.policy, self.cfg.episode_envs,
-                                         self.cfg.episode_length, k_roll)
             return true_env_rollout(self.true_env, self.policy_apply, state.policy, start, self.cfg.horizon, k_roll)
         return self.dyn.rollout(data.model, self.policy_apply, state.policy, start, self.cfg.horizon, k_roll)
 
