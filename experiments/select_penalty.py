@@ -95,7 +95,8 @@ def main(argv=None):
             lam, rows = choose_lambda(tune)
             sel["lambda"][f"{env}/{tune['config']['penalty']}/{tune['config'].get('model_step', 'sample')}"] = {
                 "choice": lam, "grid": rows, "bc_scores": tune["bc_scores"], "source": os.path.basename(path),
-                "seeds": tune["config"]["seeds"], "epochs": tune["config"]["epochs"], "commit": tune.get("commit"),
+                "seeds": tune["config"]["seeds"], "epochs": tune["config"]["epochs"],
+                "preset": tune["config"].get("preset"), "commit": tune.get("commit"),
                 "device": tune.get("device"), "wall_s": tune.get("wall_s")}
             answers.append(f"{env}={lam}")
         answer = " ".join(answers)
