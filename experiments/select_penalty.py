@@ -56,11 +56,44 @@ def choose_estimator(table: dict) -> tuple[str | None, str]:
     return pick, f"passing on every task (smallest rho): {passing}; within {TIE_RHO} of the best: {near}"
 
 
+def penalty_signal(tune: dict) -> dict[float, list[float]]:
+    """Per lambda, per seed: U along the training rollouts over the lane's U_ref, last chunk."""
+    refs = {s: f.get("penalty_ref") for s, f in zip(tune["config"]["seeds"], tune["model_fits"])}
+    out: dict[float, list[float]] = {}
+    for r in tune["runs"]:
+        if r.get("uncertainty_mean") and refs.get(r["seed"]):
+            out.setdefault(float(r["penalty_coef"]), []).append(r["uncertainty_mean"][-1] / refs[r["seed"]])
+    return out
+
+
 def choose_lambda(tune: dict) -> tuple[float, list[dict]]:
-    rows = [r for r in tune["summary"]]
+    sig = penalty_signal(tune)
+    rows = [dict(r, u_over_ref_last=sig.get(float(r["penalty_coef"]))) for r in tune["summary"]]
     best = max(r["final_mean"] for r in rows)
     near = sorted((r for r in rows if r["final_mean"] >= best - TIE_SCORE), key=lambda r: r["penalty_coef"])
     return float(near[0]["penalty_coef"]), rows
+
+
+def write_lambda_md(lam: dict, path: str) -> None:
+    """The lambda grid of every recorded task as a table (``penalty_selection_lambda.md``)."""
+    from mboil_jax.util.io import atomic_write_text
+
+    lines = ["# Penalty coefficient lambda per task", "",
+             "Chosen by `experiments/select_penalty.py lambda` (module docstring: highest mean final score over the "
+             "tuning seeds; a smaller value within 0.01 of the best wins). Final score: 50 episodes per seed. "
+             "U / U_ref: U along the training rollouts at the last chunk over the lane's U_ref, per seed.", "",
+             "| task / estimator / model step | preset, epochs | lambda | BC weight | final mean ± std | minus BC | U / U_ref per seed | chosen | device, commit, wall s |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for key, rec in sorted(lam.items()):
+        for r in sorted(rec["grid"], key=lambda r: (r["penalty_coef"], r.get("bc_coef", 0))):
+            sig = r.get("u_over_ref_last")
+            lines.append(f"| {key} | {rec.get('preset')}, {rec['epochs']} | {r['penalty_coef']:g} | {r.get('bc_coef', '-')} | "
+                         f"{r['final_mean']:.3f} ± {r['final_std']:.3f} | {r['minus_bc_mean']:+.3f} | "
+                         f"{' / '.join(f'{x:.2f}' for x in sig) if sig else '-'} | "
+                         f"{'yes' if r['penalty_coef'] == rec['choice'] else ''} | "
+                         f"{rec.get('device')}, {str(rec.get('commit'))[:7]}, {rec.get('wall_s')} |")
+        lines.append(f"| {key} | | BC | | {sum(rec['bc_scores']) / len(rec['bc_scores']):.3f} | | | | seeds {rec['seeds']} |")
+    atomic_write_text(path, "\n".join(lines) + "\n")
 
 
 def main(argv=None):
@@ -93,7 +126,10 @@ def main(argv=None):
                 tune = json.load(f)
             env = tune["config"]["env"]
             lam, rows = choose_lambda(tune)
-            sel["lambda"][f"{env}/{tune['config']['penalty']}/{tune['config'].get('model_step', 'sample')}"] = {
+            key = f"{env}/{tune['config']['penalty']}/{tune['config'].get('model_step', 'sample')}"
+            if tune["config"].get("preset", "paper") != "paper":
+                key += f"/{tune['config']['preset']}"
+            sel["lambda"][key] = {
                 "choice": lam, "grid": rows, "bc_scores": tune["bc_scores"], "source": os.path.basename(path),
                 "seeds": tune["config"]["seeds"], "epochs": tune["config"]["epochs"],
                 "preset": tune["config"].get("preset"), "commit": tune.get("commit"),
@@ -101,6 +137,8 @@ def main(argv=None):
             answers.append(f"{env}={lam}")
         answer = " ".join(answers)
     atomic_write_json(args.out, sel)
+    if args.what == "lambda":
+        write_lambda_md(sel["lambda"], os.path.splitext(args.out)[0] + "_lambda.md")
     print(answer)
     return answer
 
