@@ -345,3 +345,31 @@ def test_model_step_comparison_is_paired_and_flags_unequal_fits():
     other = model_step.compare("hopper", {"sample": arm([0.2] * 3, [0.1, 0.2, 0.3], [0.1] * 3),
                                           "elite_mean": arm([0.2] * 3, [0.1, 0.2, 0.31], [0.2] * 3)})
     assert not other["same_model_fits"] and not other["bc_identical"]
+
+
+def test_select_penalty_lambda_takes_the_smallest_near_best_and_reports_u_over_ref(tmp_path):
+    """select_penalty.py lambda: the best mean final score wins, a smaller lambda within 0.01 of
+    it wins over it; the record and the markdown give U / U_ref per seed from the tune runs."""
+    import json
+
+    import select_penalty
+
+    seeds = [10, 11]
+    finals = {0.0: 0.10, 0.05: 0.295, 0.2: 0.30, 0.5: 0.02}
+    tune = {"config": {"env": "walker2d", "penalty": "aleatoric", "model_step": "sample", "preset": "quick",
+                       "seeds": seeds, "epochs": 200},
+            "model_fits": [{"penalty_ref": 2.0}, {"penalty_ref": 4.0}],
+            "summary": [{"penalty_coef": lam, "bc_coef": 2.0, "final_mean": f, "final_std": 0.0, "minus_bc_mean": f - 0.1}
+                        for lam, f in finals.items()],
+            "runs": [{"penalty_coef": lam, "seed": s, "uncertainty_mean": [9.0, 3.0 - lam]} for lam in finals for s in seeds],
+            "bc_scores": [0.1, 0.1], "commit": "abc", "device": "cpu", "wall_s": 1.0}
+    path = tmp_path / "tune.json"
+    path.write_text(json.dumps(tune))
+    out = tmp_path / "sel.json"
+    assert select_penalty.main(["lambda", "--tune-files", str(path), "--out", str(out)]) == "walker2d=0.05"
+    rec = json.loads(out.read_text())["lambda"]["walker2d/aleatoric/sample/quick"]
+    assert rec["choice"] == 0.05 and rec["preset"] == "quick"
+    row = next(r for r in rec["grid"] if r["penalty_coef"] == 0.2)
+    assert row["u_over_ref_last"] == pytest.approx([2.8 / 2.0, 2.8 / 4.0])
+    md = (tmp_path / "sel_lambda.md").read_text()
+    assert "| walker2d/aleatoric/sample/quick | quick, 200 | 0.05 | 2.0 | 0.295 ± 0.000 |" in md and "1.40 / 0.70" in md
