@@ -92,7 +92,9 @@ def write_lambda_md(lam: dict, path: str) -> None:
                          f"{' / '.join(f'{x:.2f}' for x in sig) if sig else '-'} | "
                          f"{'yes' if r['penalty_coef'] == rec['choice'] else ''} | "
                          f"{rec.get('device')}, {str(rec.get('commit'))[:7]}, {rec.get('wall_s')} |")
-        lines.append(f"| {key} | | BC | | {sum(rec['bc_scores']) / len(rec['bc_scores']):.3f} | | | | seeds {rec['seeds']} |")
+        bc = rec["bc_scores"]  # a list, or per policy std (its BC is the same policy) a list
+        bc = next(iter(bc.values())) if isinstance(bc, dict) else bc
+        lines.append(f"| {key} | | BC | | {sum(bc) / len(bc):.3f} | | | | seeds {rec['seeds']} |")
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 

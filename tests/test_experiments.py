@@ -362,7 +362,7 @@ def test_select_penalty_lambda_takes_the_smallest_near_best_and_reports_u_over_r
             "summary": [{"penalty_coef": lam, "bc_coef": 2.0, "final_mean": f, "final_std": 0.0, "minus_bc_mean": f - 0.1}
                         for lam, f in finals.items()],
             "runs": [{"penalty_coef": lam, "seed": s, "uncertainty_mean": [9.0, 3.0 - lam]} for lam in finals for s in seeds],
-            "bc_scores": [0.1, 0.1], "commit": "abc", "device": "cpu", "wall_s": 1.0}
+            "bc_scores": {"0.3": [0.1, 0.1]}, "commit": "abc", "device": "cpu", "wall_s": 1.0}
     path = tmp_path / "tune.json"
     path.write_text(json.dumps(tune))
     out = tmp_path / "sel.json"
@@ -373,3 +373,4 @@ def test_select_penalty_lambda_takes_the_smallest_near_best_and_reports_u_over_r
     assert row["u_over_ref_last"] == pytest.approx([2.8 / 2.0, 2.8 / 4.0])
     md = (tmp_path / "sel_lambda.md").read_text()
     assert "| walker2d/aleatoric/sample/quick | quick, 200 | 0.05 | 2.0 | 0.295 ± 0.000 |" in md and "1.40 / 0.70" in md
+    assert "| walker2d/aleatoric/sample/quick | | BC | | 0.100 |" in md
