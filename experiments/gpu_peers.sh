@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The peers grid (experiments/peers.py: bc, dwbc, demodice, iswbc on every task x behaviour
 # {w, n, mix} x {1, 3, 10} expert trajectories, 5 seeds) on one GPU, unattended.
-# Datasets are built first on the CPU cores (one thread each outside the policies' products, which run on 2 BLAS threads); then one process per
-# (task, method) runs that method's cells (the three trajectory counts of a behaviour as one
-# batch), all processes sharing the GPU. Each process stops at the time budget (cells it
+# Datasets are built first on the CPU cores (one thread each outside the policies' products,
+# which run on 2 BLAS threads); then one process per (task, method) runs that method's cells
+# (the three trajectory counts of a behaviour as one batch), all processes sharing the GPU. Each process stops at the time budget (cells it
 # finished stay recorded; peers.py resumes the others). The repository is copied to
 # OUT_DIR/repo first; cell records land in OUT_DIR/results/cells, peers.{md,json,png} in
 # OUT_DIR/results, logs in OUT_DIR/logs. ENVS / ALGOS / BEHAVIOURS narrow the grid.

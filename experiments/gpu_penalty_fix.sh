@@ -42,8 +42,9 @@ if [ -n "$EST" ]; then
 else
 stage "1: datasets and uncertainty reports (budget ${BUDGET} s)"
 for e in $ENVS; do
-  # one thread per build outside the policies' products (generate.py runs those on 2 BLAS threads): three builds, each stepping C MuJoCo on up to 8 threads, share
-  # the host's cores (with numpy's default threading the 1M builds took 260-390 s there)
+  # one thread per build outside the policies' products (generate.py runs those on 2 BLAS
+  # threads): three builds, each stepping C MuJoCo on up to 8 threads, share the host's cores
+  # (with numpy's default threading the 1M builds took 260-390 s there)
   ( { for k in expert_det w; do data "$e" "$k"; done; data "$e" w --size 56000 --seed 1; } > "$LOG/data_$e.log" 2>&1
     python3 experiments/uncertainty.py --variant default --envs "$e" --results "$R/unc_$e" > "$LOG/unc_$e.log" 2>&1
     stage "uncertainty $e: exit $?" ) &
