@@ -24,6 +24,13 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
+RUN_METRICS = ("uncertainty_mean", "disc_accuracy", "bc_loss", "terminated_frac", "valid_frac", "reward_mean",
+               "disc_score_mean")
+"""end-of-chunk training metrics kept per run: U along the model rollouts, the discriminator's
+accuracy, the BC loss, the fraction of model rollouts that terminate and of rollout steps
+before a termination, the mean PPO reward (score - lambda * U / U_ref) and its score part"""
+
+
 @dataclasses.dataclass(frozen=True)
 class TuneConfig:
     env: str = "hopper"
@@ -119,9 +126,8 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref) -> dict:
     final = normalise(evaluate_seeds(cfg.env, act_fn, states.policy, R, 50, seed=99_991).mean(1), ref)
     runs = [{"policy_std": std, "penalty_coef": grid[r // S][0], "bc_coef": grid[r // S][1], "seed": cfg.seeds[r % S],
              "final_score": float(final[r]), "curve": [c["scores"][r] for c in curves],
-             "uncertainty_mean": [ml["uncertainty_mean"][r] for ml in metrics_log],
-             "disc_accuracy": [ml["disc_accuracy"][r] for ml in metrics_log],
-             "bc_loss": [ml["bc_loss"][r] for ml in metrics_log]} for r in range(R)]
+             **{k: [ml[k][r] for ml in metrics_log] for k in RUN_METRICS if metrics_log and k in metrics_log[0]}}
+            for r in range(R)]
     summary = [{"policy_std": std, "penalty_coef": g[0], "bc_coef": g[1],
                 "final_mean": float(final.reshape(G, S)[i].mean()), "final_std": float(final.reshape(G, S)[i].std()),
                 "minus_bc_mean": float((final.reshape(G, S)[i] - bc_scores).mean())} for i, g in enumerate(grid)]
