@@ -59,6 +59,8 @@ class TuneConfig:
     horizon: int = 10
     model_step: str = "sample"
     """as the trainer's --model-step (a separate process per value: it is static)"""
+    model_terminate: bool = True
+    """as the trainer's --model-terminate / --no-model-terminate"""
     model_finetune_lanes: bool = False
     """as the trainer's --model-finetune-lanes"""
     data_dir: str | None = None
@@ -147,7 +149,7 @@ def main(tc: TuneConfig) -> dict:
                       penalty_scale=tc.penalty_scale, preset=tc.preset,
                       epochs=tc.epochs, model_max_epochs=tc.model_max_epochs, horizon=tc.horizon,
                       model_steps_per_epoch=tc.model_steps_per_epoch, start_states=tc.start_states,
-                      model_step=tc.model_step, model_finetune_lanes=tc.model_finetune_lanes,
+                      model_step=tc.model_step, model_terminate=tc.model_terminate, model_finetune_lanes=tc.model_finetune_lanes,
                       data_dir=tc.data_dir, progress=False).resolved()
     from mboil_jax.run.evaluate import expert_reference
 

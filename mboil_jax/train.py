@@ -172,7 +172,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
             "std": float(np.std(main_scores)),
             "start_states": c.start_states, "horizon": c.horizon, "penalty": c.penalty,
             "penalty_coef": c.penalty_coef, "penalty_scale": c.penalty_scale, "epochs": c.epochs,
-            "rollouts": c.rollouts, "model_step": c.model_step,
+            "rollouts": c.rollouts, "model_step": c.model_step, "model_terminate": c.model_terminate,
             "wall_s": round(wall, 1), "device": device_name(),
             "reference_returns": ref_record,
             "expert_data": expert_path, "expert_sha256": expert.checksum(),

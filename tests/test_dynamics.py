@@ -122,6 +122,20 @@ def test_rollout_shapes_termination_and_truncation():
     # termination matches the task rule on the predicted states
     pred_term = np.asarray(jax.vmap(lambda o: jnp.logical_not(jnp.logical_and(o[:, 0] > 0.7, jnp.abs(o[:, 1]) < 0.2)))(out.next_obs))
     assert np.all(term <= pred_term)
+    assert term.any()  # the starts near the height bound fall: the rule was exercised
+
+    # --no-model-terminate (the authors' fixed-horizon rollouts): the same rollout runs to H
+    from mboil_jax.run.config import TrainConfig
+    from mboil_jax.run.lane_models import dynamics_config
+
+    assert dynamics_config(TrainConfig(model_terminate=False)).terminate is False
+    assert dynamics_config(TrainConfig()).terminate is True
+    free = Dynamics(obs_dim, act_dim, dataclass_replace(dyn_cfg, terminate=False), task)
+    out_free = jax.jit(free.rollout, static_argnums=(1, 4))(model, policy, None, start, 5, jax.random.PRNGKey(1))
+    assert not np.asarray(out_free.terminated).any() and np.asarray(out_free.valid).all()
+    assert np.asarray(out_free.truncated)[-1].all()
+    # the first step (before any termination) is the same prediction either way
+    np.testing.assert_allclose(np.asarray(out_free.next_obs[0]), np.asarray(out.next_obs[0]), rtol=1e-6)
 
 
 def dataclass_replace(cfg, **kw):

@@ -100,6 +100,12 @@ class TrainConfig:
     """a model rollout's next state: sample = a random elite's Gaussian sample (MBPO/MOPO,
     the paper's "random sample from the ensemble"); elite_mean = a random elite's mean (the
     authors' public code); ensemble_mean = the mean over elites"""
+    model_terminate: bool = True
+    """end a model rollout where the task's termination rule holds on the predicted state
+    (hopper / walker2d fall rules; halfcheetah never terminates). Off: every rollout runs the
+    full horizon, as in the authors' public code. With termination on, a step reward below 0
+    (score - lambda * U / U_ref where the discriminator scores low) makes falling the
+    return-maximising move"""
     model_logvar_bounds: Literal["fixed", "learned"] = "fixed"
     """T_l's log-variance bounds: fixed at 0.5 / -10 (normalised units; the authors' public
     code never optimises them) or learned with MBPO's 0.01 bound term, which collapses the

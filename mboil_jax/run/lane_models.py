@@ -16,6 +16,7 @@ def dynamics_config(cfg):
 
     return DynamicsConfig(penalty=cfg.penalty, max_epochs=cfg.model_max_epochs, steps_per_epoch=cfg.model_steps_per_epoch,
                           min_steps_per_epoch=cfg.model_min_steps_per_epoch or 0, step_mode=cfg.model_step,
+                          terminate=cfg.model_terminate,
                           logvar_bounds=cfg.model_logvar_bounds, logvar_min=cfg.model_logvar_min,
                           own_batch_frac=cfg.model_finetune_expert_frac, lr=cfg.model_lr, batch_size=cfg.model_batch,
                           lr_schedule=cfg.model_lr_schedule)
