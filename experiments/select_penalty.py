@@ -66,9 +66,22 @@ def penalty_signal(tune: dict) -> dict[float, list[float]]:
     return out
 
 
+def rollout_signal(tune: dict, metric: str) -> dict[float, list[float]]:
+    """Per lambda, per seed: a training metric of the model rollouts at the last chunk (absent
+    from records written before tune_alg2 kept it)."""
+    out: dict[float, list[float]] = {}
+    for r in tune["runs"]:
+        if r.get(metric):
+            out.setdefault(float(r["penalty_coef"]), []).append(r[metric][-1])
+    return out
+
+
 def choose_lambda(tune: dict) -> tuple[float, list[dict]]:
     sig = penalty_signal(tune)
-    rows = [dict(r, u_over_ref_last=sig.get(float(r["penalty_coef"]))) for r in tune["summary"]]
+    term, rew = rollout_signal(tune, "terminated_frac"), rollout_signal(tune, "reward_mean")
+    rows = [dict(r, u_over_ref_last=sig.get(float(r["penalty_coef"])),
+                 terminated_frac_last=term.get(float(r["penalty_coef"])), reward_mean_last=rew.get(float(r["penalty_coef"])))
+            for r in tune["summary"]]
     best = max(r["final_mean"] for r in rows)
     near = sorted((r for r in rows if r["final_mean"] >= best - TIE_SCORE), key=lambda r: r["penalty_coef"])
     return float(near[0]["penalty_coef"]), rows
@@ -81,20 +94,25 @@ def write_lambda_md(lam: dict, path: str) -> None:
     lines = ["# Penalty coefficient lambda per task", "",
              "Chosen by `experiments/select_penalty.py lambda` (module docstring: highest mean final score over the "
              "tuning seeds; a smaller value within 0.01 of the best wins). Final score: 50 episodes per seed. "
-             "U / U_ref: U along the training rollouts at the last chunk over the lane's U_ref, per seed.", "",
-             "| task / estimator / model step | preset, epochs | lambda | BC weight | final mean ± std | minus BC | U / U_ref per seed | chosen | device, commit, wall s |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "U / U_ref: U along the training rollouts at the last chunk over the lane's U_ref, per seed. "
+             "Terminated: the fraction of those model rollouts that ended on the task's termination rule; "
+             "reward: their mean PPO reward (score - lambda * U / U_ref), per seed ('-': not recorded).", "",
+             "| task / estimator / model step | preset, epochs | lambda | BC weight | final mean ± std | minus BC | U / U_ref per seed | terminated per seed | reward per seed | chosen | device, commit, wall s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for key, rec in sorted(lam.items()):
         for r in sorted(rec["grid"], key=lambda r: (r["penalty_coef"], r.get("bc_coef", 0))):
             sig = r.get("u_over_ref_last")
+            per_seed = {k: " / ".join(f"{x:.2f}" for x in r[k]) if r.get(k) else "-"
+                        for k in ("terminated_frac_last", "reward_mean_last")}
             lines.append(f"| {key} | {rec.get('preset')}, {rec['epochs']} | {r['penalty_coef']:g} | {r.get('bc_coef', '-')} | "
                          f"{r['final_mean']:.3f} ± {r['final_std']:.3f} | {r['minus_bc_mean']:+.3f} | "
                          f"{' / '.join(f'{x:.2f}' for x in sig) if sig else '-'} | "
+                         f"{per_seed['terminated_frac_last']} | {per_seed['reward_mean_last']} | "
                          f"{'yes' if r['penalty_coef'] == rec['choice'] else ''} | "
                          f"{rec.get('device')}, {str(rec.get('commit'))[:7]}, {rec.get('wall_s')} |")
         bc = rec["bc_scores"]  # a list, or per policy std (its BC is the same policy) a list
         bc = next(iter(bc.values())) if isinstance(bc, dict) else bc
-        lines.append(f"| {key} | | BC | | {sum(bc) / len(bc):.3f} | | | | seeds {rec['seeds']} |")
+        lines.append(f"| {key} | | BC | | {sum(bc) / len(bc):.3f} | | | | | | seeds {rec['seeds']} |")
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
@@ -131,6 +149,8 @@ def main(argv=None):
             key = f"{env}/{tune['config']['penalty']}/{tune['config'].get('model_step', 'sample')}"
             if tune["config"].get("preset", "paper") != "paper":
                 key += f"/{tune['config']['preset']}"
+            if tune["config"].get("model_terminate", True) is False:
+                key += "/no-terminate"  # fixed-horizon model rollouts: a different reward landscape
             sel["lambda"][key] = {
                 "choice": lam, "grid": rows, "bc_scores": tune["bc_scores"], "source": os.path.basename(path),
                 "seeds": tune["config"]["seeds"], "epochs": tune["config"]["epochs"],

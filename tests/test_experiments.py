@@ -361,7 +361,8 @@ def test_select_penalty_lambda_takes_the_smallest_near_best_and_reports_u_over_r
             "model_fits": [{"penalty_ref": 2.0}, {"penalty_ref": 4.0}],
             "summary": [{"penalty_coef": lam, "bc_coef": 2.0, "final_mean": f, "final_std": 0.0, "minus_bc_mean": f - 0.1}
                         for lam, f in finals.items()],
-            "runs": [{"penalty_coef": lam, "seed": s, "uncertainty_mean": [9.0, 3.0 - lam]} for lam in finals for s in seeds],
+            "runs": [{"penalty_coef": lam, "seed": s, "uncertainty_mean": [9.0, 3.0 - lam],
+                      "terminated_frac": [0.0, lam + s / 100], "reward_mean": [0.5, 0.25 - lam]} for lam in finals for s in seeds],
             "bc_scores": {"0.3": [0.1, 0.1]}, "commit": "abc", "device": "cpu", "wall_s": 1.0}
     path = tmp_path / "tune.json"
     path.write_text(json.dumps(tune))
@@ -374,3 +375,12 @@ def test_select_penalty_lambda_takes_the_smallest_near_best_and_reports_u_over_r
     md = (tmp_path / "sel_lambda.md").read_text()
     assert "| walker2d/aleatoric/sample/quick | quick, 200 | 0.05 | 2.0 | 0.295 ± 0.000 |" in md and "1.40 / 0.70" in md
     assert "| walker2d/aleatoric/sample/quick | | BC | | 0.100 |" in md
+    # per seed, the fraction of model rollouts that terminated and the mean PPO reward (last chunk)
+    assert row["terminated_frac_last"] == pytest.approx([0.3, 0.31]) and row["reward_mean_last"] == pytest.approx([0.05, 0.05])
+    assert "| 1.40 / 0.70 | 0.30 / 0.31 | 0.05 / 0.05 |" in md
+    # fixed-horizon model rollouts (--no-model-terminate) are a separate choice beside it
+    tune["config"]["model_terminate"] = False
+    path.write_text(json.dumps(tune))
+    select_penalty.main(["lambda", "--tune-files", str(path), "--out", str(out)])
+    assert set(json.loads(out.read_text())["lambda"]) == {"walker2d/aleatoric/sample/quick",
+                                                           "walker2d/aleatoric/sample/quick/no-terminate"}
