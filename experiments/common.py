@@ -29,7 +29,7 @@ RUNS = os.path.join(os.path.dirname(HERE), "runs")
 """run directories of the experiment cells (git-ignored), one folder per script"""
 CELLS = os.path.join(RESULTS, "cells")
 """the committed ``summary.json`` of every finished cell, ``<cell name>.json``: the record
-a table is built from (runs made elsewhere, e.g. on the GPU device, are copied here)"""
+a table is built from (runs made elsewhere, e.g. on a GPU host, are copied here)"""
 ROW_KEYS = ("env", "algo", "behaviour", "expert_trajs", "start_states", "horizon", "penalty", "penalty_coef",
             "penalty_scale", "rollouts", "epochs", "seeds",
             "scores", "mean", "std", "command", "commit", "device", "wall_s", "expert_sha256", "behaviour_sha256",
