@@ -384,3 +384,38 @@ def test_select_penalty_lambda_takes_the_smallest_near_best_and_reports_u_over_r
     select_penalty.main(["lambda", "--tune-files", str(path), "--out", str(out)])
     assert set(json.loads(out.read_text())["lambda"]) == {"walker2d/aleatoric/sample/quick",
                                                            "walker2d/aleatoric/sample/quick/no-terminate"}
+
+
+def test_model_termination_pairs_the_arms_and_reports_rollout_metrics(tmp_path):
+    """model_termination.py: per lambda and chunk, the terminated fraction, reward and U / U_ref of
+    the model rollouts from two paired tune records; unpaired or mislabelled records are refused."""
+    import json
+
+    import model_termination
+
+    def tune(terminate: bool, term: float):
+        runs = [{"penalty_coef": lam, "seed": 10, "final_score": 0.3 - lam, "curve": [0.2, 0.25],
+                 "uncertainty_mean": [4.0, 2.0], "terminated_frac": [term * lam, 2 * term * lam], "valid_frac": [1.0, 0.9],
+                 "reward_mean": [0.1 - lam, 0.2 - lam], "disc_score_mean": [0.1, 0.2]} for lam in (0.0, 0.5)]
+        return {"config": {"env": "hopper", "seeds": [10], "preset": "quick", "epochs": 50, "penalty": "aleatoric",
+                           "expert_trajs": 3, "model_terminate": terminate},
+                "model_fits": [{"penalty_ref": 2.0}], "runs": runs, "eval_epochs": [25, 50], "command": "c",
+                "commit": "abcdef1234567", "device": "cpu", "wall_s": 1.0, "bc_scores": {"0.3": [0.1]}}
+
+    on, off = tmp_path / "on.json", tmp_path / "off.json"
+    on.write_text(json.dumps(tune(True, 0.4)))
+    off.write_text(json.dumps(tune(False, 0.0)))
+    out = str(tmp_path / "mt")
+    rec = model_termination.main(["--on", str(on), "--off", str(off), "--out", out])
+    d = rec["arms"]["on"]["lambda"]["0.5"]
+    assert d["terminated_frac"] == pytest.approx([0.2, 0.4]) and d["u_over_ref"] == pytest.approx([2.0, 1.0])
+    md = open(out + ".md").read()
+    assert "| on | 0.5 | 50 | 0.400 | 0.900 | -0.300 | 0.200 | 1.00 | 0.250 |" in md
+    assert "| off | 0.5 | 50 | 0.000 |" in md and "| on | 0.5 | final | | | | | | -0.200 |" in md
+    with pytest.raises(SystemExit, match="expected True"):  # the arms swapped
+        model_termination.main(["--on", str(off), "--off", str(on), "--out", out])
+    t = tune(False, 0.0)
+    t["config"]["seeds"] = [11]
+    off.write_text(json.dumps(t))
+    with pytest.raises(SystemExit, match="paired"):
+        model_termination.main(["--on", str(on), "--off", str(off), "--out", out])
