@@ -27,12 +27,13 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-METRICS = ("terminated_frac", "valid_frac", "reward_mean", "disc_score_mean", "u_over_ref", "eval_score")
 
 
 def arm(tune: dict) -> dict:
-    """Per lambda (one seed or the seed mean): each metric per evaluation chunk, and the final score."""
-    refs = {s: f.get("penalty_ref") for s, f in zip(tune["config"]["seeds"], tune["model_fits"])}
+    """Per lambda, the mean over seeds of each metric per evaluation chunk, and of the final score."""
+    from select_penalty import u_refs
+
+    refs = u_refs(tune)
     out: dict = {}
     for r in tune["runs"]:
         missing = [k for k in ("terminated_frac", "valid_frac", "reward_mean", "disc_score_mean") if k not in r]

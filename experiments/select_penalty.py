@@ -56,9 +56,14 @@ def choose_estimator(table: dict) -> tuple[str | None, str]:
     return pick, f"passing on every task (smallest rho): {passing}; within {TIE_RHO} of the best: {near}"
 
 
+def u_refs(tune: dict) -> dict:
+    """Per tuning seed, the U_ref of its lane's model (None where the fit did not record one)."""
+    return {s: f.get("penalty_ref") for s, f in zip(tune["config"]["seeds"], tune["model_fits"])}
+
+
 def penalty_signal(tune: dict) -> dict[float, list[float]]:
     """Per lambda, per seed: U along the training rollouts over the lane's U_ref, last chunk."""
-    refs = {s: f.get("penalty_ref") for s, f in zip(tune["config"]["seeds"], tune["model_fits"])}
+    refs = u_refs(tune)
     out: dict[float, list[float]] = {}
     for r in tune["runs"]:
         if r.get("uncertainty_mean") and refs.get(r["seed"]):
