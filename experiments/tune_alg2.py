@@ -25,10 +25,12 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 RUN_METRICS = ("uncertainty_mean", "disc_accuracy", "bc_loss", "terminated_frac", "valid_frac", "reward_mean",
-               "disc_score_mean")
+               "disc_score_mean", "disc_score_std", "penalty_mean", "penalty_std", "score_penalty_corr",
+               "rollout_score_std", "rollout_penalty_std")
 """end-of-chunk training metrics kept per run: U along the model rollouts, the discriminator's
 accuracy, the BC loss, the fraction of model rollouts that terminate and of rollout steps
-before a termination, the mean PPO reward (score - lambda * U / U_ref) and its score part"""
+before a termination, the mean PPO reward (score - lambda * U / U_ref), and the per-sample
+spread of its two terms (algorithms.reward_term_metrics)"""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mboil_jax.envs import get_task
-from mboil_jax.method.algorithms import Algorithm2, EpochConfig, EpochData, epoch_keys, make_chunk_fn
+from mboil_jax.method.algorithms import Algorithm2, EpochConfig, EpochData, epoch_keys, make_chunk_fn, reward_term_metrics
 from mboil_jax.method.discriminator import DiscConfig
 from mboil_jax.method.dynamics import Dynamics, DynamicsConfig, Transitions
 from mboil_jax.method.ppo import ActorCritic, PolicyConfig, PPOConfig
@@ -98,3 +98,31 @@ def test_traced_coefficients_match_static_config_and_sweep_in_one_compile(setup)
     assert m_g["reward_mean"][1, 0] < m_g["reward_mean"][0, 0]
     assert not np.allclose(np.asarray(st_g.policy.actor["params"]["Dense_0"]["kernel"][0]),
                            np.asarray(st_g.policy.actor["params"]["Dense_0"]["kernel"][1]))
+
+
+def test_reward_term_metrics_per_sample_over_valid_steps():
+    """The spread of score and penalty over the valid model-rollout steps ([H, N]), their
+    correlation, and the spread across rollouts of each term's sum, against numpy; the steps
+    after a termination are left out (a version that counts them gives other numbers)."""
+    rng = np.random.default_rng(0)
+    H, N = 6, 40
+    score = rng.uniform(0, 1, (H, N)).astype(np.float32)
+    penalty = (0.5 - 0.3 * score + 0.1 * rng.normal(size=(H, N))).astype(np.float32)
+    valid = np.ones((H, N), bool)
+    valid[3:, :10] = False  # ten rollouts terminate after 3 steps
+    valid[3:, :10] = False
+    score[3:, :10] = 5.0  # garbage past the end must not count
+    m = {k: float(v) for k, v in reward_term_metrics(jnp.asarray(score), jnp.asarray(penalty), jnp.asarray(valid)).items()}
+    s, p = score[valid], penalty[valid]
+    assert m["disc_score_mean"] == pytest.approx(s.mean(), rel=1e-5)
+    assert m["disc_score_std"] == pytest.approx(s.std(), rel=1e-4)
+    assert m["penalty_mean"] == pytest.approx(p.mean(), rel=1e-5)
+    assert m["penalty_std"] == pytest.approx(p.std(), rel=1e-4)
+    assert m["score_penalty_corr"] == pytest.approx(np.corrcoef(s, p)[0, 1], abs=1e-4)
+    assert m["score_penalty_corr"] < -0.5  # built anti-correlated
+    assert m["rollout_score_std"] == pytest.approx((score * valid).sum(0).std(), rel=1e-4)
+    assert m["rollout_penalty_std"] == pytest.approx((penalty * valid).sum(0).std(), rel=1e-4)
+    flat = reward_term_metrics(jnp.asarray(score), jnp.asarray(penalty), jnp.ones((H, N), bool))
+    assert float(flat["disc_score_mean"]) > m["disc_score_mean"] + 0.5
+    zero = reward_term_metrics(jnp.asarray(score), jnp.zeros((H, N)), jnp.asarray(valid))  # lambda 0: no NaN
+    assert float(zero["score_penalty_corr"]) == 0.0 and float(zero["penalty_std"]) == 0.0

@@ -235,14 +235,39 @@ class Algorithm2:
         policy, policy_opt, pm = self.ppo_update(state, data, roll, rewards, k_ppo)
         w = roll.valid.astype(jnp.float32)
         wsum = jnp.maximum(w.sum(), 1.0)
-        metrics = {**dm, **pm,
+        metrics = {**dm, **pm, **reward_term_metrics(score, score - rewards, roll.valid),
                    "uncertainty_mean": jnp.sum(roll.uncertainty * w) / wsum,
-                   "disc_score_mean": jnp.sum(score * w) / wsum,
                    "reward_mean": jnp.sum(rewards * w) / wsum,
                    "terminated_frac": roll.terminated.any(0).mean(),
                    "valid_frac": w.mean()}
         new = TrainState(policy, policy_opt, disc, disc_opt, state.epoch + 1)
         return new, metrics
+
+
+def reward_term_metrics(score, penalty, valid) -> dict:
+    """How the two terms of the PPO reward ``score - penalty`` vary across the epoch's
+    model-rollout samples (``[H, N]`` each; ``valid`` masks the steps after a termination).
+
+    Per step: the mean and standard deviation of ``score`` (sigmoid(f) of the next state)
+    and of ``penalty`` (lambda * U / U_ref), and their Pearson correlation. Per rollout: the
+    standard deviation across the N rollouts of each term's sum over the rollout's valid
+    steps, the spread the return (and so PPO's ranking of rollouts) sees. A penalty whose
+    spread is far above the score's decides which rollouts PPO favours; a correlation near
+    -1 says U and the discriminator rank states alike."""
+    w = valid.astype(jnp.float32)
+    n = jnp.maximum(w.sum(), 1.0)
+
+    def mean_std(x):
+        m = jnp.sum(x * w) / n
+        return m, jnp.sqrt(jnp.sum((x - m) ** 2 * w) / n)
+
+    (sm, ss), (pm, ps) = mean_std(score), mean_std(penalty)
+    cov = jnp.sum((score - sm) * (penalty - pm) * w) / n
+    corr = jnp.where(ss * ps > 0, cov / jnp.maximum(ss * ps, 1e-30), 0.0)
+    sums = lambda x: jnp.sum(x * w, 0)  # noqa: E731  [N]
+    return {"disc_score_mean": sm, "disc_score_std": ss, "penalty_mean": pm, "penalty_std": ps,
+            "score_penalty_corr": corr, "rollout_score_std": jnp.std(sums(score)),
+            "rollout_penalty_std": jnp.std(sums(penalty))}
 
 
 def epoch_keys(seed_keys, start_epoch: int, num_epochs: int):
