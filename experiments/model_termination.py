@@ -30,23 +30,10 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def arm(tune: dict) -> dict:
-    """Per lambda, the mean over seeds of each metric per evaluation chunk, and of the final score."""
-    from select_penalty import u_refs
+    """Per lambda, the mean over seeds of each rollout metric per evaluation chunk, and of the final score."""
+    from select_penalty import chunk_means
 
-    refs = u_refs(tune)
-    out: dict = {}
-    for r in tune["runs"]:
-        missing = [k for k in ("terminated_frac", "valid_frac", "reward_mean", "disc_score_mean") if k not in r]
-        if missing:
-            raise SystemExit(f"tune record lacks {missing} (written before tune_alg2 kept them): re-run it")
-        m = {"terminated_frac": r["terminated_frac"], "valid_frac": r["valid_frac"], "reward_mean": r["reward_mean"],
-             "disc_score_mean": r["disc_score_mean"], "u_over_ref": [u / refs[r["seed"]] for u in r["uncertainty_mean"]],
-             "eval_score": r["curve"], "final_score": [r["final_score"]]}
-        lam = out.setdefault(str(float(r["penalty_coef"])), {k: [] for k in m})
-        for k, v in m.items():
-            lam[k].append(v)
-    # mean over seeds, per chunk
-    return {lam: {k: [sum(col) / len(col) for col in zip(*v)] for k, v in d.items()} for lam, d in out.items()}
+    return chunk_means(tune, ("terminated_frac", "valid_frac", "reward_mean", "disc_score_mean"))
 
 
 def main(argv=None) -> dict:

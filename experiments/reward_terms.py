@@ -31,20 +31,9 @@ TERMS = ("disc_score_mean", "disc_score_std", "penalty_mean", "penalty_std", "sc
 def per_lambda(tune: dict) -> dict:
     """Per lambda, the mean over seeds of each term statistic per chunk, U / U_ref, the
     true-env score per chunk and the final score."""
-    from select_penalty import u_refs
+    from select_penalty import chunk_means
 
-    refs = u_refs(tune)
-    out: dict = {}
-    for r in tune["runs"]:
-        missing = [k for k in TERMS if k not in r]
-        if missing:
-            raise SystemExit(f"tune record lacks {missing} (written before tune_alg2 kept them): re-run it")
-        m = {**{k: r[k] for k in TERMS}, "u_over_ref": [u / refs[r["seed"]] for u in r["uncertainty_mean"]],
-             "eval_score": r["curve"], "final_score": [r["final_score"]]}
-        lam = out.setdefault(str(float(r["penalty_coef"])), {k: [] for k in m})
-        for k, v in m.items():
-            lam[k].append(v)
-    return {lam: {k: [sum(col) / len(col) for col in zip(*v)] for k, v in d.items()} for lam, d in out.items()}
+    return chunk_means(tune, TERMS)
 
 
 def main(argv=None) -> dict:

@@ -61,6 +61,24 @@ def u_refs(tune: dict) -> dict:
     return {s: f.get("penalty_ref") for s, f in zip(tune["config"]["seeds"], tune["model_fits"])}
 
 
+def chunk_means(tune: dict, keys: tuple[str, ...]) -> dict:
+    """Per lambda (str), the mean over seeds, per evaluation chunk, of each run metric in
+    ``keys``, of U / U_ref ('u_over_ref') and of the true-env score ('eval_score'), and of the
+    final score ('final_score', one entry). Refuses a record whose runs lack a key."""
+    refs = u_refs(tune)
+    out: dict = {}
+    for r in tune["runs"]:
+        missing = [k for k in keys if k not in r]
+        if missing:
+            raise SystemExit(f"tune record lacks {missing} (written before tune_alg2 kept them): re-run it")
+        m = {**{k: r[k] for k in keys}, "u_over_ref": [u / refs[r["seed"]] for u in r["uncertainty_mean"]],
+             "eval_score": r["curve"], "final_score": [r["final_score"]]}
+        lam = out.setdefault(str(float(r["penalty_coef"])), {k: [] for k in m})
+        for k, v in m.items():
+            lam[k].append(v)
+    return {lam: {k: [sum(col) / len(col) for col in zip(*v)] for k, v in d.items()} for lam, d in out.items()}
+
+
 def penalty_signal(tune: dict) -> dict[float, list[float]]:
     """Per lambda, per seed: U along the training rollouts over the lane's U_ref, last chunk."""
     refs = u_refs(tune)
