@@ -431,7 +431,8 @@ def test_reward_terms_tabulates_the_spread_of_score_and_penalty(tmp_path):
     runs = [{"penalty_coef": lam, "seed": s, "final_score": 0.3 - lam, "curve": [0.2, 0.25], "uncertainty_mean": [4.0, 2.0],
              "disc_score_mean": [0.4, 0.5], "disc_score_std": [0.1, 0.2], "penalty_mean": [lam, lam / 2],
              "penalty_std": [lam / 4, lam / 8], "score_penalty_corr": [-0.5 * s / 10, 0.0],
-             "rollout_score_std": [0.5, 0.4], "rollout_penalty_std": [lam, 2 * lam * s / 10]}
+             "rollout_score_std": [0.5, 0.4], "rollout_penalty_std": [lam, 2 * lam * s / 10],
+             "reward_mean": [0.4 - lam, 0.5 - lam / 2], "terminated_frac": [0.05, 0.1 + lam]}
             for lam in (0.0, 0.5) for s in (10, 12)]
     tune = {"config": {"env": "hopper", "seeds": [10, 12], "preset": "quick", "epochs": 50, "penalty": "aleatoric"},
             "model_fits": [{"penalty_ref": 2.0}, {"penalty_ref": 4.0}], "runs": runs, "eval_epochs": [25, 50],
@@ -439,13 +440,15 @@ def test_reward_terms_tabulates_the_spread_of_score_and_penalty(tmp_path):
     f = tmp_path / "t.json"
     f.write_text(json.dumps(tune))
     out = str(tmp_path / "rt")
-    rec = reward_terms.main(["--tune", str(f), "--out", out])
-    d = rec["lambda"]["0.5"]
+    rec = reward_terms.main(["--tune", str(f), str(f), "--out", out])
+    assert len(rec["records"]) == 2
+    d = rec["records"][0]["lambda"]["0.5"]
     assert d["u_over_ref"] == pytest.approx([1.5, 0.75])  # seed 10: 4/2, 2/2; seed 12: 4/4, 2/4
     assert d["score_penalty_corr"] == pytest.approx([-0.55, 0.0]) and d["rollout_penalty_std"] == pytest.approx([0.5, 1.1])
     md = open(out + ".md").read()
-    assert "| 0.5 | 50 | 0.500 | 0.200 | 0.250 | 0.062 | +0.00 | 0.400 | 1.100 | 2.75 | 0.75 | 0.250 |" in md
-    assert "| 0 | 25 |" in md and "| 0.5 | final | | | | | | | | | | -0.200 |" in md
+    assert "| 0.5 | 50 | 0.500 | 0.200 | 0.250 | 0.062 | +0.00 | 0.400 | 1.100 | 2.75 | +0.250 | 0.600 | 0.75 | 0.250 |" in md
+    assert "| 0 | 25 |" in md and "| 0.5 | final | | | | | | | | | | | | -0.200 |" in md
+    assert md.count("## hopper, penalty aleatoric") == 2
     del tune["runs"][0]["penalty_std"]
     f.write_text(json.dumps(tune))
     with pytest.raises(SystemExit, match="penalty_std"):
