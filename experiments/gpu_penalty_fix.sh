@@ -38,7 +38,6 @@ lam_of() { echo "$LAMS" | tr ' ' '\n' | sed -n "s/^$1=//p"; }
 in_table() { case " $TABLE " in *" $1 "*) return 0;; esac; return 1; }
 noterm() { [ "${MODEL_TERMINATE:-1}" = 0 ] && return 0; case " ${NOTERM_ENVS:-} " in *" $1 "*) return 0;; esac; return 1; }
 term_arg() { noterm "$1" && echo " --no-model-terminate"; }
-tag() { noterm "$1" && echo "_noterm"; }
 
 if [ -n "$EST" ]; then
   stage "1-2: skipped (given: estimator $EST${LAMS:+, lambda $LAMS}); building the datasets"
@@ -75,23 +74,23 @@ stage "2: estimator '$EST'"
 fi
 
 cells() {  # ENV LAMBDA: Table 1's alg2 w cells of one task, then its policies exported
-  local e=$1 lam=$2
+  local e=$1 lam=$2 term; term=$(term_arg "$1")
   if [ "$(left)" -lt "${TABLE_MIN_S:-660}" ]; then stage "4: table1 $e skipped (budget left $(left) s)"; return; fi
-  stage "4: table1 $e, lambda $lam$(term_arg "$e")"
+  stage "4: table1 $e, lambda $lam$term"
   # the records run before the fix make table1.py skip these cells: set them aside in this copy
   mkdir -p experiments/results/cells_collapsed_u
   for n in 1 3 10; do
     f="experiments/results/cells/$e-alg2-w-e$n-behaviour-h10.json"; [ -f "$f" ] && mv "$f" experiments/results/cells_collapsed_u/
   done
   python3 experiments/table1.py --envs "$e" --trajs 1 3 10 --algos alg2_w --seeds 5 \
-    --train-args "--epochs 1000 --penalty $EST --penalty-coef $lam --model-finetune-lanes --expert-demos deterministic$(term_arg "$e")" > "$LOG/table1_$e.log" 2>&1
+    --train-args "--epochs 1000 --penalty $EST --penalty-coef $lam --model-finetune-lanes --expert-demos deterministic$term" > "$LOG/table1_$e.log" 2>&1
   stage "table1 $e: exit $?"
   cp experiments/results/cells/"$e"-alg2-w-e*-behaviour-h10.json "$R/cells/" 2>/dev/null
   JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$R/policies" runs/table1/"$e"-alg2-w-e*-behaviour-h10 \
     >> "$LOG/table1_$e.log" 2>&1
 }
 tune() {  # ENV MODEL_STEP: the lambda grid on tuning seeds 10-12, then the choice recorded
-  local TERM_ARG TAG; TERM_ARG=$(term_arg "$1"); TAG=$(tag "$1")
+  local TERM_ARG TAG=""; TERM_ARG=$(term_arg "$1"); [ -n "$TERM_ARG" ] && TAG="_noterm"
   python3 experiments/tune_alg2.py --env "$1" --penalty "$EST" --penalty-coefs 0 0.05 0.2 0.5 \
     --preset "${TUNE_PRESET:-quick}" --epochs "${TUNE_EPOCHS:-200}" --eval-every 50 --policy-stds 0.3 \
     --model-step "$2" --model-finetune-lanes --expert-demos deterministic$TERM_ARG \
