@@ -9,7 +9,8 @@
 2. **lambda per task** (from ``tune_alg2.py`` records on tuning seeds 10, 11, 12, disjoint
    from the reported seeds' expert subsets): the grid value with the highest mean final
    score; a value within 0.01 of the best that is smaller wins (less pessimism for equal
-   score).
+   score). Several records of one choice (a grid extended past its edge by a later run on
+   the same seeds and setting) are merged into one grid before choosing.
 
     python experiments/select_penalty.py estimator
     python experiments/select_penalty.py lambda --tune-files results/tune_penalty_hopper.json ...
@@ -99,15 +100,69 @@ def rollout_signal(tune: dict, metric: str) -> dict[float, list[float]]:
     return out
 
 
-def choose_lambda(tune: dict) -> tuple[float, list[dict]]:
+def lambda_rows(tune: dict) -> list[dict]:
+    """The record's grid rows (one per lambda) with U / U_ref, the terminated fraction and the
+    PPO reward of the last chunk, per seed."""
     sig = penalty_signal(tune)
     term, rew = rollout_signal(tune, "terminated_frac"), rollout_signal(tune, "reward_mean")
-    rows = [dict(r, u_over_ref_last=sig.get(float(r["penalty_coef"])),
+    return [dict(r, u_over_ref_last=sig.get(float(r["penalty_coef"])),
                  terminated_frac_last=term.get(float(r["penalty_coef"])), reward_mean_last=rew.get(float(r["penalty_coef"])))
             for r in tune["summary"]]
+
+
+def pick_lambda(rows: list[dict]) -> float:
+    """The lambda with the highest mean final score; a smaller one within TIE_SCORE wins."""
     best = max(r["final_mean"] for r in rows)
     near = sorted((r for r in rows if r["final_mean"] >= best - TIE_SCORE), key=lambda r: r["penalty_coef"])
-    return float(near[0]["penalty_coef"]), rows
+    return float(near[0]["penalty_coef"])
+
+
+def tune_key(tune: dict) -> str:
+    """The choice a tune record informs: env / estimator / model step [/ preset] [/ no-terminate]."""
+    cfg = tune["config"]
+    key = f"{cfg['env']}/{cfg['penalty']}/{cfg.get('model_step', 'sample')}"
+    if cfg.get("preset", "paper") != "paper":
+        key += f"/{cfg['preset']}"
+    if cfg.get("model_terminate", True) is False:
+        key += "/no-terminate"  # fixed-horizon model rollouts: a different reward landscape
+    return key
+
+
+# config fields that may differ between records whose grids are merged into one choice
+MERGE_FREE = ("penalty_coefs", "out")
+
+
+def group_tunes(paths: list[str]) -> dict[str, list[tuple[str, dict]]]:
+    """Tune records by the choice they inform. Several records of one choice (a grid extended
+    by a later run) merge only when they ran the same setting on the same seeds (config equal
+    but for the lambda grid), share the BC baseline to 1e-6 (the same BC policies: a check that
+    the runs reproduce each other) and no lambda twice; else SystemExit naming the files."""
+    groups: dict[str, list[tuple[str, dict]]] = {}
+    for path in paths:
+        with open(path) as f:
+            tune = json.load(f)
+        groups.setdefault(tune_key(tune), []).append((path, tune))
+    for key, group in groups.items():
+        (p0, t0), seen = group[0], {float(r["penalty_coef"]) for r in group[0][1]["summary"]}
+        base = {k: v for k, v in t0["config"].items() if k not in MERGE_FREE}
+        bc0 = t0["bc_scores"]
+        for p, t in group[1:]:
+            cfg = {k: v for k, v in t["config"].items() if k not in MERGE_FREE}
+            diff = sorted(k for k in set(base) | set(cfg) if base.get(k) != cfg.get(k))
+            if diff:
+                raise SystemExit(f"{p} and {p0} inform {key} but differ in config {diff}: not one grid")
+            bc = t["bc_scores"]
+            same_bc = (sorted(bc) == sorted(bc0) and all(len(bc[k]) == len(bc0[k]) and all(
+                abs(a - b) <= 1e-6 for a, b in zip(bc[k], bc0[k])) for k in bc)) if isinstance(bc, dict) else (
+                len(bc) == len(bc0) and all(abs(a - b) <= 1e-6 for a, b in zip(bc, bc0)))
+            if not same_bc:
+                raise SystemExit(f"{p} and {p0} inform {key} but their BC scores differ ({bc} vs {bc0}): "
+                                 "the runs do not reproduce each other")
+            lams = {float(r["penalty_coef"]) for r in t["summary"]}
+            if lams & seen:
+                raise SystemExit(f"{p} repeats lambda {sorted(lams & seen)} of an earlier record of {key}")
+            seen |= lams
+    return groups
 
 
 def write_lambda_md(lam: dict, path: str) -> None:
@@ -132,7 +187,8 @@ def write_lambda_md(lam: dict, path: str) -> None:
                          f"{' / '.join(f'{x:.2f}' for x in sig) if sig else '-'} | "
                          f"{per_seed['terminated_frac_last']} | {per_seed['reward_mean_last']} | "
                          f"{'yes' if r['penalty_coef'] == rec['choice'] else ''} | "
-                         f"{rec.get('device')}, {str(rec.get('commit'))[:7]}, {rec.get('wall_s')} |")
+                         f"{r.get('device', rec.get('device'))}, {str(r.get('commit', rec.get('commit')))[:7]}, "
+                         f"{r.get('wall_s', rec.get('wall_s'))} |")
         bc = rec["bc_scores"]  # a list, or per policy std (its BC is the same policy) a list
         bc = next(iter(bc.values())) if isinstance(bc, dict) else bc
         lines.append(f"| {key} | | BC | | {sum(bc) / len(bc):.3f} | | | | | | seeds {rec['seeds']} |")
@@ -164,22 +220,21 @@ def main(argv=None):
     else:
         sel.setdefault("lambda", {})
         answers = []
-        for path in args.tune_files:
-            with open(path) as f:
-                tune = json.load(f)
-            env = tune["config"]["env"]
-            lam, rows = choose_lambda(tune)
-            key = f"{env}/{tune['config']['penalty']}/{tune['config'].get('model_step', 'sample')}"
-            if tune["config"].get("preset", "paper") != "paper":
-                key += f"/{tune['config']['preset']}"
-            if tune["config"].get("model_terminate", True) is False:
-                key += "/no-terminate"  # fixed-horizon model rollouts: a different reward landscape
+        for key, group in group_tunes(args.tune_files).items():
+            rows, first = [], group[0][1]
+            for path, tune in group:
+                prov = {"source": os.path.basename(path), "commit": tune.get("commit"), "device": tune.get("device"),
+                        "wall_s": tune.get("wall_s")}
+                rows += [dict(r, **prov) for r in lambda_rows(tune)]
+            lam = pick_lambda(rows)
+            sources = [os.path.basename(p) for p, _ in group]
             sel["lambda"][key] = {
-                "choice": lam, "grid": rows, "bc_scores": tune["bc_scores"], "source": os.path.basename(path),
-                "seeds": tune["config"]["seeds"], "epochs": tune["config"]["epochs"],
-                "preset": tune["config"].get("preset"), "commit": tune.get("commit"),
-                "device": tune.get("device"), "wall_s": tune.get("wall_s")}
-            answers.append(f"{env}={lam}")
+                "choice": lam, "grid": rows, "bc_scores": first["bc_scores"],
+                "source": sources[0] if len(sources) == 1 else sources,
+                "seeds": first["config"]["seeds"], "epochs": first["config"]["epochs"],
+                "preset": first["config"].get("preset"), "commit": first.get("commit"),
+                "device": first.get("device"), "wall_s": first.get("wall_s")}
+            answers.append(f"{first['config']['env']}={lam}")
         answer = " ".join(answers)
     atomic_write_json(args.out, sel)
     if args.what == "lambda":

@@ -384,6 +384,26 @@ def test_select_penalty_lambda_takes_the_smallest_near_best_and_reports_u_over_r
     select_penalty.main(["lambda", "--tune-files", str(path), "--out", str(out)])
     assert set(json.loads(out.read_text())["lambda"]) == {"walker2d/aleatoric/sample/quick",
                                                            "walker2d/aleatoric/sample/quick/no-terminate"}
+    # a later run past the grid's edge (same seeds and setting) merges into the same choice
+    wide = dict(tune, summary=[{"penalty_coef": 1.0, "bc_coef": 2.0, "final_mean": 0.35, "final_std": 0.0,
+                                "minus_bc_mean": 0.25}],
+                runs=[{"penalty_coef": 1.0, "seed": s, "uncertainty_mean": [9.0, 2.0]} for s in seeds],
+                config=dict(tune["config"], penalty_coefs=[1.0]), commit="def", wall_s=2.0)
+    wpath = tmp_path / "wide.json"
+    wpath.write_text(json.dumps(wide))
+    assert select_penalty.main(["lambda", "--tune-files", str(path), str(wpath), "--out", str(out)]) == "walker2d=1.0"
+    rec = json.loads(out.read_text())["lambda"]["walker2d/aleatoric/sample/quick/no-terminate"]
+    assert sorted(r["penalty_coef"] for r in rec["grid"]) == [0.0, 0.05, 0.2, 0.5, 1.0]
+    assert rec["source"] == ["tune.json", "wide.json"] and {r["commit"] for r in rec["grid"]} == {"abc", "def"}
+    assert "| walker2d/aleatoric/sample/quick/no-terminate | quick, 200 | 1 | 2.0 | 0.350 ± 0.000 |" in (
+        tmp_path / "sel_lambda.md").read_text()
+    # refused: a different BC baseline (the runs do not reproduce each other), another setting, a repeated lambda
+    for bad, match in ((dict(wide, bc_scores={"0.3": [0.1, 0.2]}), "BC scores differ"),
+                       (dict(wide, config=dict(wide["config"], epochs=300)), "differ in config"),
+                       (dict(wide, summary=[dict(wide["summary"][0], penalty_coef=0.5)]), "repeats lambda")):
+        wpath.write_text(json.dumps(bad))
+        with pytest.raises(SystemExit, match=match):
+            select_penalty.main(["lambda", "--tune-files", str(path), str(wpath), "--out", str(out)])
 
 
 def test_model_termination_pairs_the_arms_and_reports_rollout_metrics(tmp_path):
