@@ -11,6 +11,9 @@
    score; a value within 0.01 of the best that is smaller wins (less pessimism for equal
    score). Several records of one choice (a grid extended past its edge by a later run on
    the same seeds and setting) are merged into one grid before choosing.
+3. **The fall rule on model rollouts** (where a task was tuned both with it, the default, and
+   with a fixed horizon, ``--no-model-terminate``): each setting's chosen lambda; the fixed
+   horizon wins only when its mean final score beats the rule's by more than 0.01.
 
     python experiments/select_penalty.py estimator
     python experiments/select_penalty.py lambda --tune-files results/tune_penalty_hopper.json ...
@@ -31,6 +34,7 @@ RESULTS = os.path.join(HERE, "results")
 PAPER_ESTIMATOR = "aleatoric"
 TIE_RHO = 0.02
 TIE_SCORE = 0.01
+NO_TERMINATE = "/no-terminate"  # the key suffix of a choice tuned with fixed-horizon model rollouts
 
 
 def estimator_table(unc: dict) -> dict:
@@ -124,7 +128,7 @@ def tune_key(tune: dict) -> str:
     if cfg.get("preset", "paper") != "paper":
         key += f"/{cfg['preset']}"
     if cfg.get("model_terminate", True) is False:
-        key += "/no-terminate"  # fixed-horizon model rollouts: a different reward landscape
+        key += NO_TERMINATE  # fixed-horizon model rollouts: a different reward landscape
     return key
 
 
@@ -165,6 +169,22 @@ def group_tunes(paths: list[str]) -> dict[str, list[tuple[str, dict]]]:
     return groups
 
 
+def termination_choice(lam: dict) -> dict:
+    """Per choice recorded both with the task's fall rule on model rollouts (the default) and
+    without it (``/no-terminate``): each setting's chosen lambda and its mean final score; the
+    fixed horizon is chosen only when it beats the rule by more than TIE_SCORE."""
+    out = {}
+    for key in sorted(k for k in lam if not k.endswith(NO_TERMINATE) and k + NO_TERMINATE in lam):
+        arms = {}
+        for name, rec in (("terminate", lam[key]), ("no-terminate", lam[key + NO_TERMINATE])):
+            row = next(r for r in rec["grid"] if float(r["penalty_coef"]) == float(rec["choice"]))
+            arms[name] = {"lambda": float(rec["choice"]), "final_mean": row["final_mean"], "final_std": row["final_std"],
+                          "grid": sorted(float(r["penalty_coef"]) for r in rec["grid"])}
+        off_wins = arms["no-terminate"]["final_mean"] > arms["terminate"]["final_mean"] + TIE_SCORE
+        out[key] = dict(arms, choice="no-terminate" if off_wins else "terminate")
+    return out
+
+
 def write_lambda_md(lam: dict, path: str) -> None:
     """The lambda grid of every recorded task as a table (``penalty_selection_lambda.md``)."""
     from mboil_jax.util.io import atomic_write_text
@@ -192,6 +212,18 @@ def write_lambda_md(lam: dict, path: str) -> None:
         bc = rec["bc_scores"]  # a list, or per policy std (its BC is the same policy) a list
         bc = next(iter(bc.values())) if isinstance(bc, dict) else bc
         lines.append(f"| {key} | | BC | | {sum(bc) / len(bc):.3f} | | | | | | seeds {rec['seeds']} |")
+    term = termination_choice(lam)
+    if term:
+        lines += ["", "## The fall rule on model rollouts, or a fixed horizon", "",
+                  "Where a task was tuned both ways: each setting's chosen lambda and its mean final score; the fixed "
+                  f"horizon (`--no-model-terminate`) is chosen only when it beats the rule by more than {TIE_SCORE}.", "",
+                  "| task / estimator / model step | with the rule: lambda, final | fixed horizon: lambda, final (grid) | chosen |",
+                  "|---|---|---|---|"]
+        for key, t in term.items():
+            on, off = t["terminate"], t["no-terminate"]
+            lines.append(f"| {key} | {on['lambda']:g}, {on['final_mean']:.3f} ± {on['final_std']:.3f} | "
+                         f"{off['lambda']:g}, {off['final_mean']:.3f} ± {off['final_std']:.3f} "
+                         f"({' / '.join(f'{x:g}' for x in off['grid'])}) | {t['choice']} |")
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
@@ -235,6 +267,7 @@ def main(argv=None):
                 "preset": first["config"].get("preset"), "commit": first.get("commit"),
                 "device": first.get("device"), "wall_s": first.get("wall_s")}
             answers.append(f"{first['config']['env']}={lam}")
+        sel["termination"] = termination_choice(sel["lambda"])
         answer = " ".join(answers)
     atomic_write_json(args.out, sel)
     if args.what == "lambda":

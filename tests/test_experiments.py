@@ -384,6 +384,8 @@ def test_select_penalty_lambda_takes_the_smallest_near_best_and_reports_u_over_r
     select_penalty.main(["lambda", "--tune-files", str(path), "--out", str(out)])
     assert set(json.loads(out.read_text())["lambda"]) == {"walker2d/aleatoric/sample/quick",
                                                            "walker2d/aleatoric/sample/quick/no-terminate"}
+    # the same grid both ways: a tie keeps the rule (the default)
+    assert json.loads(out.read_text())["termination"]["walker2d/aleatoric/sample/quick"]["choice"] == "terminate"
     # a later run past the grid's edge (same seeds and setting) merges into the same choice
     wide = dict(tune, summary=[{"penalty_coef": 1.0, "bc_coef": 2.0, "final_mean": 0.35, "final_std": 0.0,
                                 "minus_bc_mean": 0.25}],
@@ -395,6 +397,11 @@ def test_select_penalty_lambda_takes_the_smallest_near_best_and_reports_u_over_r
     rec = json.loads(out.read_text())["lambda"]["walker2d/aleatoric/sample/quick/no-terminate"]
     assert sorted(r["penalty_coef"] for r in rec["grid"]) == [0.0, 0.05, 0.2, 0.5, 1.0]
     assert rec["source"] == ["tune.json", "wide.json"] and {r["commit"] for r in rec["grid"]} == {"abc", "def"}
+    # with the rule (0.05: 0.295) against the fixed horizon (1.0: 0.35): the fixed horizon beats it by > 0.01
+    term = json.loads(out.read_text())["termination"]["walker2d/aleatoric/sample/quick"]
+    assert term["choice"] == "no-terminate" and term["terminate"]["lambda"] == 0.05 and term["no-terminate"]["lambda"] == 1.0
+    assert "| walker2d/aleatoric/sample/quick | 0.05, 0.295 ± 0.000 | 1, 0.350 ± 0.000 (0 / 0.05 / 0.2 / 0.5 / 1) | no-terminate |" in (
+        tmp_path / "sel_lambda.md").read_text()
     assert "| walker2d/aleatoric/sample/quick/no-terminate | quick, 200 | 1 | 2.0 | 0.350 ± 0.000 |" in (
         tmp_path / "sel_lambda.md").read_text()
     # refused: a different BC baseline (the runs do not reproduce each other), another setting, a repeated lambda
