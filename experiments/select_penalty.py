@@ -35,6 +35,7 @@ PAPER_ESTIMATOR = "aleatoric"
 TIE_RHO = 0.02
 TIE_SCORE = 0.01
 NO_TERMINATE = "/no-terminate"  # the key suffix of a choice tuned with fixed-horizon model rollouts
+MERGE_FREE = ("penalty_coefs", "out")  # config fields in which records merged into one grid may differ
 
 
 def estimator_table(unc: dict) -> dict:
@@ -132,8 +133,9 @@ def tune_key(tune: dict) -> str:
     return key
 
 
-# config fields that may differ between records whose grids are merged into one choice
-MERGE_FREE = ("penalty_coefs", "out")
+def bc_lists(bc) -> dict[str, list[float]]:
+    """A record's BC scores per policy std (records before the std grid hold one list)."""
+    return bc if isinstance(bc, dict) else {"": bc}
 
 
 def group_tunes(paths: list[str]) -> dict[str, list[tuple[str, dict]]]:
@@ -155,12 +157,11 @@ def group_tunes(paths: list[str]) -> dict[str, list[tuple[str, dict]]]:
             diff = sorted(k for k in set(base) | set(cfg) if base.get(k) != cfg.get(k))
             if diff:
                 raise SystemExit(f"{p} and {p0} inform {key} but differ in config {diff}: not one grid")
-            bc = t["bc_scores"]
-            same_bc = (sorted(bc) == sorted(bc0) and all(len(bc[k]) == len(bc0[k]) and all(
-                abs(a - b) <= 1e-6 for a, b in zip(bc[k], bc0[k])) for k in bc)) if isinstance(bc, dict) else (
-                len(bc) == len(bc0) and all(abs(a - b) <= 1e-6 for a, b in zip(bc, bc0)))
+            bc, ref = bc_lists(t["bc_scores"]), bc_lists(bc0)
+            same_bc = bc.keys() == ref.keys() and all(
+                len(bc[k]) == len(ref[k]) and all(abs(x - y) <= 1e-6 for x, y in zip(bc[k], ref[k])) for k in bc)
             if not same_bc:
-                raise SystemExit(f"{p} and {p0} inform {key} but their BC scores differ ({bc} vs {bc0}): "
+                raise SystemExit(f"{p} and {p0} inform {key} but their BC scores differ ({t['bc_scores']} vs {bc0}): "
                                  "the runs do not reproduce each other")
             lams = {float(r["penalty_coef"]) for r in t["summary"]}
             if lams & seen:
@@ -185,8 +186,9 @@ def termination_choice(lam: dict) -> dict:
     return out
 
 
-def write_lambda_md(lam: dict, path: str) -> None:
-    """The lambda grid of every recorded task as a table (``penalty_selection_lambda.md``)."""
+def write_lambda_md(lam: dict, term: dict, path: str) -> None:
+    """The lambda grid of every recorded task as a table, then the termination choices
+    (``termination_choice``) (``penalty_selection_lambda.md``)."""
     from mboil_jax.util.io import atomic_write_text
 
     lines = ["# Penalty coefficient lambda per task", "",
@@ -212,7 +214,6 @@ def write_lambda_md(lam: dict, path: str) -> None:
         bc = rec["bc_scores"]  # a list, or per policy std (its BC is the same policy) a list
         bc = next(iter(bc.values())) if isinstance(bc, dict) else bc
         lines.append(f"| {key} | | BC | | {sum(bc) / len(bc):.3f} | | | | | | seeds {rec['seeds']} |")
-    term = termination_choice(lam)
     if term:
         lines += ["", "## The fall rule on model rollouts, or a fixed horizon", "",
                   "Where a task was tuned both ways: each setting's chosen lambda and its mean final score; the fixed "
@@ -271,7 +272,7 @@ def main(argv=None):
         answer = " ".join(answers)
     atomic_write_json(args.out, sel)
     if args.what == "lambda":
-        write_lambda_md(sel["lambda"], os.path.splitext(args.out)[0] + "_lambda.md")
+        write_lambda_md(sel["lambda"], sel["termination"], os.path.splitext(args.out)[0] + "_lambda.md")
     print(answer)
     return answer
 
