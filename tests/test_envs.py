@@ -141,26 +141,24 @@ def test_termination_from_observations_matches_true_rule():
     assert not envs.termination_obs(envs.get_task("halfcheetah"), np.zeros((3, 17))).any()
 
 
-def test_mjx_path_in_float64_matches_gymnasium():
+@pytest.mark.parametrize("name", ["hopper", "halfcheetah", "walker2d"])
+def test_mjx_path_in_float64_matches_gymnasium(name):
     """Under jax_enable_x64 our MJX envs reproduce Gymnasium's C-MuJoCo rollouts (10
-    states x 20 steps) to 1e-8: the MJX implementation is exact up to precision."""
+    states x 20 steps) to 1e-8: the MJX implementation is exact up to precision. One task per
+    test, so that the test workers share them."""
     import json
     import os
     import subprocess
     import sys
 
-    code = ("import json; from mboil_jax.envs import conformance as c\n"
-            "out = {}\n"
-            "for n in ('hopper', 'halfcheetah', 'walker2d'):\n"
-            "    ref = c.reference_rollouts(n, num_states=10, num_steps=20)\n"
-            "    out[n] = c.max_errors(c.mjx_rollouts(n, ref), ref)\n"
-            "print(json.dumps(out))")
+    code = ("import json, sys; from mboil_jax.envs import conformance as c\n"
+            "ref = c.reference_rollouts(sys.argv[1], num_states=10, num_steps=20)\n"
+            "print(json.dumps(c.max_errors(c.mjx_rollouts(sys.argv[1], ref), ref)))")
     env = dict(os.environ, JAX_ENABLE_X64="1", JAX_PLATFORMS="cpu")
-    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=900)
+    p = subprocess.run([sys.executable, "-c", code, name], env=env, capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr[-2000:]
-    errs = json.loads(p.stdout.strip().splitlines()[-1])
-    for name, err in errs.items():
-        assert err["obs"] <= 1e-8 and err["reward"] <= 1e-8 and err["termination_mismatches"] == 0, (name, err)
+    err = json.loads(p.stdout.strip().splitlines()[-1])
+    assert err["obs"] <= 1e-8 and err["reward"] <= 1e-8 and err["termination_mismatches"] == 0, (name, err)
 
 
 def test_gymnasium_reference_and_every_cli_module_work_without_rendering_libraries():

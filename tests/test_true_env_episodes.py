@@ -21,7 +21,8 @@ def hopper_episodes():
         return jnp.ones((obs.shape[0], env.action_size)), {"logp": jnp.zeros(obs.shape[0])}
 
     roll = jax.jit(lambda k: true_env_episodes(env, policy, None, N, L, k))(jax.random.PRNGKey(3))
-    first = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(9), 64)).obs
+    # jitted: MJX's reset run op by op costs ~60 s of tiny compiles on a 2-core CPU
+    first = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(9), 64)).obs
     return env, jax.tree_util.tree_map(np.asarray, roll), np.asarray(first)
 
 
