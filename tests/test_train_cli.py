@@ -25,9 +25,7 @@ def assets(tmp_path_factory):
 
 def cli_env(assets, tmp):
     env = dict(os.environ)
-    env.update(MBOIL_POLICY_DIR=assets["policy_root"], MBOIL_CACHE=os.path.join(tmp, "cache"),
-               JAX_COMPILATION_CACHE_DIR=os.path.join(os.path.expanduser("~"), ".cache", "mboil_jax", "jax_test_cache"),
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="1", JAX_PLATFORMS="cpu",
+    env.update(MBOIL_POLICY_DIR=assets["policy_root"], MBOIL_CACHE=os.path.join(tmp, "cache"), JAX_PLATFORMS="cpu",
                XLA_FLAGS="--xla_cpu_enable_concurrency_optimized_scheduler=false")
     return env
 
