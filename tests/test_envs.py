@@ -141,7 +141,7 @@ def test_termination_from_observations_matches_true_rule():
     assert not envs.termination_obs(envs.get_task("halfcheetah"), np.zeros((3, 17))).any()
 
 
-@pytest.mark.parametrize("name", ["hopper", "halfcheetah", "walker2d"])
+@pytest.mark.parametrize("name", NAMES)
 def test_mjx_path_in_float64_matches_gymnasium(name):
     """Under jax_enable_x64 our MJX envs reproduce Gymnasium's C-MuJoCo rollouts (10
     states x 20 steps) to 1e-8: the MJX implementation is exact up to precision. One task per
