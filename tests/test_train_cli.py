@@ -43,6 +43,19 @@ def train_cmd(assets, run_dir, *extra):
             assets["behaviour"], "--run-dir", run_dir, *base, *extra]
 
 
+def run_together(jobs, timeout=900):
+    """Runs the independent (command, env) jobs as concurrent subprocesses (their XLA
+    compilation is mostly single-threaded, so two fill a 2-core CPU); returns their
+    CompletedProcess results in order."""
+    procs = [subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for cmd, env in jobs]
+    out = []
+    for (cmd, _), proc in zip(jobs, procs):
+        stdout, stderr = proc.communicate(timeout=timeout)
+        out.append(subprocess.CompletedProcess(cmd, proc.returncode, stdout, stderr))
+    return out
+
+
 @pytest.fixture(scope="session")
 def uninterrupted(assets, tmp_path_factory):
     tmp = str(tmp_path_factory.mktemp("runA"))
@@ -219,11 +232,12 @@ def test_every_algorithm_runs_end_to_end(assets, tmp_path, algo):
 def test_weighted_bc_runs_end_to_end_without_training_bc_unless_asked(assets, tmp_path):
     """--algo dwbc: its own result and policy; with --no-compare-bc no BC is trained at all
     (no bc.json, no "bc" result), with the default BC is trained and shown beside it."""
+    flags = ("--no-compare-bc", "--compare-bc")
+    dirs = [str(tmp_path / flag.strip("-")) for flag in flags]
+    done = run_together([(train_cmd(assets, d, "--algo", "dwbc", "--seeds", "0", flag), cli_env(assets, d + "_tmp"))
+                         for flag, d in zip(flags, dirs)])
     runs = {}
-    for flag in ("--no-compare-bc", "--compare-bc"):
-        run_dir = str(tmp_path / flag.strip("-"))
-        p = subprocess.run(train_cmd(assets, run_dir, "--algo", "dwbc", "--seeds", "0", flag),
-                           env=cli_env(assets, str(tmp_path)), capture_output=True, text=True, timeout=900)
+    for flag, run_dir, p in zip(flags, dirs, done):
         assert p.returncode == 0, p.stderr[-3000:]
         runs[flag] = (run_dir, json.load(open(os.path.join(run_dir, "summary.json"))), p.stdout)
     run_dir, s, out = runs["--no-compare-bc"]
@@ -324,20 +338,19 @@ def test_diagnose_writes_json_and_png(assets, uninterrupted):
 
 
 def test_seeds_sharded_over_4_host_devices_match_one_device(assets, tmp_path):
-    runs = {}
+    runs, jobs = {}, []
     for n_dev in (1, 4):
         env = cli_env(assets, str(tmp_path / f"d{n_dev}"))
         env["XLA_FLAGS"] += f" --xla_force_host_platform_device_count={n_dev}"
         env["JAX_DEFAULT_MATMUL_PRECISION"] = "highest"
-        run_dir = str(tmp_path / f"run{n_dev}")
+        runs[n_dev] = str(tmp_path / f"run{n_dev}")
         # the sharded part is the training loop: start it from the same place on both (the
         # unsharded BC warm start and shared model fit are left out of the comparison)
-        p = subprocess.run(train_cmd(assets, run_dir, "--seeds", "0", "1", "2", "3", "--epochs", "2",
-                                     "--no-compare-bc", "--policy-init", "scratch", "--model-fit", "per_subset"),
-                           env=env, capture_output=True, text=True, timeout=900)
+        jobs.append((train_cmd(assets, runs[n_dev], "--seeds", "0", "1", "2", "3", "--epochs", "2",
+                               "--no-compare-bc", "--policy-init", "scratch", "--model-fit", "per_subset"), env))
+    for n_dev, p in zip((1, 4), run_together(jobs)):
         assert p.returncode == 0, p.stderr[-3000:]
         assert ("sharded over 4 devices" in p.stdout) == (n_dev == 4)
-        runs[n_dev] = run_dir
     import jax
 
     from mboil_jax.run.load import policy_params
