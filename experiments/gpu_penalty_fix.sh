@@ -23,8 +23,8 @@
 # (--no-model-terminate, as the authors' code; files tagged _noterm); NOTERM_ENVS="walker2d ..."
 # does so for those tasks only.
 # PIPE_ENVS (default all three) picks the tasks; TABLE_ENVS (default PIPE_ENVS) those whose
-# cells run; select_penalty.py adds each tuned task's choice to the recorded ones, so the
-# tasks can be tuned in separate runs. The repository is copied to OUT_DIR/repo first, so the
+# cells run; TABLE_TRAJS (default "1 3 10") their expert-trajectory counts; select_penalty.py
+# adds each tuned task's choice to the recorded ones, so the tasks can be tuned in separate runs. The repository is copied to OUT_DIR/repo first, so the
 # run is independent of later edits; results land in OUT_DIR/results (cell records in
 # OUT_DIR/results/cells), logs in OUT_DIR/logs.
 #   bash experiments/gpu_penalty_fix.sh OUT_DIR BUDGET_S
@@ -32,6 +32,7 @@ set -u
 . "$(dirname "$0")/gpu_pipeline.sh" gpu_penalty_fix.sh "$@"
 ENVS="${PIPE_ENVS:-hopper halfcheetah walker2d}"
 TABLE="${TABLE_ENVS:-$ENVS}"
+TRAJS="${TABLE_TRAJS:-1 3 10}"
 EST=${PENALTY:-}; LAMS=${LAMBDAS:-}
 data() { cpu_data "$@"; }
 lam_of() { echo "$LAMS" | tr ' ' '\n' | sed -n "s/^$1=//p"; }
@@ -79,10 +80,10 @@ cells() {  # ENV LAMBDA: Table 1's alg2 w cells of one task, then its policies e
   stage "4: table1 $e, lambda $lam$term"
   # the records run before the fix make table1.py skip these cells: set them aside in this copy
   mkdir -p experiments/results/cells_collapsed_u
-  for n in 1 3 10; do
+  for n in $TRAJS; do
     f="experiments/results/cells/$e-alg2-w-e$n-behaviour-h10.json"; [ -f "$f" ] && mv "$f" experiments/results/cells_collapsed_u/
   done
-  python3 experiments/table1.py --envs "$e" --trajs 1 3 10 --algos alg2_w --seeds 5 \
+  python3 experiments/table1.py --envs "$e" --trajs $TRAJS --algos alg2_w --seeds 5 \
     --train-args "--epochs 1000 --penalty $EST --penalty-coef $lam --model-finetune-lanes --expert-demos deterministic$term" > "$LOG/table1_$e.log" 2>&1
   stage "table1 $e: exit $?"
   cp experiments/results/cells/"$e"-alg2-w-e*-behaviour-h10.json "$R/cells/" 2>/dev/null
