@@ -24,9 +24,10 @@
 # does so for those tasks only.
 # PIPE_ENVS (default all three) picks the tasks; TABLE_ENVS (default PIPE_ENVS) those whose
 # cells run; TABLE_TRAJS (default "1 3 10") their expert-trajectory counts; select_penalty.py
-# adds each tuned task's choice to the recorded ones, so the tasks can be tuned in separate runs. The repository is copied to OUT_DIR/repo first, so the
-# run is independent of later edits; results land in OUT_DIR/results (cell records in
-# OUT_DIR/results/cells), logs in OUT_DIR/logs.
+# adds each tuned task's choice to the recorded ones, so the tasks can be tuned in separate
+# runs. The repository is copied to OUT_DIR/repo first, so the run is independent of later
+# edits; results land in OUT_DIR/results (cell records in OUT_DIR/results/cells), logs in
+# OUT_DIR/logs.
 #   bash experiments/gpu_penalty_fix.sh OUT_DIR BUDGET_S
 set -u
 . "$(dirname "$0")/gpu_pipeline.sh" gpu_penalty_fix.sh "$@"
