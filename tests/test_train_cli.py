@@ -46,14 +46,28 @@ def train_cmd(assets, run_dir, *extra):
 def run_together(jobs, timeout=900):
     """Runs the independent (command, env) jobs as concurrent subprocesses (their XLA
     compilation is mostly single-threaded, so two fill a 2-core CPU); returns their
-    CompletedProcess results in order."""
-    procs = [subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for cmd, env in jobs]
-    out = []
-    for (cmd, _), proc in zip(jobs, procs):
-        stdout, stderr = proc.communicate(timeout=timeout)
-        out.append(subprocess.CompletedProcess(cmd, proc.returncode, stdout, stderr))
-    return out
+    CompletedProcess results in order. Output goes to files, so no job stalls on a full pipe
+    while another is waited on; a job still running when one fails its timeout is killed."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as logs:
+        files = [(open(os.path.join(logs, f"{i}.out"), "w+"), open(os.path.join(logs, f"{i}.err"), "w+"))
+                 for i in range(len(jobs))]
+        procs = [subprocess.Popen(cmd, env=env, stdout=o, stderr=e, text=True) for (cmd, env), (o, e) in zip(jobs, files)]
+        try:
+            for proc in procs:
+                proc.wait(timeout=timeout)
+        finally:
+            for proc in procs:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+        out = []
+        for (cmd, _), proc, (o, e) in zip(jobs, procs, files):
+            o.seek(0), e.seek(0)
+            out.append(subprocess.CompletedProcess(cmd, proc.returncode, o.read(), e.read()))
+            o.close(), e.close()
+        return out
 
 
 @pytest.fixture(scope="session")
