@@ -12,7 +12,10 @@ row marked ``pending`` with the command that produces it.
   references (``bc_demos.json``);
 * fine-tune: pooled vs stratified (``finetune_expert.json``, tuning seeds 10-12);
 * training length: 1000 vs 2000 epochs (``training_length.json``);
-* model fits to early stopping, adversarial IL at 5000 rollouts: pending (GPU jobs).
+* model fits to early stopping: the one-step error of T_l fitted with the GPU cells' old
+  ``--model-max-epochs 30 --model-finetune-epochs 3`` vs the paper preset's early stopping
+  (``finetune_expert.json``, both settings; tuning seeds 10-12); the alg2 score with the
+  early-stopped fit and adversarial IL at 5000 rollouts: pending (GPU jobs).
 
     python experiments/protocol.py
 """
@@ -105,6 +108,41 @@ def finetune_rows(ft: list[dict] | None) -> list[dict]:
     return rows
 
 
+CAPPED_FIT = {"model_max_epochs": 30, "model_finetune_epochs": 3}
+"""the model settings every GPU cell before the protocol change ran with"""
+
+
+def fit_rows(ft: list[dict] | None) -> list[dict]:
+    """Capped fit (``CAPPED_FIT``) vs the paper preset's early stopping, per env and fine-tune fraction."""
+    rows = []
+    key = lambda r: (r["env"], r["behaviour"], r["expert_trajs"], r["expert_demos"])  # noqa: E731
+    for after in ft or []:
+        if after["env"] not in ENVS or after["model_args"]:
+            continue
+        before = next((r for r in ft if key(r) == key(after) and r["model_args"] == CAPPED_FIT), None)
+        if before is None:
+            continue
+        b_by, a_by = ({r["frac"]: r for r in rec["rows"]} for rec in (before, after))
+        for frac in sorted(set(b_by) & set(a_by)):
+            b, a = b_by[frac], a_by[frac]
+            stops = ", ".join(f"{p['fit']['epochs']} ({p['fit']['stop']})" for p in a["per_seed"])
+            shared = a.get("shared_fit") or {}
+            rows.append({
+                "change": "model fits to early stopping", "env": after["env"],
+                "setting": f"T_l, behaviour {after['behaviour']}, {after['expert_trajs']} trajectories "
+                           f"({after['expert_demos']}), fine-tune expert fraction {frac:g}",
+                "before": "--model-max-epochs 30 --model-finetune-epochs 3",
+                "after": "the paper preset's early stopping (shared fit "
+                         f"{shared.get('epochs', '?')} epochs, {shared.get('stop', '?')}; fine-tunes {stops})",
+                "metric": "one-step error on held-out expert episodes (state units; lower is better)",
+                "tuning_seeds": {"before": b["error"]["expert_heldout"]["mean"],
+                                 "after": a["error"]["expert_heldout"]["mean"],
+                                 "behaviour_before": b["error"]["behaviour_heldout"]["mean"],
+                                 "behaviour_after": a["error"]["behaviour_heldout"]["mean"]},
+                "runs": [prov(before, "finetune_expert.json"), prov(after, "finetune_expert.json")]})
+    return rows
+
+
 def length_rows(tl: dict | None) -> list[dict]:
     if not tl:
         return []
@@ -124,9 +162,13 @@ def length_rows(tl: dict | None) -> list[dict]:
 
 
 PENDING = [
-    {"change": "model fits to early stopping", "before": "--model-max-epochs 30 --model-finetune-epochs 3",
+    {"change": "model fits to early stopping (one-step error)", "before": "--model-max-epochs 30 --model-finetune-epochs 3",
      "after": "the paper preset's early stopping (max 200 epochs, patience 5; fine-tune 10)",
-     "command": "bash experiments/gpu_penalty_fix.sh OUT_DIR BUDGET_S (stage 1 fits every task to early stopping)"},
+     "command": "bash experiments/gpu_fit_protocol.sh OUT_DIR BUDGET_S"},
+    {"change": "model fits to early stopping (alg2 score)", "before": "--model-max-epochs 30 --model-finetune-epochs 3",
+     "after": "the paper preset's early stopping (max 200 epochs, patience 5; fine-tune 10)",
+     "command": "python experiments/tune_alg2.py --env ENV --preset paper --epochs 1000 --penalty-coefs LAMBDA "
+                "(tuning seeds 10-12), with and without --model-max-epochs 30"},
     {"change": "adversarial IL rollouts", "before": "--rollouts 1000", "after": "5000 rollouts per epoch (the default)",
      "command": "python experiments/table1.py --envs hopper walker2d --trajs 3 --algos advil --seeds 3 "
                 "(tuning seeds: --train-args '--seeds 10 11 12')"},
@@ -174,15 +216,18 @@ def markdown(rows: list[dict], pending: list[dict], p: dict) -> str:
 
 def main() -> None:
     t0 = time.time()
-    rows = bc_rows(load("bc_demos.json")) + finetune_rows(load("finetune_expert.json")) + length_rows(
-        load("training_length.json"))
+    ft = load("finetune_expert.json")
+    rows = bc_rows(load("bc_demos.json")) + finetune_rows(ft) + fit_rows(ft) + length_rows(load("training_length.json"))
+    pending = [x for x in PENDING if not (x["change"].endswith("(one-step error)")
+                                          and {r["env"] for r in rows if r["change"] == "model fits to early stopping"}
+                                          >= set(ENVS))]
     from mboil_jax.util.io import atomic_write_json, atomic_write_text
     from mboil_jax.util.provenance import record
 
     p = record(t0, "python experiments/protocol.py")
-    atomic_write_json(os.path.join(RESULTS, "protocol.json"), {"rows": rows, "pending": PENDING, **p})
-    atomic_write_text(os.path.join(RESULTS, "protocol.md"), markdown(rows, PENDING, p))
-    print(f"{len(rows)} rows, {len(PENDING)} pending")
+    atomic_write_json(os.path.join(RESULTS, "protocol.json"), {"rows": rows, "pending": pending, **p})
+    atomic_write_text(os.path.join(RESULTS, "protocol.md"), markdown(rows, pending, p))
+    print(f"{len(rows)} rows, {len(pending)} pending")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# The model-fit protocol change on one GPU, unattended: T_l fitted the way every GPU cell before
+# the change ran it (--model-max-epochs 30 --model-finetune-epochs 3) and to the paper preset's
+# early stopping (max 200 epochs, patience 5; fine-tune 10), on hopper and walker2d (`w` data,
+# 3 sampled-action expert trajectories, tuning seeds 10-12, pooled and stratified fine-tunes),
+# measured by experiments/finetune_expert.py (one-step error on held-out expert episodes and on
+# behaviour transitions). Datasets are built on the host's CPU cores first; the four fits
+# (task x setting) then run as concurrent processes, each in its own copy of the repository
+# (finetune_expert.py merges into one results file), and their records are merged into
+# OUT_DIR/results/finetune_expert.{json,md}; `python experiments/protocol.py` then gives the rows.
+# FIT_ENVS (default "hopper walker2d") picks the tasks, FIT_FRACS (default "0 0.1") the fractions.
+#   bash experiments/gpu_fit_protocol.sh OUT_DIR BUDGET_S
+set -u
+. "$(dirname "$0")/gpu_pipeline.sh" gpu_fit_protocol.sh "$@"
+ENVS="${FIT_ENVS:-hopper walker2d}"; FRACS="${FIT_FRACS:-0 0.1}"
+stage "datasets (budget ${BUDGET} s)"
+for e in $ENVS; do
+  ( cpu_data "$e" expert; cpu_data "$e" w; cpu_data "$e" w --size 56000 --seed 1 ) > "$LOG/data_$e.log" 2>&1 &
+done
+wait
+stage "fits (budget left $(left) s)"
+for e in $ENVS; do
+  for s in capped early; do
+    rm -rf "../repo_${e}_$s"; cp -r . "../repo_${e}_$s"
+    args=""; [ "$s" = capped ] && args="--model-max-epochs 30 --model-finetune-epochs 3"
+    ( cd "../repo_${e}_$s" && rm -f experiments/results/finetune_expert.json \
+        && python3 experiments/finetune_expert.py --envs "$e" --fracs $FRACS $args > "$LOG/fit_${e}_$s.log" 2>&1
+      stage "fit $e $s: exit $?" ) &
+  done
+done
+wait
+python3 - "$R" "$DIR" $ENVS <<'PY'
+import json, os, sys
+sys.path.insert(0, "experiments")
+from finetune_expert import markdown
+out, root, envs = sys.argv[1], sys.argv[2], sys.argv[3:]
+merged = []
+for e in envs:
+    for s in ("capped", "early"):
+        p = os.path.join(root, f"repo_{e}_{s}", "experiments", "results", "finetune_expert.json")
+        if os.path.exists(p):
+            merged += json.load(open(p))
+json.dump(merged, open(os.path.join(out, "finetune_expert.json"), "w"), indent=1)
+open(os.path.join(out, "finetune_expert.md"), "w").write(markdown(merged))
+print(len(merged), "records")
+PY
+stage "done"
