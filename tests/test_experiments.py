@@ -480,3 +480,26 @@ def test_reward_terms_tabulates_the_spread_of_score_and_penalty(tmp_path):
     f.write_text(json.dumps(tune))
     with pytest.raises(SystemExit, match="penalty_std"):
         reward_terms.main(["--tune", str(f), "--out", out])
+
+
+def test_protocol_fit_rows_pair_the_capped_and_early_stopped_records():
+    """protocol.fit_rows: one row per (env, fraction) where both the old GPU cells' capped fit
+    and the paper preset's early-stopped fit were measured on the same data; a record with
+    other model settings or another demonstration kind is not paired."""
+    import protocol
+
+    def rec(env, model_args, errs, demos="sampled"):
+        rows = [{"frac": f, "error": {"expert_heldout": {"mean": e}, "behaviour_heldout": {"mean": e / 2}},
+                 "per_seed": [{"fit": {"epochs": 7, "stop": "early_stop"}}], "shared_fit": {"epochs": 41, "stop": "early_stop"}}
+                for f, e in errs.items()]
+        return {"env": env, "behaviour": "w", "expert_trajs": 3, "expert_demos": demos, "model_args": model_args,
+                "rows": rows, "command": "c", "commit": "k", "device": "d", "wall_s": 1.0}
+
+    ft = [rec("hopper", protocol.CAPPED_FIT, {0.0: 0.4, 0.1: 0.3}), rec("hopper", {}, {0.0: 0.2, 0.1: 0.1}),
+          rec("walker2d", {"model_max_epochs": 20}, {0.0: 2.0}), rec("walker2d", {}, {0.0: 1.0}),
+          rec("walker2d", protocol.CAPPED_FIT, {0.0: 3.0}, demos="deterministic")]
+    rows = protocol.fit_rows(ft)
+    assert [(r["env"], r["tuning_seeds"]["before"], r["tuning_seeds"]["after"]) for r in rows] == [
+        ("hopper", 0.4, 0.2), ("hopper", 0.3, 0.1)]
+    assert rows[1]["tuning_seeds"]["behaviour_after"] == 0.05
+    assert "shared fit 41 epochs, early_stop" in rows[0]["after"]
