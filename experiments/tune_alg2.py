@@ -56,6 +56,8 @@ class TuneConfig:
     eval_episodes: int = 10
     model_max_epochs: int | None = None
     model_steps_per_epoch: int | None = None
+    model_finetune_epochs: int | None = None
+    """as the trainer's --model-finetune-epochs (None: the preset's)"""
     bc_steps: int = 20000
     start_states: str = "behaviour"
     horizon: int = 10
@@ -150,7 +152,8 @@ def main(tc: TuneConfig) -> dict:
     cfg = TrainConfig(env=tc.env, expert_trajs=tc.expert_trajs, expert_demos=tc.expert_demos, seeds=tc.seeds, penalty=tc.penalty,
                       penalty_scale=tc.penalty_scale, preset=tc.preset,
                       epochs=tc.epochs, model_max_epochs=tc.model_max_epochs, horizon=tc.horizon,
-                      model_steps_per_epoch=tc.model_steps_per_epoch, start_states=tc.start_states,
+                      model_steps_per_epoch=tc.model_steps_per_epoch, model_finetune_epochs=tc.model_finetune_epochs,
+                      start_states=tc.start_states,
                       model_step=tc.model_step, model_terminate=tc.model_terminate, model_finetune_lanes=tc.model_finetune_lanes,
                       data_dir=tc.data_dir, progress=False).resolved()
     from mboil_jax.run.evaluate import expert_reference
