@@ -48,6 +48,11 @@ def prov(rec: dict, source: str) -> dict:
     return {"source": source, **{k: rec.get(k) for k in ("command", "commit", "device", "wall_s")}}
 
 
+def cli_args(model_args: dict) -> str:
+    """``{"model_max_epochs": 30}`` -> ``"--model-max-epochs 30"``"""
+    return " ".join(f"--{k.replace('_', '-')} {v}" for k, v in model_args.items())
+
+
 def seed_mean(rec: dict, scale: str, seeds) -> float:
     scores = dict(zip(rec["seeds"], rec["scores"][scale]))
     return float(np.mean([scores[s] for s in seeds]))
@@ -95,7 +100,7 @@ def finetune_rows(ft: list[dict] | None) -> list[dict]:
         for frac, r in sorted(by.items()):
             if frac == 0.0:
                 continue
-            ma = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in rec["model_args"].items()) or "paper preset"
+            ma = cli_args(rec["model_args"]) or "paper preset"
             rows.append({
                 "change": "fine-tune", "env": rec["env"],
                 "setting": f"T_l, behaviour {rec['behaviour']}, {rec['expert_trajs']} trajectories, model {ma}",
@@ -110,6 +115,8 @@ def finetune_rows(ft: list[dict] | None) -> list[dict]:
 
 CAPPED_FIT = {"model_max_epochs": 30, "model_finetune_epochs": 3}
 """the model settings every GPU cell before the protocol change ran with"""
+FIT_CHANGE = "model fits to early stopping"
+
 
 
 def fit_rows(ft: list[dict] | None) -> list[dict]:
@@ -128,10 +135,10 @@ def fit_rows(ft: list[dict] | None) -> list[dict]:
             stops = ", ".join(f"{p['fit']['epochs']} ({p['fit']['stop']})" for p in a["per_seed"])
             shared = a.get("shared_fit") or {}
             rows.append({
-                "change": "model fits to early stopping", "env": after["env"],
+                "change": FIT_CHANGE, "env": after["env"],
                 "setting": f"T_l, behaviour {after['behaviour']}, {after['expert_trajs']} trajectories "
                            f"({after['expert_demos']}), fine-tune expert fraction {frac:g}",
-                "before": "--model-max-epochs 30 --model-finetune-epochs 3",
+                "before": cli_args(CAPPED_FIT),
                 "after": "the paper preset's early stopping (shared fit "
                          f"{shared.get('epochs', '?')} epochs, {shared.get('stop', '?')}; fine-tunes {stops})",
                 "metric": "one-step error on held-out expert episodes (state units; lower is better)",
@@ -164,7 +171,7 @@ def length_rows(tl: dict | None) -> list[dict]:
 PENDING = [
     {"change": "model fits to early stopping (one-step error)", "before": "--model-max-epochs 30 --model-finetune-epochs 3",
      "after": "the paper preset's early stopping (max 200 epochs, patience 5; fine-tune 10)",
-     "command": "bash experiments/gpu_fit_protocol.sh OUT_DIR BUDGET_S"},
+     "command": "bash experiments/gpu_fit_protocol.sh OUT_DIR BUDGET_S", "done_by_rows": FIT_CHANGE},
     {"change": "model fits to early stopping (alg2 score)", "before": "--model-max-epochs 30 --model-finetune-epochs 3",
      "after": "the paper preset's early stopping (max 200 epochs, patience 5; fine-tune 10)",
      "command": "python experiments/tune_alg2.py --env ENV --preset paper --epochs 1000 --penalty-coefs LAMBDA "
@@ -218,9 +225,8 @@ def main() -> None:
     t0 = time.time()
     ft = load("finetune_expert.json")
     rows = bc_rows(load("bc_demos.json")) + finetune_rows(ft) + fit_rows(ft) + length_rows(load("training_length.json"))
-    pending = [x for x in PENDING if not (x["change"].endswith("(one-step error)")
-                                          and {r["env"] for r in rows if r["change"] == "model fits to early stopping"}
-                                          >= set(ENVS))]
+    # a pending entry with ``done_by_rows`` leaves the list once its rows cover every task
+    pending = [x for x in PENDING if {r["env"] for r in rows if r["change"] == x.get("done_by_rows")} < set(ENVS)]
     from mboil_jax.util.io import atomic_write_json, atomic_write_text
     from mboil_jax.util.provenance import record
 
