@@ -116,30 +116,42 @@ def finetune_rows(ft: list[dict] | None) -> list[dict]:
 CAPPED_FIT = {"model_max_epochs": 30, "model_finetune_epochs": 3}
 """the model settings every GPU cell before the protocol change ran with"""
 FIT_CHANGE = "model fits to early stopping"
+FIT_SHORT = "model fits to early stopping (shortened epochs)"
 
 
 
 def fit_rows(ft: list[dict] | None) -> list[dict]:
-    """Capped fit (``CAPPED_FIT``) vs the paper preset's early stopping, per env and fine-tune fraction."""
+    """A capped fit vs early stopping on the same data, per env and fine-tune fraction.
+
+    ``before`` caps both fits (``model_max_epochs`` and ``model_finetune_epochs`` set), ``after``
+    leaves both to early stopping and shares every other model setting. The pair the old GPU
+    cells ran (``CAPPED_FIT`` vs the paper preset) gives ``FIT_CHANGE`` rows; a pair under other
+    settings (e.g. the 2-core CPU's shorter epochs) gives ``FIT_SHORT`` rows, which do not retire
+    the pending GPU measurement."""
+    stop_keys = ("model_max_epochs", "model_finetune_epochs")
     rows = []
     key = lambda r: (r["env"], r["behaviour"], r["expert_trajs"], r["expert_demos"])  # noqa: E731
     for after in ft or []:
-        if after["env"] not in ENVS or after["model_args"]:
+        if after["env"] not in ENVS or any(k in after["model_args"] for k in stop_keys):
             continue
-        before = next((r for r in ft if key(r) == key(after) and r["model_args"] == CAPPED_FIT), None)
-        if before is None:
+        capped = [r for r in ft if key(r) == key(after) and all(k in r["model_args"] for k in stop_keys)
+                  and {k: v for k, v in r["model_args"].items() if k not in stop_keys} == after["model_args"]]
+        if not capped:
             continue
+        before = next((r for r in capped if r["model_args"] == CAPPED_FIT), capped[-1])
+        paper = before["model_args"] == CAPPED_FIT and not after["model_args"]
+        model = "" if paper else f", model {cli_args(after['model_args'])}"
         b_by, a_by = ({r["frac"]: r for r in rec["rows"]} for rec in (before, after))
         for frac in sorted(set(b_by) & set(a_by)):
             b, a = b_by[frac], a_by[frac]
             stops = ", ".join(f"{p['fit']['epochs']} ({p['fit']['stop']})" for p in a["per_seed"])
             shared = a.get("shared_fit") or {}
             rows.append({
-                "change": FIT_CHANGE, "env": after["env"],
+                "change": FIT_CHANGE if paper else FIT_SHORT, "env": after["env"],
                 "setting": f"T_l, behaviour {after['behaviour']}, {after['expert_trajs']} trajectories "
-                           f"({after['expert_demos']}), fine-tune expert fraction {frac:g}",
-                "before": cli_args(CAPPED_FIT),
-                "after": "the paper preset's early stopping (shared fit "
+                           f"({after['expert_demos']}){model}, fine-tune expert fraction {frac:g}",
+                "before": cli_args({k: before["model_args"][k] for k in stop_keys}),
+                "after": ("the paper preset's" if paper else "the preset's") + " early stopping (shared fit "
                          f"{shared.get('epochs', '?')} epochs, {shared.get('stop', '?')}; fine-tunes {stops})",
                 "metric": "one-step error on held-out expert episodes (state units; lower is better)",
                 "tuning_seeds": {"before": b["error"]["expert_heldout"]["mean"],

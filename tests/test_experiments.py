@@ -485,7 +485,9 @@ def test_reward_terms_tabulates_the_spread_of_score_and_penalty(tmp_path):
 def test_protocol_fit_rows_pair_the_capped_and_early_stopped_records():
     """protocol.fit_rows: one row per (env, fraction) where both the old GPU cells' capped fit
     and the paper preset's early-stopped fit were measured on the same data; a record with
-    other model settings or another demonstration kind is not paired."""
+    other model settings or another demonstration kind is not paired; a capped / early pair under
+    other shared settings (the CPU's shorter epochs) is a separate change that leaves the GPU
+    measurement pending."""
     import protocol
 
     def rec(env, model_args, errs, demos="sampled"):
@@ -497,9 +499,15 @@ def test_protocol_fit_rows_pair_the_capped_and_early_stopped_records():
 
     ft = [rec("hopper", protocol.CAPPED_FIT, {0.0: 0.4, 0.1: 0.3}), rec("hopper", {}, {0.0: 0.2, 0.1: 0.1}),
           rec("walker2d", {"model_max_epochs": 20}, {0.0: 2.0}), rec("walker2d", {}, {0.0: 1.0}),
-          rec("walker2d", protocol.CAPPED_FIT, {0.0: 3.0}, demos="deterministic")]
+          rec("walker2d", protocol.CAPPED_FIT, {0.0: 3.0}, demos="deterministic"),
+          rec("walker2d", {"model_max_epochs": 20, "model_finetune_epochs": 3, "model_steps_per_epoch": 500}, {0.0: 2.5}),
+          rec("walker2d", {"model_steps_per_epoch": 500}, {0.0: 1.5}),
+          rec("walker2d", {"model_steps_per_epoch": 400}, {0.0: 1.4})]
     rows = protocol.fit_rows(ft)
-    assert [(r["env"], r["tuning_seeds"]["before"], r["tuning_seeds"]["after"]) for r in rows] == [
-        ("hopper", 0.4, 0.2), ("hopper", 0.3, 0.1)]
+    assert [(r["env"], r["change"], r["tuning_seeds"]["before"], r["tuning_seeds"]["after"]) for r in rows] == [
+        ("hopper", protocol.FIT_CHANGE, 0.4, 0.2), ("hopper", protocol.FIT_CHANGE, 0.3, 0.1),
+        ("walker2d", protocol.FIT_SHORT, 2.5, 1.5)]
+    assert rows[0]["before"] == "--model-max-epochs 30 --model-finetune-epochs 3"
+    assert "--model-steps-per-epoch 500" in rows[2]["setting"] and "steps-per-epoch" not in rows[2]["before"]
     assert rows[1]["tuning_seeds"]["behaviour_after"] == 0.05
     assert "shared fit 41 epochs, early_stop" in rows[0]["after"]
