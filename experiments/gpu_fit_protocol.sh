@@ -33,6 +33,7 @@ python3 - "$R" "$DIR" $ENVS <<'PY'
 import json, os, sys
 sys.path.insert(0, "experiments")
 from finetune_expert import markdown
+from mboil_jax.util.io import atomic_write_json, atomic_write_text
 out, root, envs = sys.argv[1], sys.argv[2], sys.argv[3:]
 merged = []
 for e in envs:
@@ -40,8 +41,8 @@ for e in envs:
         p = os.path.join(root, f"repo_{e}_{s}", "experiments", "results", "finetune_expert.json")
         if os.path.exists(p):
             merged += json.load(open(p))
-json.dump(merged, open(os.path.join(out, "finetune_expert.json"), "w"), indent=1)
-open(os.path.join(out, "finetune_expert.md"), "w").write(markdown(merged))
+atomic_write_json(os.path.join(out, "finetune_expert.json"), merged)
+atomic_write_text(os.path.join(out, "finetune_expert.md"), markdown(merged))
 print(len(merged), "records")
 PY
 stage "done"

@@ -119,7 +119,6 @@ FIT_CHANGE = "model fits to early stopping"
 FIT_SHORT = "model fits to early stopping (shortened epochs)"
 
 
-
 def fit_rows(ft: list[dict] | None) -> list[dict]:
     """A capped fit vs early stopping on the same data, per env and fine-tune fraction.
 
