@@ -119,6 +119,12 @@ FIT_CHANGE = "model fits to early stopping"
 FIT_SHORT = "model fits to early stopping (shortened epochs)"
 
 
+def early_stopped(shared: dict, per_seed: list[dict]) -> bool:
+    """Whether any fit of a record (its shared fit or a per-seed fine-tune) ended before its epoch cap."""
+    stops = [shared.get("stop")] + [p["fit"]["stop"] for p in per_seed]
+    return any(s is not None and s != "max_epochs" for s in stops)
+
+
 def fit_rows(ft: list[dict] | None) -> list[dict]:
     """A capped fit vs early stopping on the same data, per env and fine-tune fraction.
 
@@ -150,8 +156,9 @@ def fit_rows(ft: list[dict] | None) -> list[dict]:
                 "setting": f"T_l, behaviour {after['behaviour']}, {after['expert_trajs']} trajectories "
                            f"({after['expert_demos']}){model}, fine-tune expert fraction {frac:g}",
                 "before": cli_args({k: before["model_args"][k] for k in stop_keys}),
-                "after": ("the paper preset's" if paper else "the preset's") + " early stopping (shared fit "
-                         f"{shared.get('epochs', '?')} epochs, {shared.get('stop', '?')}; fine-tunes {stops})",
+                "after": ("the paper preset's" if paper else "the preset's") + " early-stopping rule (shared fit "
+                         f"{shared.get('epochs', '?')} epochs, {shared.get('stop', '?')}; fine-tunes {stops})"
+                         + ("" if early_stopped(shared, a["per_seed"]) else "; no fit stopped early, all ran to their caps"),
                 "metric": "one-step error on held-out expert episodes (state units; lower is better)",
                 "tuning_seeds": {"before": b["error"]["expert_heldout"]["mean"],
                                  "after": a["error"]["expert_heldout"]["mean"],

@@ -510,4 +510,7 @@ def test_protocol_fit_rows_pair_the_capped_and_early_stopped_records():
     assert rows[0]["before"] == "--model-max-epochs 30 --model-finetune-epochs 3"
     assert "--model-steps-per-epoch 500" in rows[2]["setting"] and "steps-per-epoch" not in rows[2]["before"]
     assert rows[1]["tuning_seeds"]["behaviour_after"] == 0.05
-    assert "shared fit 41 epochs, early_stop" in rows[0]["after"]
+    assert "shared fit 41 epochs, early_stop" in rows[0]["after"] and "no fit stopped early" not in rows[0]["after"]
+    for r in ft[6]["rows"]:  # every fit of the short-epoch record ran to its cap
+        r["shared_fit"], r["per_seed"] = {"epochs": 200, "stop": "max_epochs"}, [{"fit": {"epochs": 10, "stop": "max_epochs"}}]
+    assert protocol.fit_rows(ft)[2]["after"].endswith("no fit stopped early, all ran to their caps")
