@@ -14,8 +14,9 @@ row marked ``pending`` with the command that produces it.
 * training length: 1000 vs 2000 epochs (``training_length.json``);
 * model fits to early stopping: the one-step error of T_l fitted with the GPU cells' old
   ``--model-max-epochs 30 --model-finetune-epochs 3`` vs the paper preset's early stopping
-  (``finetune_expert.json``, both settings; tuning seeds 10-12); the alg2 score with the
-  early-stopped fit and adversarial IL at 5000 rollouts: pending (GPU jobs).
+  (``finetune_expert.json``, both settings; tuning seeds 10-12), and the alg2 score with each
+  (``fit_score/*.json``, tune_alg2.py records; tuning seeds 10-12); the paper preset's pair of
+  both and adversarial IL at 5000 rollouts: pending (GPU jobs) until their records land.
 
     python experiments/protocol.py
 """
@@ -42,6 +43,17 @@ def load(name: str):
         return None
     with open(path) as f:
         return json.load(f)
+
+
+def load_dir(name: str) -> list[dict]:
+    """Every JSON record under experiments/results/<name>/, in file-name order."""
+    path = os.path.join(RESULTS, name)
+    names = sorted(f for f in os.listdir(path) if f.endswith(".json")) if os.path.isdir(path) else []
+    out = []
+    for f in names:
+        with open(os.path.join(path, f)) as fh:
+            out.append({**json.load(fh), "file": f"{name}/{f}"})
+    return out
 
 
 def prov(rec: dict, source: str) -> dict:
@@ -168,6 +180,61 @@ def fit_rows(ft: list[dict] | None) -> list[dict]:
     return rows
 
 
+SCORE_CHANGE = "model fits to early stopping (alg2 score)"
+SCORE_SHORT = "model fits to early stopping (alg2 score, shortened epochs)"
+FIT_SCORE_DIR = "fit_score"
+"""experiments/results/fit_score/*.json: tune_alg2.py records of the alg2 score with capped and
+early-stopped model fits"""
+STOP_KEYS = ("model_max_epochs", "model_finetune_epochs")
+
+
+def fit_score_rows(tunes: list[dict] | None) -> list[dict]:
+    """The alg2 score on tuning seeds with a capped model fit vs the preset's early-stopping rule.
+
+    ``tunes``: tune_alg2.py records. ``before`` caps both fits, ``after`` caps neither, and every
+    other setting of the two (task, preset, epochs, grid, seeds, demonstrations, ...) is equal. The
+    old GPU cells' pair (``CAPPED_FIT`` vs the paper preset at 1000 epochs or more) gives
+    ``SCORE_CHANGE`` rows, which retire the pending GPU entry; any other pair ``SCORE_SHORT``.
+    One row per (pair, lambda, BC weight, policy std): the mean final score over the seeds, the
+    per-seed paired differences and the seeds' BC score."""
+    rows = []
+    other = lambda r: {k: v for k, v in r["config"].items() if k not in STOP_KEYS + ("out", "data_dir")}  # noqa: E731
+    for after in tunes or []:
+        ca = after["config"]
+        if ca["env"] not in ENVS or any(ca.get(k) is not None for k in STOP_KEYS):
+            continue
+        capped = [r for r in tunes if other(r) == other(after) and all(r["config"].get(k) is not None for k in STOP_KEYS)]
+        if not capped:
+            continue
+        before = next((r for r in capped if {k: r["config"][k] for k in STOP_KEYS} == CAPPED_FIT), capped[-1])
+        paper = ({k: before["config"][k] for k in STOP_KEYS} == CAPPED_FIT and ca["preset"] == "paper"
+                 and ca.get("model_steps_per_epoch") is None and ca["epochs"] >= 1000)
+        extra = "" if ca.get("model_steps_per_epoch") is None else f", model --model-steps-per-epoch {ca['model_steps_per_epoch']}"
+        fits = after.get("model_fits") or []
+        fit_note = ", ".join(f"{f.get('epochs', '?')} ({f.get('stop', '?')})" for f in fits)
+        grid = lambda rec: {(r["policy_std"], r["penalty_coef"], r["bc_coef"], r["seed"]): r["final_score"]  # noqa: E731
+                            for r in rec["runs"]}
+        gb, ga = grid(before), grid(after)
+        for std, lam, bcw in sorted({k[:3] for k in ga} & {k[:3] for k in gb}):
+            seeds = [s for s in ca["seeds"] if (std, lam, bcw, s) in ga and (std, lam, bcw, s) in gb]
+            b = [gb[(std, lam, bcw, s)] for s in seeds]
+            a = [ga[(std, lam, bcw, s)] for s in seeds]
+            bc = after["bc_scores"].get(str(std)) or []
+            rows.append({
+                "change": SCORE_CHANGE if paper else SCORE_SHORT, "env": ca["env"],
+                "setting": f"alg2, behaviour w, {ca['expert_trajs']} trajectories ({ca['expert_demos']}), preset "
+                           f"{ca['preset']}, {ca['epochs']} epochs, lambda {lam:g}, BC weight {bcw:g}, policy std {std:g}{extra}",
+                "before": cli_args({k: before["config"][k] for k in STOP_KEYS}),
+                "after": f"the preset's early-stopping rule (fine-tunes {fit_note})" if fit_note
+                         else "the preset's early-stopping rule",
+                "metric": "normalised score at the end of training, mean over the tuning seeds",
+                "tuning_seeds": {"before": float(np.mean(b)), "after": float(np.mean(a)),
+                                 "paired_diff": [round(y - x, 4) for x, y in zip(b, a)], "seeds": seeds,
+                                 "bc": float(np.mean(bc)) if bc else None},
+                "runs": [prov(before, before.get("file", FIT_SCORE_DIR)), prov(after, after.get("file", FIT_SCORE_DIR))]})
+    return rows
+
+
 def length_rows(tl: dict | None) -> list[dict]:
     if not tl:
         return []
@@ -193,7 +260,8 @@ PENDING = [
     {"change": "model fits to early stopping (alg2 score)", "before": "--model-max-epochs 30 --model-finetune-epochs 3",
      "after": "the paper preset's early stopping (max 200 epochs, patience 5; fine-tune 10)",
      "command": "python experiments/tune_alg2.py --env ENV --preset paper --epochs 1000 --penalty-coefs LAMBDA "
-                "(tuning seeds 10-12), with and without --model-max-epochs 30 --model-finetune-epochs 3"},
+                "(tuning seeds 10-12), with and without --model-max-epochs 30 --model-finetune-epochs 3, "
+                "--out experiments/results/fit_score/ENV_{capped,early}.json", "done_by_rows": SCORE_CHANGE},
     {"change": "adversarial IL rollouts", "before": "--rollouts 1000", "after": "5000 rollouts per epoch (the default)",
      "command": "python experiments/table1.py --envs hopper walker2d --trajs 3 --algos advil --seeds 3 "
                 "(tuning seeds: --train-args '--seeds 10 11 12')"},
@@ -216,6 +284,8 @@ def markdown(rows: list[dict], pending: list[dict], p: dict) -> str:
         tune = f"{fmt(t.get('before'))} → {fmt(t.get('after'))}" if t else "-"
         if "d4rl" in t:
             tune += f" (D4RL {fmt(t['d4rl'])})"
+        if "paired_diff" in t:
+            tune += f" (per seed {', '.join(f'{d:+.3f}' for d in t['paired_diff'])}; BC {fmt(t.get('bc'))})"
         if "behaviour_before" in t:
             tune += f"; behaviour held-out {fmt(t['behaviour_before'])} → {fmt(t['behaviour_after'])}"
         if "before" in a:
@@ -242,7 +312,8 @@ def markdown(rows: list[dict], pending: list[dict], p: dict) -> str:
 def main() -> None:
     t0 = time.time()
     ft = load("finetune_expert.json")
-    rows = bc_rows(load("bc_demos.json")) + finetune_rows(ft) + fit_rows(ft) + length_rows(load("training_length.json"))
+    rows = (bc_rows(load("bc_demos.json")) + finetune_rows(ft) + fit_rows(ft) + fit_score_rows(load_dir(FIT_SCORE_DIR))
+            + length_rows(load("training_length.json")))
     # a pending entry with ``done_by_rows`` leaves the list once its rows cover every task
     pending = [x for x in PENDING if {r["env"] for r in rows if r["change"] == x.get("done_by_rows")} < set(ENVS)]
     from mboil_jax.util.io import atomic_write_json, atomic_write_text

@@ -514,3 +514,38 @@ def test_protocol_fit_rows_pair_the_capped_and_early_stopped_records():
     for r in ft[6]["rows"]:  # every fit of the short-epoch record ran to its cap
         r["shared_fit"], r["per_seed"] = {"epochs": 200, "stop": "max_epochs"}, [{"fit": {"epochs": 10, "stop": "max_epochs"}}]
     assert protocol.fit_rows(ft)[2]["after"].endswith("no fit stopped early, all ran to their caps")
+
+
+def test_protocol_fit_score_rows_pair_capped_and_early_stopped_tunes():
+    """protocol.fit_score_rows: a capped / uncapped pair of tune_alg2 records with every other
+    setting equal gives one row per grid point with the per-seed paired differences; the paper
+    preset's pair (CAPPED_FIT, 1000 epochs) is the change that retires the pending GPU entry; a
+    record with other settings is not paired."""
+    import protocol
+
+    def tune(env, stop, scores, epochs=1000, steps=None, lam=0.0):
+        cfg = {"env": env, "expert_trajs": 3, "expert_demos": "sampled", "seeds": [10, 11, 12], "preset": "paper",
+               "epochs": epochs, "model_steps_per_epoch": steps, "model_max_epochs": None, "model_finetune_epochs": None,
+               "out": f"/x/{env}_{stop}.json"}
+        if stop:
+            cfg.update(protocol.CAPPED_FIT if stop == "paper" else {"model_max_epochs": 20, "model_finetune_epochs": 3})
+        runs = [{"policy_std": 0.3, "penalty_coef": lam, "bc_coef": 2.0, "seed": s, "final_score": v}
+                for s, v in zip(cfg["seeds"], scores)]
+        return {"config": cfg, "runs": runs, "bc_scores": {"0.3": [0.2, 0.3, 0.4]},
+                "model_fits": [{"epochs": 9, "stop": "early_stopping"}] * 3,
+                "command": "c", "commit": "k", "device": "d", "wall_s": 1.0}
+
+    tunes = [tune("hopper", "paper", [0.5, 0.6, 0.7]), tune("hopper", None, [0.6, 0.6, 0.9]),
+             tune("walker2d", "short", [0.2, 0.2, 0.2], epochs=200, steps=500),
+             tune("walker2d", None, [0.3, 0.1, 0.2], epochs=200, steps=500),
+             tune("walker2d", None, [0.9, 0.9, 0.9], epochs=300, steps=500)]  # no capped twin
+    rows = protocol.fit_score_rows(tunes)
+    assert [(r["env"], r["change"]) for r in rows] == [("hopper", protocol.SCORE_CHANGE), ("walker2d", protocol.SCORE_SHORT)]
+    h, w = rows[0]["tuning_seeds"], rows[1]["tuning_seeds"]
+    assert h["before"] == pytest.approx(0.6) and h["after"] == pytest.approx(0.7) and h["paired_diff"] == [0.1, 0.0, 0.2]
+    assert h["bc"] == pytest.approx(0.3) and w["paired_diff"] == [0.1, -0.1, 0.0]
+    assert rows[0]["before"] == "--model-max-epochs 30 --model-finetune-epochs 3"
+    assert "--model-steps-per-epoch 500" in rows[1]["setting"] and "200 epochs" in rows[1]["setting"]
+    assert "9 (early_stopping)" in rows[0]["after"]
+    md = protocol.markdown(rows, [], {"command": "c", "commit": "k", "device": "d", "wall_s": 1.0})
+    assert "0.600 → 0.700 (per seed +0.100, +0.000, +0.200; BC 0.300)" in md
