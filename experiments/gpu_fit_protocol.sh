@@ -9,6 +9,12 @@
 # (finetune_expert.py merges into one results file), and their records are merged into
 # OUT_DIR/results/finetune_expert.{json,md}; `python experiments/protocol.py` then gives the rows.
 # FIT_ENVS (default "hopper walker2d") picks the tasks, FIT_FRACS (default "0 0.1") the fractions.
+# Then, while the budget left covers SCORE_MIN_S (default 420), the alg2 score with each fit:
+# tune_alg2.py on the same seeds, data and (cached) models, paper preset, SCORE_EPOCHS epochs
+# (default 1000), each task's recorded lambda (penalty_selection.json, aleatoric, model step
+# sample), policy std 0.3, one process per task x setting, records in
+# OUT_DIR/results/fit_score/ENV_{capped,early}.json (experiments/results/fit_score/ for
+# `python experiments/protocol.py`). SCORE_EPOCHS=0 skips it.
 #   bash experiments/gpu_fit_protocol.sh OUT_DIR BUDGET_S
 set -u
 . "$(dirname "$0")/gpu_pipeline.sh" gpu_fit_protocol.sh "$@"
@@ -45,4 +51,21 @@ atomic_write_json(os.path.join(out, "finetune_expert.json"), merged)
 atomic_write_text(os.path.join(out, "finetune_expert.md"), markdown(merged))
 print(len(merged), "records")
 PY
+if [ "${SCORE_EPOCHS:-1000}" -gt 0 ] && [ "$(left)" -ge "${SCORE_MIN_S:-420}" ]; then
+  stage "alg2 score with each fit (budget left $(left) s)"
+  mkdir -p "$R/fit_score"
+  for e in $ENVS; do
+    lam=$(python3 -c "import json, sys; print(json.load(open('experiments/results/penalty_selection.json'))['lambda'][sys.argv[1] + '/aleatoric/sample/quick']['choice'])" "$e")
+    for s in capped early; do
+      args=""; [ "$s" = capped ] && args="--model-max-epochs 30 --model-finetune-epochs 3"
+      ( cd "../repo_${e}_$s" && python3 experiments/tune_alg2.py --env "$e" --preset paper --epochs "${SCORE_EPOCHS:-1000}" \
+          --eval-every 100 --penalty-coefs "$lam" --policy-stds 0.3 --model-finetune-lanes $args \
+          --out "$R/fit_score/${e}_$s.json" > "$LOG/score_${e}_$s.log" 2>&1
+        stage "score $e $s (lambda $lam): exit $?" ) &
+    done
+  done
+  wait
+else
+  stage "alg2 score skipped (SCORE_EPOCHS=${SCORE_EPOCHS:-1000}, budget left $(left) s)"
+fi
 stage "done"

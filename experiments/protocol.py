@@ -259,9 +259,10 @@ PENDING = [
      "command": "bash experiments/gpu_fit_protocol.sh OUT_DIR BUDGET_S", "done_by_rows": FIT_CHANGE},
     {"change": "model fits to early stopping (alg2 score)", "before": "--model-max-epochs 30 --model-finetune-epochs 3",
      "after": "the paper preset's early stopping (max 200 epochs, patience 5; fine-tune 10)",
-     "command": "python experiments/tune_alg2.py --env ENV --preset paper --epochs 1000 --penalty-coefs LAMBDA "
-                "(tuning seeds 10-12), with and without --model-max-epochs 30 --model-finetune-epochs 3, "
-                "--out experiments/results/fit_score/ENV_{capped,early}.json", "done_by_rows": SCORE_CHANGE},
+     "command": "bash experiments/gpu_fit_protocol.sh OUT_DIR BUDGET_S (its alg2 score stage: python "
+                "experiments/tune_alg2.py --env ENV --preset paper --epochs 1000 --penalty-coefs LAMBDA on tuning seeds "
+                "10-12, with and without --model-max-epochs 30 --model-finetune-epochs 3, "
+                "--out experiments/results/fit_score/ENV_{capped,early}.json)", "done_by_rows": SCORE_CHANGE},
     {"change": "adversarial IL rollouts", "before": "--rollouts 1000", "after": "5000 rollouts per epoch (the default)",
      "command": "python experiments/table1.py --envs hopper walker2d --trajs 3 --algos advil --seeds 3 "
                 "(tuning seeds: --train-args '--seeds 10 11 12')"},
