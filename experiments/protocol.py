@@ -133,7 +133,7 @@ FIT_SHORT = "model fits to early stopping (shortened epochs)"
 
 def early_stopped(shared: dict, per_seed: list[dict]) -> bool:
     """Whether any fit of a record (its shared fit or a per-seed fine-tune) ended before its epoch cap."""
-    stops = [shared.get("stop")] + [p["fit"]["stop"] for p in per_seed]
+    stops = [shared.get("stop")] + [p["fit"].get("stop") for p in per_seed]
     return any(s is not None and s != "max_epochs" for s in stops)
 
 
@@ -211,7 +211,8 @@ def fit_score_rows(tunes: list[dict] | None) -> list[dict]:
                  and ca.get("model_steps_per_epoch") is None and ca["epochs"] >= 1000)
         extra = "" if ca.get("model_steps_per_epoch") is None else f", model --model-steps-per-epoch {ca['model_steps_per_epoch']}"
         fits = after.get("model_fits") or []
-        fit_note = ", ".join(f"{f.get('epochs', '?')} ({f.get('stop', '?')})" for f in fits)
+        fit_note = ", ".join(f"{f.get('epochs', '?')} ({f.get('stop', '?')})" for f in fits) or "?"
+        shared = (fits[0].get("shared_fit") if fits else None) or {}
         grid = lambda rec: {(r["policy_std"], r["penalty_coef"], r["bc_coef"], r["seed"]): r["final_score"]  # noqa: E731
                             for r in rec["runs"]}
         gb, ga = grid(before), grid(after)
@@ -225,8 +226,9 @@ def fit_score_rows(tunes: list[dict] | None) -> list[dict]:
                 "setting": f"alg2, behaviour w, {ca['expert_trajs']} trajectories ({ca['expert_demos']}), preset "
                            f"{ca['preset']}, {ca['epochs']} epochs, lambda {lam:g}, BC weight {bcw:g}, policy std {std:g}{extra}",
                 "before": cli_args({k: before["config"][k] for k in STOP_KEYS}),
-                "after": f"the preset's early-stopping rule (fine-tunes {fit_note})" if fit_note
-                         else "the preset's early-stopping rule",
+                "after": f"the preset's early-stopping rule (shared fit {shared.get('epochs', '?')} epochs, "
+                         f"{shared.get('stop', '?')}; fine-tunes {fit_note})"
+                         + ("" if early_stopped(shared, [{"fit": f} for f in fits]) else "; no fit stopped early, all ran to their caps"),
                 "metric": "normalised score at the end of training, mean over the tuning seeds",
                 "tuning_seeds": {"before": float(np.mean(b)), "after": float(np.mean(a)),
                                  "paired_diff": [round(y - x, 4) for x, y in zip(b, a)], "seeds": seeds,

@@ -546,6 +546,10 @@ def test_protocol_fit_score_rows_pair_capped_and_early_stopped_tunes():
     assert h["bc"] == pytest.approx(0.3) and w["paired_diff"] == [0.1, -0.1, 0.0]
     assert rows[0]["before"] == "--model-max-epochs 30 --model-finetune-epochs 3"
     assert "--model-steps-per-epoch 500" in rows[1]["setting"] and "200 epochs" in rows[1]["setting"]
-    assert "9 (early_stopping)" in rows[0]["after"]
+    assert "9 (early_stopping)" in rows[0]["after"] and "no fit stopped early" not in rows[0]["after"]
+    tunes[3]["model_fits"] = [{"epochs": 10, "stop": "max_epochs", "shared_fit": {"epochs": 200, "stop": "max_epochs"}}] * 3
+    assert protocol.fit_score_rows(tunes)[1]["after"] == ("the preset's early-stopping rule (shared fit 200 epochs, max_epochs; "
+                                                          "fine-tunes 10 (max_epochs), 10 (max_epochs), 10 (max_epochs)); "
+                                                          "no fit stopped early, all ran to their caps")
     md = protocol.markdown(rows, [], {"command": "c", "commit": "k", "device": "d", "wall_s": 1.0})
     assert "0.600 → 0.700 (per seed +0.100, +0.000, +0.200; BC 0.300)" in md
