@@ -129,12 +129,18 @@ CAPPED_FIT = {"model_max_epochs": 30, "model_finetune_epochs": 3}
 """the model settings every GPU cell before the protocol change ran with"""
 FIT_CHANGE = "model fits to early stopping"
 FIT_SHORT = "model fits to early stopping (shortened epochs)"
+STOP_KEYS = ("model_max_epochs", "model_finetune_epochs")
+"""the model settings that cap the shared fit and the fine-tunes"""
 
 
-def early_stopped(shared: dict, per_seed: list[dict]) -> bool:
-    """Whether any fit of a record (its shared fit or a per-seed fine-tune) ended before its epoch cap."""
-    stops = [shared.get("stop")] + [p["fit"].get("stop") for p in per_seed]
-    return any(s is not None and s != "max_epochs" for s in stops)
+def rule_text(who: str, shared: dict, fine_tunes: list[dict]) -> str:
+    """How the early-stopping rule's fits ended: ``shared`` and each of ``fine_tunes`` are fit
+    records (``epochs``, ``stop``); says so when none stopped before its epoch cap."""
+    stops = ", ".join(f"{f.get('epochs', '?')} ({f.get('stop', '?')})" for f in fine_tunes) or "?"
+    text = (f"{who} early-stopping rule (shared fit {shared.get('epochs', '?')} epochs, {shared.get('stop', '?')}; "
+            f"fine-tunes {stops})")
+    early = any(f.get("stop") not in (None, "max_epochs") for f in [shared, *fine_tunes])
+    return text if early else text + "; no fit stopped early, all ran to their caps"
 
 
 def fit_rows(ft: list[dict] | None) -> list[dict]:
@@ -145,14 +151,13 @@ def fit_rows(ft: list[dict] | None) -> list[dict]:
     cells ran (``CAPPED_FIT`` vs the paper preset) gives ``FIT_CHANGE`` rows; a pair under other
     settings (e.g. the 2-core CPU's shorter epochs) gives ``FIT_SHORT`` rows, which do not retire
     the pending GPU measurement."""
-    stop_keys = ("model_max_epochs", "model_finetune_epochs")
     rows = []
     key = lambda r: (r["env"], r["behaviour"], r["expert_trajs"], r["expert_demos"])  # noqa: E731
     for after in ft or []:
-        if after["env"] not in ENVS or any(k in after["model_args"] for k in stop_keys):
+        if after["env"] not in ENVS or any(k in after["model_args"] for k in STOP_KEYS):
             continue
-        capped = [r for r in ft if key(r) == key(after) and all(k in r["model_args"] for k in stop_keys)
-                  and {k: v for k, v in r["model_args"].items() if k not in stop_keys} == after["model_args"]]
+        capped = [r for r in ft if key(r) == key(after) and all(k in r["model_args"] for k in STOP_KEYS)
+                  and {k: v for k, v in r["model_args"].items() if k not in STOP_KEYS} == after["model_args"]]
         if not capped:
             continue
         before = next((r for r in capped if r["model_args"] == CAPPED_FIT), capped[-1])
@@ -161,16 +166,13 @@ def fit_rows(ft: list[dict] | None) -> list[dict]:
         b_by, a_by = ({r["frac"]: r for r in rec["rows"]} for rec in (before, after))
         for frac in sorted(set(b_by) & set(a_by)):
             b, a = b_by[frac], a_by[frac]
-            stops = ", ".join(f"{p['fit']['epochs']} ({p['fit']['stop']})" for p in a["per_seed"])
-            shared = a.get("shared_fit") or {}
             rows.append({
                 "change": FIT_CHANGE if paper else FIT_SHORT, "env": after["env"],
                 "setting": f"T_l, behaviour {after['behaviour']}, {after['expert_trajs']} trajectories "
                            f"({after['expert_demos']}){model}, fine-tune expert fraction {frac:g}",
-                "before": cli_args({k: before["model_args"][k] for k in stop_keys}),
-                "after": ("the paper preset's" if paper else "the preset's") + " early-stopping rule (shared fit "
-                         f"{shared.get('epochs', '?')} epochs, {shared.get('stop', '?')}; fine-tunes {stops})"
-                         + ("" if early_stopped(shared, a["per_seed"]) else "; no fit stopped early, all ran to their caps"),
+                "before": cli_args({k: before["model_args"][k] for k in STOP_KEYS}),
+                "after": rule_text("the paper preset's" if paper else "the preset's", a.get("shared_fit") or {},
+                                   [p["fit"] for p in a["per_seed"]]),
                 "metric": "one-step error on held-out expert episodes (state units; lower is better)",
                 "tuning_seeds": {"before": b["error"]["expert_heldout"]["mean"],
                                  "after": a["error"]["expert_heldout"]["mean"],
@@ -185,7 +187,6 @@ SCORE_SHORT = "model fits to early stopping (alg2 score, shortened epochs)"
 FIT_SCORE_DIR = "fit_score"
 """experiments/results/fit_score/*.json: tune_alg2.py records of the alg2 score with capped and
 early-stopped model fits"""
-STOP_KEYS = ("model_max_epochs", "model_finetune_epochs")
 
 
 def fit_score_rows(tunes: list[dict] | None) -> list[dict]:
@@ -211,8 +212,7 @@ def fit_score_rows(tunes: list[dict] | None) -> list[dict]:
                  and ca.get("model_steps_per_epoch") is None and ca["epochs"] >= 1000)
         extra = "" if ca.get("model_steps_per_epoch") is None else f", model --model-steps-per-epoch {ca['model_steps_per_epoch']}"
         fits = after.get("model_fits") or []
-        fit_note = ", ".join(f"{f.get('epochs', '?')} ({f.get('stop', '?')})" for f in fits) or "?"
-        shared = (fits[0].get("shared_fit") if fits else None) or {}
+        after_text = rule_text("the preset's", (fits[0].get("shared_fit") if fits else None) or {}, fits)
         grid = lambda rec: {(r["policy_std"], r["penalty_coef"], r["bc_coef"], r["seed"]): r["final_score"]  # noqa: E731
                             for r in rec["runs"]}
         gb, ga = grid(before), grid(after)
@@ -226,9 +226,7 @@ def fit_score_rows(tunes: list[dict] | None) -> list[dict]:
                 "setting": f"alg2, behaviour w, {ca['expert_trajs']} trajectories ({ca['expert_demos']}), preset "
                            f"{ca['preset']}, {ca['epochs']} epochs, lambda {lam:g}, BC weight {bcw:g}, policy std {std:g}{extra}",
                 "before": cli_args({k: before["config"][k] for k in STOP_KEYS}),
-                "after": f"the preset's early-stopping rule (shared fit {shared.get('epochs', '?')} epochs, "
-                         f"{shared.get('stop', '?')}; fine-tunes {fit_note})"
-                         + ("" if early_stopped(shared, [{"fit": f} for f in fits]) else "; no fit stopped early, all ran to their caps"),
+                "after": after_text,
                 "metric": "normalised score at the end of training, mean over the tuning seeds",
                 "tuning_seeds": {"before": float(np.mean(b)), "after": float(np.mean(a)),
                                  "paired_diff": [round(y - x, 4) for x, y in zip(b, a)], "seeds": seeds,
