@@ -16,7 +16,10 @@ row marked ``pending`` with the command that produces it.
   ``--model-max-epochs 30 --model-finetune-epochs 3`` vs the paper preset's early stopping
   (``finetune_expert.json``, both settings; tuning seeds 10-12), and the alg2 score with each
   (``fit_score/*.json``, tune_alg2.py records; tuning seeds 10-12); the paper preset's pair of
-  both and adversarial IL at 5000 rollouts: pending (GPU jobs) until their records land.
+  both: pending (a GPU job) until its records land;
+* adversarial IL rollouts: 1000 vs 5000 rollouts per epoch (``advil_rollouts.json``,
+  summarise_runs.py rows of trainer runs on tuning seeds 10-12); pending at the paper
+  preset's length until that pair lands.
 
     python experiments/protocol.py
 """
@@ -235,6 +238,47 @@ def fit_score_rows(tunes: list[dict] | None) -> list[dict]:
     return rows
 
 
+ROLLOUT_CHANGE = "adversarial IL rollouts"
+ROLLOUT_SHORT = "adversarial IL rollouts (shortened epochs)"
+ROLLOUTS_FILE = "advil_rollouts.json"
+ROLLOUTS_BEFORE, ROLLOUTS_AFTER = 1000, 5000
+
+
+def rollout_rows(runs: list[dict] | None) -> list[dict]:
+    """Adversarial IL with 1000 vs 5000 rollouts per epoch on tuning seeds.
+
+    ``runs``: summarise_runs.py rows (each with its run's ``config``). A 1000-rollout run and a
+    5000-rollout run of ``advil`` whose configs differ in nothing else make one row (mean final
+    score, per-seed paired differences, the BC trained beside them); the paper preset's pair at
+    1000 epochs or more is ``ROLLOUT_CHANGE`` (it retires the pending GPU entry), a shorter pair
+    ``ROLLOUT_SHORT``. (advil rolls out in the true env: no model fit enters it.)"""
+    rows = []
+    usable = [r for r in runs or [] if r.get("config") and r["config"]["algo"] == "advil" and r["env"] in ENVS]
+    other = lambda r: {k: v for k, v in r["config"].items() if k != "rollouts"}  # noqa: E731
+    for after in usable:
+        ca = after["config"]
+        if ca["rollouts"] != ROLLOUTS_AFTER:
+            continue
+        before = next((r for r in usable if r["config"]["rollouts"] == ROLLOUTS_BEFORE and other(r) == other(after)), None)
+        if before is None:
+            continue
+        paper = ca["preset"] == "paper" and ca["epochs"] >= 1000
+        sb, sa = dict(zip(before["seeds"], before["scores"])), dict(zip(after["seeds"], after["scores"]))
+        seeds = [x for x in after["seeds"] if x in sb]
+        bc = after.get("bc_scores") or []
+        rows.append({
+            "change": ROLLOUT_CHANGE if paper else ROLLOUT_SHORT, "env": ca["env"],
+            "setting": f"advil, behaviour {ca['behaviour']}, {ca['expert_trajs']} trajectories ({ca['expert_demos']}), "
+                       f"preset {ca['preset']}, {ca['epochs']} epochs, horizon {ca['horizon']}, policy std {ca['policy_std']:g}",
+            "before": f"--rollouts {ROLLOUTS_BEFORE}", "after": f"{ROLLOUTS_AFTER} rollouts per epoch (the default)",
+            "metric": "normalised score at the end of training, mean over the tuning seeds",
+            "tuning_seeds": {"before": float(np.mean([sb[x] for x in seeds])), "after": float(np.mean([sa[x] for x in seeds])),
+                             "paired_diff": [round(sa[x] - sb[x], 4) for x in seeds], "seeds": seeds,
+                             "bc": float(np.mean(bc)) if bc else None},
+            "runs": [prov(before, ROLLOUTS_FILE), prov(after, ROLLOUTS_FILE)]})
+    return rows
+
+
 def length_rows(tl: dict | None) -> list[dict]:
     if not tl:
         return []
@@ -264,8 +308,10 @@ PENDING = [
                 "10-12, with and without --model-max-epochs 30 --model-finetune-epochs 3, "
                 "--out experiments/results/fit_score/ENV_{capped,early}.json)", "done_by_rows": SCORE_CHANGE},
     {"change": "adversarial IL rollouts", "before": "--rollouts 1000", "after": "5000 rollouts per epoch (the default)",
-     "command": "python experiments/table1.py --envs hopper walker2d --trajs 3 --algos advil --seeds 3 "
-                "(tuning seeds: --train-args '--seeds 10 11 12')"},
+     "command": "python -m mboil_jax.train --env ENV --algo advil --preset paper --epochs 1000 --seeds 10 11 12 --rollouts R "
+                "--run-dir RUNS/ENV_rR "
+                "for R in 1000 5000, then python experiments/summarise_runs.py advil_rollouts RUNS/*_r*",
+     "done_by_rows": ROLLOUT_CHANGE},
 ]
 
 
@@ -314,7 +360,7 @@ def main() -> None:
     t0 = time.time()
     ft = load("finetune_expert.json")
     rows = (bc_rows(load("bc_demos.json")) + finetune_rows(ft) + fit_rows(ft) + fit_score_rows(load_dir(FIT_SCORE_DIR))
-            + length_rows(load("training_length.json")))
+            + rollout_rows(load(ROLLOUTS_FILE)) + length_rows(load("training_length.json")))
     # a pending entry with ``done_by_rows`` leaves the list once its rows cover every task
     pending = [x for x in PENDING if {r["env"] for r in rows if r["change"] == x.get("done_by_rows")} < set(ENVS)]
     from mboil_jax.util.io import atomic_write_json, atomic_write_text

@@ -1,6 +1,7 @@
 """Collects the summary.json of finished runs made outside the table scripts (checks,
 ablations) into results/<name>.{json,md}: one row per run with its settings, scores,
-the BC trained beside it, U along rollouts, the evaluation curve, and its provenance.
+the BC trained beside it, U along rollouts, the evaluation curve, its provenance and the
+run's full settings (``config``: its config.json, null for a run directory without one).
 
     python experiments/summarise_runs.py NAME RUN_DIR [RUN_DIR ...] [--title "..."]
 """
@@ -36,6 +37,11 @@ def main():
             sys.exit(f"{rd}: no summary.json (the run is not finished)")
         with open(path) as f:
             s = json.load(f)
+        cfg_path = os.path.join(rd, "config.json")
+        cfg = None
+        if os.path.exists(cfg_path):
+            with open(cfg_path) as f:
+                cfg = json.load(f)
         res = s.get("results", {}).get(s["algo"], {})
         bc = s.get("results", {}).get("bc", {}).get("scores")
         rows.append({**{k: s.get(k) for k in SETTINGS}, "seeds": s["seeds"], "scores": s["scores"], "mean": s["mean"],
@@ -43,7 +49,8 @@ def main():
                      "penalty_ref": [f.get("penalty_ref") for f in res.get("model_fits", [])],
                      "evals": [(e["epoch"], float(np.mean(e["scores"]))) for e in res.get("evals", [])],
                      "command": s["command"], "commit": s["commit"], "device": s["device"], "wall_s": s["wall_s"],
-                     "expert_sha256": s.get("expert_sha256"), "behaviour_sha256": s.get("behaviour_sha256")})
+                     "expert_sha256": s.get("expert_sha256"), "behaviour_sha256": s.get("behaviour_sha256"),
+                     "config": cfg})
     atomic_write_json(os.path.join(RESULTS, f"{args.name}.json"), rows)
     md = [f"# {args.title or args.name}", "",
           "| env | algo | trajs | epochs | penalty | score | bc beside it | U along rollouts | U_ref | evaluations (epoch: score) |",

@@ -553,3 +553,47 @@ def test_protocol_fit_score_rows_pair_capped_and_early_stopped_tunes():
                                                           "no fit stopped early, all ran to their caps")
     md = protocol.markdown(rows, [], {"command": "c", "commit": "k", "device": "d", "wall_s": 1.0})
     assert "0.600 → 0.700 (per seed +0.100, +0.000, +0.200; BC 0.300)" in md
+
+
+def test_protocol_rollout_rows_pair_advil_runs_differing_only_in_rollouts(tmp_path, monkeypatch):
+    """summarise_runs.py keeps each run's config.json; protocol.rollout_rows pairs a 1000- and a
+    5000-rollout advil run whose configs differ in nothing else (per-seed paired differences,
+    BC beside them); the paper preset at 1000 epochs is the change that retires the pending
+    entry, a shorter pair the shortened-epoch row; a run with another setting is not paired."""
+    import json
+
+    import numpy as np
+    import protocol
+    import summarise_runs
+
+    def run_dir(name, rollouts, scores, epochs=200, env="hopper", horizon=10):
+        cfg = {"algo": "advil", "env": env, "behaviour": "w", "expert_trajs": 3, "expert_demos": "sampled",
+               "preset": "paper", "epochs": epochs, "horizon": horizon, "policy_std": 0.3, "rollouts": rollouts,
+               "seeds": [10, 11, 12]}
+        summary = {"env": env, "algo": "advil", "behaviour": "w", "expert_trajs": 3, "epochs": epochs,
+                   "horizon": horizon, "seeds": [10, 11, 12], "scores": scores, "mean": float(np.mean(scores)),
+                   "std": float(np.std(scores)), "results": {"advil": {"evals": []}, "bc": {"scores": [0.1, 0.2, 0.3]}},
+                   "command": "c", "commit": "k", "device": "d", "wall_s": 1.0}
+        rd = tmp_path / name
+        rd.mkdir()
+        (rd / "summary.json").write_text(json.dumps(summary))
+        (rd / "config.json").write_text(json.dumps(cfg))
+        return str(rd)
+
+    dirs = [run_dir("h1k", 1000, [0.5, 0.6, 0.7]), run_dir("h5k", 5000, [0.6, 0.6, 0.9]),
+            run_dir("w1k", 1000, [0.2, 0.2, 0.2], epochs=1000, env="walker2d"),
+            run_dir("w5k", 5000, [0.3, 0.1, 0.2], epochs=1000, env="walker2d"),
+            run_dir("w5k_h5", 5000, [0.9, 0.9, 0.9], epochs=1000, env="walker2d", horizon=5)]  # no 1000 twin
+    monkeypatch.setattr(summarise_runs, "RESULTS", str(tmp_path))
+    monkeypatch.setattr(sys, "argv", ["summarise_runs.py", "advil_rollouts", *dirs])
+    summarise_runs.main()
+    runs = json.loads((tmp_path / "advil_rollouts.json").read_text())
+    assert runs[0]["config"]["rollouts"] == 1000
+    rows = protocol.rollout_rows(runs)
+    assert [(r["env"], r["change"]) for r in rows] == [("hopper", protocol.ROLLOUT_SHORT), ("walker2d", protocol.ROLLOUT_CHANGE)]
+    h, w = rows[0]["tuning_seeds"], rows[1]["tuning_seeds"]
+    assert h["before"] == pytest.approx(0.6) and h["after"] == pytest.approx(0.7) and h["paired_diff"] == [0.1, 0.0, 0.2]
+    assert h["bc"] == pytest.approx(0.2) and w["paired_diff"] == [0.1, -0.1, 0.0]
+    assert rows[0]["before"] == "--rollouts 1000" and "200 epochs" in rows[0]["setting"]
+    pending = [x for x in protocol.PENDING if x["change"] == protocol.ROLLOUT_CHANGE]
+    assert pending and pending[0]["done_by_rows"] == protocol.ROLLOUT_CHANGE
