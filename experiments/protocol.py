@@ -68,6 +68,14 @@ def cli_args(model_args: dict) -> str:
     return " ".join(f"--{k.replace('_', '-')} {v}" for k, v in model_args.items())
 
 
+def paired(before: dict, after: dict, seeds, bc) -> dict:
+    """``tuning_seeds`` of a before / after pair: ``before`` / ``after`` map seed -> score; the
+    means over ``seeds``, the per-seed differences after - before, and the mean of ``bc``."""
+    return {"before": float(np.mean([before[s] for s in seeds])), "after": float(np.mean([after[s] for s in seeds])),
+            "paired_diff": [round(after[s] - before[s], 4) for s in seeds], "seeds": list(seeds),
+            "bc": float(np.mean(bc)) if bc else None}
+
+
 def seed_mean(rec: dict, scale: str, seeds) -> float:
     scores = dict(zip(rec["seeds"], rec["scores"][scale]))
     return float(np.mean([scores[s] for s in seeds]))
@@ -221,9 +229,8 @@ def fit_score_rows(tunes: list[dict] | None) -> list[dict]:
         gb, ga = grid(before), grid(after)
         for std, lam, bcw in sorted({k[:3] for k in ga} & {k[:3] for k in gb}):
             seeds = [s for s in ca["seeds"] if (std, lam, bcw, s) in ga and (std, lam, bcw, s) in gb]
-            b = [gb[(std, lam, bcw, s)] for s in seeds]
-            a = [ga[(std, lam, bcw, s)] for s in seeds]
-            bc = after["bc_scores"].get(str(std)) or []
+            b = {s: gb[(std, lam, bcw, s)] for s in seeds}
+            a = {s: ga[(std, lam, bcw, s)] for s in seeds}
             rows.append({
                 "change": SCORE_CHANGE if paper else SCORE_SHORT, "env": ca["env"],
                 "setting": f"alg2, behaviour w, {ca['expert_trajs']} trajectories ({ca['expert_demos']}), preset "
@@ -231,9 +238,7 @@ def fit_score_rows(tunes: list[dict] | None) -> list[dict]:
                 "before": cli_args({k: before["config"][k] for k in STOP_KEYS}),
                 "after": after_text,
                 "metric": "normalised score at the end of training, mean over the tuning seeds",
-                "tuning_seeds": {"before": float(np.mean(b)), "after": float(np.mean(a)),
-                                 "paired_diff": [round(y - x, 4) for x, y in zip(b, a)], "seeds": seeds,
-                                 "bc": float(np.mean(bc)) if bc else None},
+                "tuning_seeds": paired(b, a, seeds, after["bc_scores"].get(str(std))),
                 "runs": [prov(before, before.get("file", FIT_SCORE_DIR)), prov(after, after.get("file", FIT_SCORE_DIR))]})
     return rows
 
@@ -265,16 +270,13 @@ def rollout_rows(runs: list[dict] | None) -> list[dict]:
         paper = ca["preset"] == "paper" and ca["epochs"] >= 1000
         sb, sa = dict(zip(before["seeds"], before["scores"])), dict(zip(after["seeds"], after["scores"]))
         seeds = [x for x in after["seeds"] if x in sb]
-        bc = after.get("bc_scores") or []
         rows.append({
             "change": ROLLOUT_CHANGE if paper else ROLLOUT_SHORT, "env": ca["env"],
             "setting": f"advil, behaviour {ca['behaviour']}, {ca['expert_trajs']} trajectories ({ca['expert_demos']}), "
                        f"preset {ca['preset']}, {ca['epochs']} epochs, horizon {ca['horizon']}, policy std {ca['policy_std']:g}",
             "before": f"--rollouts {ROLLOUTS_BEFORE}", "after": f"{ROLLOUTS_AFTER} rollouts per epoch (the default)",
             "metric": "normalised score at the end of training, mean over the tuning seeds",
-            "tuning_seeds": {"before": float(np.mean([sb[x] for x in seeds])), "after": float(np.mean([sa[x] for x in seeds])),
-                             "paired_diff": [round(sa[x] - sb[x], 4) for x in seeds], "seeds": seeds,
-                             "bc": float(np.mean(bc)) if bc else None},
+            "tuning_seeds": paired(sb, sa, seeds, after.get("bc_scores")),
             "runs": [prov(before, ROLLOUTS_FILE), prov(after, ROLLOUTS_FILE)]})
     return rows
 
