@@ -261,6 +261,55 @@ def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, 
     assert any("saved by another run" in m for m in logs)
 
 
+def test_a_fit_cut_off_midway_resumes_to_the_uninterrupted_fit(tmp_path):
+    """Dynamics.fit with run.model_cache.PartialFit snapshots: a fit killed after epoch 3 (the
+    process dies right after the snapshot) resumes from it in a new call and ends with the
+    uninterrupted fit's parameters, elites, history and early-stopping epoch; a snapshot
+    from another model's shapes is ignored (the fit starts afresh); fit_or_load leaves no
+    snapshot behind."""
+    from mboil_jax.run.model_cache import PartialFit
+
+    data, _ = linear_system(2000, 3)
+    cfg = DynamicsConfig(num_members=2, num_elites=1, hidden=(16,), weight_decay=(0.0, 0.0), max_epochs=20,
+                         patience=1, improvement=0.1, lr=1e-2)
+    dyn = Dynamics(OBS, ACT, cfg)
+    whole, info = dyn.fit(data, jax.random.PRNGKey(4), progress=False)
+    assert 3 < info["epochs"] < 20 and info["stop"] == "early_stopping"  # cut off before it stopped
+
+    class Killed(Exception):
+        pass
+
+    class DiesAfterEpoch3(PartialFit):
+        def save(self, carry, history):
+            super().save(carry, history)
+            if len(history) == 3:
+                raise Killed
+
+    path = str(tmp_path / "model_x.partial")
+    with pytest.raises(Killed):
+        dyn.fit(data, jax.random.PRNGKey(4), progress=False, snapshots=DiesAfterEpoch3(path, every_s=0.0))
+    class Counts(PartialFit):
+        epochs = 0
+
+        def save(self, carry, history):
+            Counts.epochs += 1
+            super().save(carry, history)
+
+    logs = []
+    resumed, info_r = dyn.fit(data, jax.random.PRNGKey(4), progress=False,
+                              snapshots=Counts(path, every_s=0.0, log=logs.append))
+    assert any("after epoch 3" in m for m in logs) and Counts.epochs == info["epochs"] - 3  # trained the rest only
+    assert info_r["history"] == info["history"] and info_r["stop"] == info["stop"]
+    for a, b in zip(jax.tree_util.tree_leaves(resumed), jax.tree_util.tree_leaves(whole)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+    other = Dynamics(OBS, ACT, dataclasses.replace(cfg, hidden=(8,)))  # the snapshot on disk has hidden 16
+    logs = []
+    _, info_o = other.fit(data, jax.random.PRNGKey(4), progress=False, snapshots=PartialFit(path, log=logs.append))
+    assert any("fitting afresh" in m for m in logs) and not os.path.exists(path)
+    assert info_o["history"][0]["epoch"] == 0
+
+
 def test_fine_tunes_as_lanes_equal_the_fine_tunes_one_by_one():
     """Dynamics.fit_lanes: lane l computes fit(concat(shared, own_l), key, init=base) (the same
     split, minibatches and early stopping; subsets of different sizes, so the lanes' step

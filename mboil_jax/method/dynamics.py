@@ -195,6 +195,32 @@ class FitState(struct.PyTreeNode):
     opt_state: Any
 
 
+class FitCarry(struct.PyTreeNode):
+    """Everything ``Dynamics.fit`` carries from one epoch to the next: a fit restarted from
+    it (with the epochs' history) continues exactly as the uninterrupted fit would."""
+
+    state: FitState
+    best_params: Any
+    best_mse: jax.Array
+    """[K] best holdout MSE per member so far"""
+    since: jax.Array
+    """epochs since any member last improved by more than ``improvement``"""
+    next_epoch: jax.Array
+    key: jax.Array
+
+
+class FitSnapshots:
+    """Where ``Dynamics.fit`` keeps its progress (interface; ``run.model_cache.PartialFit``
+    keeps it on disk). ``restore(like)``: ``(FitCarry, history)`` saved before, or None;
+    ``save(carry, history)``: called after every epoch (it decides whether to write)."""
+
+    def restore(self, like: FitCarry):
+        return None
+
+    def save(self, carry: FitCarry, history: list[dict]) -> None:
+        pass
+
+
 def gaussian_nll(mean, logvar, target):
     """Gaussian negative log-likelihood per dimension, averaged over all leading axes:
     ``mean(0.5 * ((y - mu)^2 exp(-logvar) + logvar + log(2 pi)))``."""
@@ -357,7 +383,7 @@ class Dynamics:
 
     def fit(self, data: Transitions, key, progress: bool = True, log: Callable[[dict], None] | None = None,
             init: EnsembleModel | None = None, max_epochs: int | None = None, own_rows: int = 0,
-            target_mse: float | None = None):
+            target_mse: float | None = None, snapshots: FitSnapshots | None = None):
         """Fits the ensemble; returns ``(EnsembleModel, info)``.
 
         ``init``: start from this fitted model (its parameters and normaliser) instead of
@@ -366,7 +392,9 @@ class Dynamics:
         the run's own (the expert subset of a fine-tune); with ``own_batch_frac`` > 0 they
         get their share of every minibatch and their own holdout. ``target_mse``: stop once
         the elites' mean best holdout MSE (normalised units) is at or below it (stop reason
-        ``target``). ``info`` holds per-epoch holdout MSE/NLL, the epochs run and the stop reason.
+        ``target``). ``snapshots``: the fit resumes from the progress they hold and hands them
+        its progress after every epoch (a fit cut off and resumed equals the uninterrupted one).
+        ``info`` holds per-epoch holdout MSE/NLL, the epochs run and the stop reason.
         """
         from tqdm import tqdm
 
@@ -401,9 +429,22 @@ class Dynamics:
         best_mse, _ = holdout_fn(params, x_ho, y_ho)
         best_mse = np.asarray(best_mse)
         best_params = params
-        history, since, stop = [], 0, "max_epochs"
+        history, since, stop, start = [], 0, "max_epochs", 0
+        if snapshots is not None:
+            like = FitCarry(state, best_params, jnp.asarray(best_mse), jnp.asarray(0), jnp.asarray(0), key)
+            saved = snapshots.restore(like)
+            if saved is not None:
+                carry, history = saved
+                state, best_params, key = carry.state, carry.best_params, carry.key
+                best_mse, since, start = np.asarray(carry.best_mse), int(carry.since), int(carry.next_epoch)
+                history = list(history)
         n_epochs = cfg.max_epochs if max_epochs is None else max_epochs
-        bar = tqdm(range(n_epochs), desc="dynamics fit", disable=not progress, mininterval=2)
+        if history and target_mse is not None and history[-1]["holdout_mse_elites"] <= target_mse:
+            stop, start = "target", n_epochs  # saved after its last epoch, cut off before it returned
+        elif history and since > cfg.patience:
+            stop, start = "early_stopping", n_epochs
+        bar = tqdm(range(start, n_epochs), desc="dynamics fit", disable=not progress, mininterval=2,
+                   initial=start, total=n_epochs)
         for epoch in bar:
             key, sub = jax.random.split(key)
             state, train_nll = epoch_fn(state, x_tr, y_tr, sub, steps=steps, batch=batch,
@@ -428,6 +469,9 @@ class Dynamics:
             if log:
                 log(rec)
             bar.set_postfix(holdout_mse=f"{mse.mean():.4f}", nll=f"{nll.mean():.3f}")
+            if snapshots is not None:
+                snapshots.save(FitCarry(state, best_params, jnp.asarray(best_mse), jnp.asarray(since),
+                                        jnp.asarray(epoch + 1), key), history)
             if target_mse is not None and elite_mse <= target_mse:
                 stop = "target"
                 break

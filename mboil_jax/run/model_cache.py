@@ -7,6 +7,8 @@ Models are saved beside their path and renamed into place, their info file last,
 sharing the cache (concurrent processes on one machine) never read a half-written model.
 
 * ``fit_or_load(dyn, data, seed, cache_dir, ...)``: one model.
+  A fit cut off midway resumes from its last snapshot (``PartialFit``, ``model_<tag>.partial``:
+  written at most once a minute) and ends as the uninterrupted fit would.
 * ``finetune_or_load_lanes(dyn, shared, subsets, seed, cache_dir, base, base_tag, ...)``: the
   fine-tunes of ``base`` on ``shared + subset`` for several subsets, the missing ones fitted
   as lanes of one computation (``Dynamics.fit_lanes``).
@@ -21,6 +23,7 @@ import os
 import shutil
 import time
 
+from mboil_jax.method.dynamics import FitSnapshots
 from mboil_jax.util.io import atomic_write_json
 
 PREDICTION_ONLY = ("penalty", "step_mode", "terminate")
@@ -97,6 +100,54 @@ def save(cache_dir: str, tag: str, model, info: dict, log=print) -> None:
         atomic_write_json(path + ".json", info)  # written last: a model without its info is refitted
 
 
+class PartialFit(FitSnapshots):
+    """A fit's progress on disk: the ``FitCarry`` in an orbax folder at ``path`` and its
+    epochs' history in ``path.json`` (written last, removed first: a folder without it is
+    an interrupted write and is ignored). Saved at most every ``every_s`` seconds."""
+
+    def __init__(self, path: str, every_s: float = 60.0, log=print):
+        self.path, self.every_s, self.log = path, every_s, log
+        self.last = time.time()
+
+    def restore(self, like):
+        from mboil_jax.run import checkpoint
+
+        if not (os.path.exists(self.path) and os.path.exists(self.path + ".json")):
+            return None
+        try:
+            carry = checkpoint.load_tree(self.path, like)
+            with open(self.path + ".json") as f:
+                history = json.load(f)["history"]
+        except Exception as e:  # another shape or format (e.g. written by other code): fit afresh
+            self.log(f"could not resume the dynamics fit from {self.path} ({type(e).__name__}: {e}); fitting afresh")
+            self.clear()
+            return None
+        self.log(f"resuming the dynamics fit from {self.path} after epoch {len(history)}")
+        return carry, history
+
+    def save(self, carry, history: list[dict]) -> None:
+        from mboil_jax.run import checkpoint
+
+        if time.time() - self.last < self.every_s:
+            return
+        tmp = f"{self.path}.tmp-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        checkpoint.save_tree(tmp, carry)
+        self.clear()
+        try:
+            os.rename(tmp, self.path)
+        except OSError:  # another run fitting the same model renamed its snapshot in meanwhile
+            shutil.rmtree(tmp, ignore_errors=True)
+            return
+        atomic_write_json(self.path + ".json", {"history": history})
+        self.last = time.time()
+
+    def clear(self) -> None:
+        if os.path.exists(self.path + ".json"):
+            os.remove(self.path + ".json")
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
 def fit_or_load(dyn, data_ds, key_seed: int, cache_dir: str, progress: bool, log=print, init=None,
                 init_tag: str = "", max_epochs: int | None = None, own_rows: int = 0):
     """Fits T_l on ``data_ds`` (from ``init`` for a fine-tune; its last ``own_rows`` rows the
@@ -112,11 +163,13 @@ def fit_or_load(dyn, data_ds, key_seed: int, cache_dir: str, progress: bool, log
         return hit
     t = time.time()
     trans = Transitions(data_ds.observations, data_ds.actions, data_ds.next_observations)
+    partial = PartialFit(os.path.join(cache_dir, f"model_{tag}.partial"), log=log)
     model, info = dyn.fit(trans, jax.random.PRNGKey(key_seed), progress=progress, init=init, max_epochs=max_epochs,
-                          own_rows=own_rows)
-    info["fit_wall_s"] = round(time.time() - t, 1)
+                          own_rows=own_rows, snapshots=partial)
+    info["fit_wall_s"] = round(time.time() - t, 1)  # this process's part, for a resumed fit
     info["data_sha256"] = data_ds.checksum()
     save(cache_dir, tag, model, info, log)
+    partial.clear()
     return model, dict(info, tag=tag)
 
 
