@@ -310,10 +310,11 @@ def test_a_fit_cut_off_midway_resumes_to_the_uninterrupted_fit(tmp_path):
     assert info_o["history"][0]["epoch"] == 0
 
 
-def test_fine_tunes_as_lanes_equal_the_fine_tunes_one_by_one():
+def test_fine_tunes_as_lanes_equal_the_fine_tunes_one_by_one(tmp_path):
     """Dynamics.fit_lanes: lane l computes fit(concat(shared, own_l), key, init=base) (the same
     split, minibatches and early stopping; subsets of different sizes, so the lanes' step
-    counts differ and the shorter ones are masked)."""
+    counts differ and the shorter ones are masked). Cut off after its first epochs and resumed
+    from its PartialFit snapshot, it ends with the uninterrupted lanes' models and histories."""
     shared, _ = linear_system(3000, 0)
     owns = [linear_system(100, 5, scale=2.0)[0], linear_system(260, 6, scale=3.0)[0]]
     cfg = DynamicsConfig(num_members=3, num_elites=2, hidden=(32, 32), weight_decay=(0.0, 0.0, 0.0), max_epochs=3,
@@ -333,6 +334,40 @@ def test_fine_tunes_as_lanes_equal_the_fine_tunes_one_by_one():
         np.testing.assert_array_equal(np.asarray(m1.norm.in_mean), np.asarray(m2.norm.in_mean))
     assert lanes[0][1]["n_train"] != lanes[1][1]["n_train"]
     assert lanes[0][1]["epochs"] != lanes[1][1]["epochs"] and {i["stop"] for _, i in lanes} == {"early_stopping"}
+
+    from mboil_jax.run.model_cache import PartialFit
+
+    cut = min(i["epochs"] for _, i in lanes)  # one lane has stopped, the other goes on
+
+    class Killed(Exception):
+        pass
+
+    class DiesAfterCut(PartialFit):
+        def save(self, carry, history):
+            super().save(carry, history)
+            if len(history[1]) == cut:
+                raise Killed
+
+    path = str(tmp_path / "lanes_x.partial")
+    with pytest.raises(Killed):
+        dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(1)] * 2, base, max_epochs=10, progress=False,
+                      snapshots=DiesAfterCut(path, every_s=0.0))
+    class Counts(PartialFit):
+        epochs = 0
+
+        def save(self, carry, history):
+            Counts.epochs += 1
+            super().save(carry, history)
+
+    logs = []
+    resumed = dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(1)] * 2, base, max_epochs=10, progress=False,
+                            snapshots=Counts(path, every_s=0.0, log=logs.append))
+    assert any(f"after epoch {cut}" in m for m in logs)
+    assert Counts.epochs == max(i["epochs"] for _, i in lanes) - cut  # trained the rest only
+    for (m1, i1), (m2, i2) in zip(lanes, resumed):
+        for a, b in zip(jax.tree_util.tree_leaves(m1), jax.tree_util.tree_leaves(m2)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        assert (i1["history"], i1["stop"]) == (i2["history"], i2["stop"])
 
 
 def test_stratified_fine_tunes_as_lanes_equal_the_fine_tunes_one_by_one():

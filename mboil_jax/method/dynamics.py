@@ -490,12 +490,13 @@ class Dynamics:
         return model, info
 
     def fit_lanes(self, shared: Transitions, owns: list[Transitions], keys, init: EnsembleModel,
-                  max_epochs: int | None = None, progress: bool = True):
+                  max_epochs: int | None = None, progress: bool = True, snapshots: FitSnapshots | None = None):
         """Fine-tunes ``init`` on ``shared + owns[l]`` for every lane l as one computation
         (the lanes a vmap axis): lane l computes what ``fit(concat(shared, owns[l]), keys[l],
         init=init, max_epochs=...)`` computes (the same holdout split, minibatches and early
         stopping), up to float rounding of the batched matmuls. Every lane keeps ``init``'s
-        normaliser. Returns ``[(EnsembleModel, info)]``, one per lane."""
+        normaliser. ``snapshots``: as ``fit``'s (the carry's leaves gain a leading lane axis,
+        its history is one list per lane). Returns ``[(EnsembleModel, info)]``, one per lane."""
         from tqdm import tqdm
 
         cfg = self.config
@@ -583,8 +584,21 @@ class Dynamics:
         keys = [ln["key"] for ln in lanes]
         history, since = [[] for _ in range(L)], np.zeros(L, int)
         stop, done = ["max_epochs"] * L, np.zeros(L, bool)
+        start = 0
+        if snapshots is not None:
+            like = FitCarry(state, best_params, jnp.asarray(best_mse), jnp.asarray(since), jnp.asarray(0),
+                            jnp.stack(keys))
+            saved = snapshots.restore(like)
+            if saved is not None:
+                carry, history = saved
+                state, best_params, best_mse = carry.state, carry.best_params, np.asarray(carry.best_mse)
+                since, start, keys = np.asarray(carry.since).astype(int), int(carry.next_epoch), list(carry.key)
+                history = [list(h) for h in history]
+                done = since > cfg.patience  # a lane ends only by early stopping (or at max_epochs)
+                stop = ["early_stopping" if d else "max_epochs" for d in done]
         lane_steps = jnp.asarray([ln["steps"] for ln in lanes], jnp.int32)
-        for epoch in tqdm(range(n_epochs), desc=f"dynamics fit ({L} lanes)", disable=not progress, mininterval=2):
+        epochs = range(start if not done.all() else n_epochs, n_epochs)
+        for epoch in tqdm(epochs, desc=f"dynamics fit ({L} lanes)", disable=not progress, mininterval=2):
             perms, n_eff, own_idx = [], [], []
             for i in range(L):  # each lane draws exactly what fit() draws for its data
                 keys[i], sub = jax.random.split(keys[i])
@@ -619,6 +633,9 @@ class Dynamics:
                                    "grad_steps": (epoch + 1) * lanes[i]["steps"]})
                 if since[i] > cfg.patience:
                     stop[i], done[i] = "early_stopping", True
+            if snapshots is not None:
+                snapshots.save(FitCarry(state, best_params, jnp.asarray(best_mse), jnp.asarray(since),
+                                        jnp.asarray(epoch + 1), jnp.stack(keys)), history)
             if done.all():
                 break
         out = []

@@ -8,7 +8,8 @@ sharing the cache (concurrent processes on one machine) never read a half-writte
 
 * ``fit_or_load(dyn, data, seed, cache_dir, ...)``: one model.
   A fit cut off midway resumes from its last snapshot (``PartialFit``, ``model_<tag>.partial``:
-  written at most once a minute) and ends as the uninterrupted fit would.
+  written at most once a minute) and ends as the uninterrupted fit would; likewise the lanes
+  (``lanes_<hash of their tags>.partial``).
 * ``finetune_or_load_lanes(dyn, shared, subsets, seed, cache_dir, base, base_tag, ...)``: the
   fine-tunes of ``base`` on ``shared + subset`` for several subsets, the missing ones fitted
   as lanes of one computation (``Dynamics.fit_lanes``).
@@ -122,7 +123,7 @@ class PartialFit(FitSnapshots):
             self.log(f"could not resume the dynamics fit from {self.path} ({type(e).__name__}: {e}); fitting afresh")
             self.clear()
             return None
-        self.log(f"resuming the dynamics fit from {self.path} after epoch {len(history)}")
+        self.log(f"resuming the dynamics fit from {self.path} after epoch {int(carry.next_epoch)}")
         return carry, history
 
     def save(self, carry, history: list[dict]) -> None:
@@ -192,12 +193,15 @@ def finetune_or_load_lanes(dyn, shared_ds, subsets, key_seed: int, cache_dir: st
         t = time.time()
         shared = Transitions(shared_ds.observations, shared_ds.actions, shared_ds.next_observations)
         owns = [Transitions(subsets[i].observations, subsets[i].actions, subsets[i].next_observations) for i in missing]
+        lanes_tag = hashlib.sha256("|".join(tags[i] for i in missing).encode()).hexdigest()[:20]
+        partial = PartialFit(os.path.join(cache_dir, f"lanes_{lanes_tag}.partial"), log=log)
         fitted = dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(key_seed)] * len(missing), base,
-                               max_epochs=max_epochs, progress=progress)
+                               max_epochs=max_epochs, progress=progress, snapshots=partial)
         wall = round(time.time() - t, 1)
         for i, (model, info) in zip(missing, fitted):
             info["fit_wall_s"] = wall
             info["data_sha256"] = fit_sets[i].checksum()
             save(cache_dir, tags[i], model, info, log)
             out[i] = (model, dict(info, tag=tags[i]))
+        partial.clear()
     return out
