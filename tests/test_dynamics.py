@@ -226,10 +226,11 @@ def test_reference_uncertainty_is_the_noise_norm_on_the_data(fitted):
 
 def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, monkeypatch):
     """A fit is saved beside its cache path and renamed into place, its info file last; the
-    second call loads it. If another run saves the same fit while this one is fitting, its
-    files stay untouched (no temporary directory is left) and this run uses its own fit."""
+    second call loads it; the fit's snapshots are gone. If another run saves the same fit
+    while this one is fitting, its files stay untouched (no temporary directory is left) and
+    this run uses its own fit."""
     from mboil_jax.data.schema import Dataset
-    from mboil_jax.run import checkpoint, lane_models
+    from mboil_jax.run import checkpoint, lane_models, model_cache
 
     data, _ = linear_system(600, 7)
     ds = Dataset(observations=data.obs, actions=data.actions, next_observations=data.next_obs,
@@ -238,6 +239,7 @@ def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, 
     cfg = DynamicsConfig(num_members=2, num_elites=1, hidden=(8,), weight_decay=(0.0, 0.0), max_epochs=2,
                          patience=100)
     dyn = Dynamics(OBS, ACT, cfg)
+    monkeypatch.setattr(model_cache.PartialFit, "EVERY_S", 0.0)  # a snapshot after every epoch, cleared at the end
     model, info = lane_models.fit_or_load_model(dyn, ds, 0, str(tmp_path / "a"), False, log=lambda m: None)
     saved = sorted(p.name for p in (tmp_path / "a").iterdir())
     assert saved == [f"model_{info['tag']}", f"model_{info['tag']}.json"]
@@ -246,6 +248,7 @@ def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, 
     assert logs and logs[0].startswith("loaded cached") and info2["tag"] == info["tag"]
     np.testing.assert_array_equal(np.asarray(again.elites), np.asarray(model.elites))
 
+    monkeypatch.setattr(model_cache.PartialFit, "EVERY_S", 60.0)  # below, only the model's own save
     real_save = checkpoint.save_tree
     def save_while_another_run_saves_first(path, tree):  # noqa: E306
         real_save(path, tree)
@@ -259,6 +262,27 @@ def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, 
     assert left == [f"model_{info3['tag']}"]  # theirs kept, no .tmp-*, no info file of ours over theirs
     assert os.listdir(tmp_path / "b" / left[0]) == ["theirs"]
     assert any("saved by another run" in m for m in logs)
+
+
+class Killed(Exception):
+    """The process running a fit dies (raised right after a snapshot)."""
+
+
+def snapshots(path, dies_after=None, log=lambda m: None):
+    """A ``PartialFit`` writing after every epoch that counts its epochs (``.epochs``) and,
+    with ``dies_after(history)``, raises ``Killed`` right after the snapshot it accepts."""
+    from mboil_jax.run.model_cache import PartialFit
+
+    class Snapshots(PartialFit):
+        epochs = 0
+
+        def save(self, carry, history):
+            self.epochs += 1
+            super().save(carry, history)
+            if dies_after is not None and dies_after(history):
+                raise Killed
+
+    return Snapshots(path, every_s=0.0, log=log)
 
 
 def test_a_fit_cut_off_midway_resumes_to_the_uninterrupted_fit(tmp_path):
@@ -276,29 +300,13 @@ def test_a_fit_cut_off_midway_resumes_to_the_uninterrupted_fit(tmp_path):
     whole, info = dyn.fit(data, jax.random.PRNGKey(4), progress=False)
     assert 3 < info["epochs"] < 20 and info["stop"] == "early_stopping"  # cut off before it stopped
 
-    class Killed(Exception):
-        pass
-
-    class DiesAfterEpoch3(PartialFit):
-        def save(self, carry, history):
-            super().save(carry, history)
-            if len(history) == 3:
-                raise Killed
-
     path = str(tmp_path / "model_x.partial")
     with pytest.raises(Killed):
-        dyn.fit(data, jax.random.PRNGKey(4), progress=False, snapshots=DiesAfterEpoch3(path, every_s=0.0))
-    class Counts(PartialFit):
-        epochs = 0
-
-        def save(self, carry, history):
-            Counts.epochs += 1
-            super().save(carry, history)
-
+        dyn.fit(data, jax.random.PRNGKey(4), progress=False, snapshots=snapshots(path, lambda h: len(h) == 3))
     logs = []
-    resumed, info_r = dyn.fit(data, jax.random.PRNGKey(4), progress=False,
-                              snapshots=Counts(path, every_s=0.0, log=logs.append))
-    assert any("after epoch 3" in m for m in logs) and Counts.epochs == info["epochs"] - 3  # trained the rest only
+    snaps = snapshots(path, log=logs.append)
+    resumed, info_r = dyn.fit(data, jax.random.PRNGKey(4), progress=False, snapshots=snaps)
+    assert any("after epoch 3" in m for m in logs) and snaps.epochs == info["epochs"] - 3  # trained the rest only
     assert info_r["history"] == info["history"] and info_r["stop"] == info["stop"]
     for a, b in zip(jax.tree_util.tree_leaves(resumed), jax.tree_util.tree_leaves(whole)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -335,35 +343,17 @@ def test_fine_tunes_as_lanes_equal_the_fine_tunes_one_by_one(tmp_path):
     assert lanes[0][1]["n_train"] != lanes[1][1]["n_train"]
     assert lanes[0][1]["epochs"] != lanes[1][1]["epochs"] and {i["stop"] for _, i in lanes} == {"early_stopping"}
 
-    from mboil_jax.run.model_cache import PartialFit
-
     cut = min(i["epochs"] for _, i in lanes)  # one lane has stopped, the other goes on
-
-    class Killed(Exception):
-        pass
-
-    class DiesAfterCut(PartialFit):
-        def save(self, carry, history):
-            super().save(carry, history)
-            if len(history[1]) == cut:
-                raise Killed
-
     path = str(tmp_path / "lanes_x.partial")
     with pytest.raises(Killed):
         dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(1)] * 2, base, max_epochs=10, progress=False,
-                      snapshots=DiesAfterCut(path, every_s=0.0))
-    class Counts(PartialFit):
-        epochs = 0
-
-        def save(self, carry, history):
-            Counts.epochs += 1
-            super().save(carry, history)
-
+                      snapshots=snapshots(path, lambda h: len(h[1]) == cut))
     logs = []
+    snaps = snapshots(path, log=logs.append)
     resumed = dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(1)] * 2, base, max_epochs=10, progress=False,
-                            snapshots=Counts(path, every_s=0.0, log=logs.append))
+                            snapshots=snaps)
     assert any(f"after epoch {cut}" in m for m in logs)
-    assert Counts.epochs == max(i["epochs"] for _, i in lanes) - cut  # trained the rest only
+    assert snaps.epochs == max(i["epochs"] for _, i in lanes) - cut  # trained the rest only
     for (m1, i1), (m2, i2) in zip(lanes, resumed):
         for a, b in zip(jax.tree_util.tree_leaves(m1), jax.tree_util.tree_leaves(m2)):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

@@ -104,10 +104,14 @@ def save(cache_dir: str, tag: str, model, info: dict, log=print) -> None:
 class PartialFit(FitSnapshots):
     """A fit's progress on disk: the ``FitCarry`` in an orbax folder at ``path`` and its
     epochs' history in ``path.json`` (written last, removed first: a folder without it is
-    an interrupted write and is ignored). Saved at most every ``every_s`` seconds."""
+    an interrupted write and is ignored). Saved at most every ``every_s`` seconds (default
+    ``EVERY_S``)."""
 
-    def __init__(self, path: str, every_s: float = 60.0, log=print):
-        self.path, self.every_s, self.log = path, every_s, log
+    EVERY_S = 60.0
+
+    def __init__(self, path: str, every_s: float | None = None, log=print):
+        self.path, self.log = path, log
+        self.every_s = self.EVERY_S if every_s is None else every_s
         self.last = time.time()
 
     def restore(self, like):
