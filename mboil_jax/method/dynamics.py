@@ -437,7 +437,6 @@ class Dynamics:
                 carry, history = saved
                 state, best_params, key = carry.state, carry.best_params, carry.key
                 best_mse, since, start = np.asarray(carry.best_mse), int(carry.since), int(carry.next_epoch)
-                history = list(history)
         n_epochs = cfg.max_epochs if max_epochs is None else max_epochs
         if history and target_mse is not None and history[-1]["holdout_mse_elites"] <= target_mse:
             stop, start = "target", n_epochs  # saved after its last epoch, cut off before it returned
@@ -593,7 +592,6 @@ class Dynamics:
                 carry, history = saved
                 state, best_params, best_mse = carry.state, carry.best_params, np.asarray(carry.best_mse)
                 since, start, keys = np.asarray(carry.since).astype(int), int(carry.next_epoch), list(carry.key)
-                history = [list(h) for h in history]
                 done = since > cfg.patience  # a lane ends only by early stopping (or at max_epochs)
                 stop = ["early_stopping" if d else "max_epochs" for d in done]
         lane_steps = jnp.asarray([ln["steps"] for ln in lanes], jnp.int32)
