@@ -400,6 +400,109 @@ def superseded_cells(folder: str, why: str, names=None) -> list[str]:
     return out
 
 
+U_CONSTANT_REL = 0.01
+"""an alg2 record's penalty is constant when every lane's mean U along the rollouts is within
+this fraction of its U_ref (the uncertainty issue's acceptance)"""
+
+COLLAPSED_U_FOLDER = "cells_collapsed_u"
+"""where a cell's record run before the fixed log-variance bounds goes when the cell is re-run"""
+
+
+def u_over_ref(rec: dict) -> list[float] | None:
+    """Per lane, the record's mean U along the training rollouts over its U_ref (U's mean on
+    that lane model's training data); None where the record lacks either."""
+    res = rec.get("results", {}).get(rec.get("algo"), {})
+    u, fits = res.get("uncertainty_mean"), res.get("model_fits") or []
+    refs = [f.get("penalty_ref") for f in fits]
+    if not u or len(refs) != len(u) or any(not r for r in refs):
+        return None
+    return [float(a) / float(b) for a, b in zip(u, refs)]
+
+
+def constant_penalty(rec: dict) -> bool:
+    """Whether the record's mean U along the rollouts equals U_ref to ``U_CONSTANT_REL`` in every lane."""
+    ratio = u_over_ref(rec)
+    return ratio is not None and all(abs(x - 1.0) <= U_CONSTANT_REL for x in ratio)
+
+
+def fit_summary(rec: dict) -> str:
+    """The record's dynamics fits in words: shared fit and fine-tunes, epochs (stop reason)."""
+    fits = rec.get("results", {}).get(rec.get("algo"), {}).get("model_fits") or []
+    shared = sorted({(f["shared_fit"].get("epochs"), f["shared_fit"].get("stop")) for f in fits if f.get("shared_fit")},
+                    key=str)
+    own = sorted({(f.get("epochs"), f.get("stop")) for f in fits}, key=str)
+
+    def say(fs):
+        return ", ".join(f"{e} ({s})" for e, s in fs)
+    return (f"shared {say(shared)}; fine-tunes {say(own)}" if shared else say(own)) if fits else "-"
+
+
+def before_after_penalty_fix(names) -> tuple[list[dict], list[str]]:
+    """Each of the cells ``names`` run before the fixed log-variance bounds beside its re-run:
+    the old record from ``results/cells_collapsed_u/`` (set aside when the cell was re-run) and
+    the new one from ``results/cells/``, or, not re-run yet, the record still in ``cells/`` whose
+    penalty is constant. Per side: score, U / U_ref per lane, the penalty, the fits; and the
+    re-run minus the old run per seed (paired where the seeds agree) with its 95% seed-bootstrap
+    interval. Returns the rows and their markdown lines."""
+    rows = []
+    for name in sorted(names):
+        old_path = os.path.join(RESULTS, COLLAPSED_U_FOLDER, f"{name}.json")
+        new_path = os.path.join(CELLS, f"{name}.json")
+        old = _load(old_path)
+        new = _load(new_path)
+        if old is None:
+            if new is None or not constant_penalty(new):
+                continue
+            old, new = new, None
+        rows.append({"cell": name, "before": _side(old), "after": None if new is None else _side(new),
+                     "after_minus_before": None if new is None else _difference(old, new)})
+    if not rows:
+        return rows, []
+    md = ["", "Before and after the uncertainty fix (fixed log-variance bounds, records run before it in "
+          f"`results/{COLLAPSED_U_FOLDER}/`): score, U / U_ref (mean U along the training rollouts over its mean "
+          "on the model's training data, per lane: 1.0000 in every lane is a constant penalty), the penalty, the "
+          "model fits; the difference is re-run minus old run, paired by seed, with its 95% seed-bootstrap "
+          "interval.", "",
+          "| cell | before: score | U / U_ref | penalty | fits | after: score | U / U_ref | penalty | fits | "
+          "after - before |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        b, a, d = r["before"], r["after"], r["after_minus_before"]
+        after = "not re-run yet | | | " if a is None else f"{a['score']} | {a['u_over_ref_txt']} | {a['penalty']} | {a['fits']}"
+        diff = "" if d is None else f"{d['mean']:+.3f} [{d['lo']:+.3f}, {d['hi']:+.3f}] ({d['kind']})"
+        md.append(f"| {r['cell']} | {b['score']} | {b['u_over_ref_txt']} | {b['penalty']} | {b['fits']} | {after} | "
+                  f"{diff} |")
+    return rows, md
+
+
+def _load(path: str) -> dict | None:
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def _side(rec: dict) -> dict:
+    ratio = u_over_ref(rec)
+    scale = rec.get("penalty_scale")
+    per = " U / U_ref" if scale == "data" else " U"
+    return {"seeds": rec.get("seeds"), "scores": rec.get("scores"), "mean": rec.get("mean"),
+            "score": f"{rec['mean']:.3f} ± {rec['std']:.3f} ({len(rec.get('scores') or [])} seeds)",
+            "u_over_ref": ratio,
+            "u_over_ref_txt": "-" if ratio is None else (f"{min(ratio):.4f}" if max(ratio) - min(ratio) < 5e-5
+                                                         else f"{min(ratio):.4f}-{max(ratio):.4f}"),
+            "penalty": f"{rec.get('penalty')} {rec.get('penalty_coef')} x{per}", "fits": fit_summary(rec),
+            "commit": str(rec.get("commit"))[:12], "device": rec.get("device")}
+
+
+def _difference(old: dict, new: dict) -> dict:
+    a, b = old.get("scores"), new.get("scores")
+    if old.get("seeds") == new.get("seeds"):
+        m, lo, hi = seed_bootstrap(np.asarray(b, float) - np.asarray(a, float))
+        return {"mean": m, "lo": lo, "hi": hi, "kind": "paired"}
+    m, lo, hi = diff_bootstrap(b, a)
+    return {"mean": m, "lo": lo, "hi": hi, "kind": "unpaired: the seeds differ"}
+
+
 def seed_bootstrap(values, n_boot: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
     """Mean of per-seed ``values`` and its seed-bootstrap 95% interval (paired differences:
     pass ``a - b``)."""

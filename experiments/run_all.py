@@ -43,14 +43,11 @@ import table1
 import table2
 import table3
 from mboil_jax.method.variants import VARIANTS
-from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, deterministic_demos,
-                    group_key, penalised, recorded, run_batch, run_cell, trains_policy)
+from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, constant_penalty,
+                    deterministic_demos, group_key, penalised, recorded, run_batch, run_cell, trains_policy)
 
 TABLES = {"table1": table1, "table2": table2, "table3": table3, "horizon": horizon}
 STALE = os.path.join(RESULTS, STALE_FOLDER)
-U_CONSTANT_REL = 0.01
-"""an alg2 record's penalty is constant when every lane's mean U along the rollouts is within
-this fraction of its U_ref (the uncertainty issue's acceptance)"""
 
 
 # ------------------------------------------------------------------ staleness
@@ -59,16 +56,6 @@ def capped_fits(rec: dict) -> bool:
     fits = rec.get("results", {}).get(rec.get("algo"), {}).get("model_fits") or []
     stops = [f.get("stop") for f in fits] + [(f.get("shared_fit") or {}).get("stop") for f in fits]
     return "max_epochs" in stops
-
-
-def constant_penalty(rec: dict) -> bool:
-    """Whether the record's mean U along the rollouts equals U_ref to 1% in every lane."""
-    res = rec.get("results", {}).get(rec.get("algo"), {})
-    u, fits = res.get("uncertainty_mean"), res.get("model_fits") or []
-    refs = [f.get("penalty_ref") for f in fits]
-    if not u or len(refs) != len(u) or any(r is None for r in refs):
-        return False
-    return all(abs(a - b) <= U_CONSTANT_REL * abs(b) for a, b in zip(u, refs))
 
 
 STALE_CHECKS = {

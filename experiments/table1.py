@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 
-from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results, stale_cells
+from common import Cell, before_after_penalty_fix, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results, stale_cells
 
 from mboil_jax.method.variants import VARIANTS
 
@@ -56,8 +56,7 @@ def main():
     md += headline(rows)
     md += orderings(rows, ref)
     md += superseded_cells("cells_raw_penalty", "raw penalty lambda * U, lambda 1.0")
-    md += superseded_cells("cells_collapsed_u", "run before the fixed log-variance bounds: U was a constant on "
-                           "walker2d and halfcheetah (the uncertainty fix, experiments/results/uncertainty.md)")
+    md += before_after_penalty_fix({c.name for c in cells(seeds=args.seeds, bc_seeds=args.bc_seeds)})[1]
     md += stale_cells(cells(seeds=args.seeds, bc_seeds=args.bc_seeds))
     write_results("table1", rows, "\n".join(md) + "\n", partial)
     _plot(rows, ref)

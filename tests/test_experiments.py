@@ -231,6 +231,49 @@ def test_run_all_finds_each_stale_reason_and_only_those():
     assert run_all.stale_reasons(_record(algo="bc", epochs=1000, rollouts=1000, penalty_scale="none")) == []
 
 
+def test_before_after_penalty_fix_pairs_old_and_rerun_records_by_seed(tmp_path, monkeypatch):
+    import json
+
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    monkeypatch.setattr(common, "CELLS", str(tmp_path / "cells"))
+    (tmp_path / "cells").mkdir()
+    (tmp_path / common.COLLAPSED_U_FOLDER).mkdir()
+
+    def put(folder, name, scores, u, seeds=(0, 1, 2), **kw):
+        rec = _record(u=u, ref=2.0, seeds=list(seeds), scores=list(scores), **kw)
+        rec.update(mean=sum(scores) / len(scores), std=0.0, penalty="aleatoric", penalty_coef=0.05)
+        (tmp_path / folder / f"{name}.json").write_text(json.dumps(rec))
+
+    # re-run: old record set aside with a constant U, new one tracks the state (same seeds)
+    put(common.COLLAPSED_U_FOLDER, "a", [0.4, 0.5, 0.6], u=(2.0, 2.0001, 2.0))
+    put("cells", "a", [0.5, 0.8, 0.6], u=(2.6, 3.0, 2.2))
+    # not re-run yet: the constant-U record still in cells/
+    put("cells", "b", [0.3, 0.3, 0.3], u=(2.0, 2.0, 2.0))
+    # run after the fix, never set aside: not listed
+    put("cells", "c", [0.3, 0.3, 0.3], u=(2.6, 3.0, 2.2))
+    # re-run on other seeds: the difference is unpaired
+    put(common.COLLAPSED_U_FOLDER, "d", [0.4, 0.5, 0.6], u=(2.0, 2.0, 2.0))
+    put("cells", "d", [0.6, 0.7], u=(2.6, 3.0), seeds=(5, 6))
+
+    rows, md = common.before_after_penalty_fix({"a", "b", "c", "d", "e"})
+    by = {r["cell"]: r for r in rows}
+    assert sorted(by) == ["a", "b", "d"]
+    a = by["a"]
+    assert a["before"]["u_over_ref"] == pytest.approx([1.0, 1.00005, 1.0])
+    assert a["after"]["u_over_ref"] == pytest.approx([1.3, 1.5, 1.1])
+    d = a["after_minus_before"]
+    assert d["kind"] == "paired" and d["mean"] == pytest.approx(0.4 / 3)
+    # per-seed differences 0.1 / 0.3 / 0.0: the bootstrap interval lies within their range
+    assert -1e-9 <= d["lo"] <= d["mean"] <= d["hi"] <= 0.3 + 1e-9
+    assert by["b"]["after"] is None and by["b"]["after_minus_before"] is None
+    assert by["d"]["after_minus_before"]["kind"].startswith("unpaired")
+    assert by["d"]["after_minus_before"]["mean"] == pytest.approx(0.65 - 0.5)
+    lines = {ln.split(" | ")[0].strip("| "): ln for ln in md if ln.startswith("| ") and not ln.startswith("| cell")}
+    assert "1.0000-1.0001" in lines["a"] and "1.1000-1.5000" in lines["a"] and "+0.133" in lines["a"]
+    assert "not re-run yet" in lines["b"] and "1.0000 |" in lines["b"]
+    assert all(ln.count("|") == 11 for ln in lines.values())
+
+
 def test_run_all_estimate_scales_the_training_part_of_the_most_similar_record():
     import run_all
 
