@@ -461,8 +461,8 @@ def before_after_penalty_fix(names) -> tuple[list[dict], list[str]]:
     md = ["", "Before and after the uncertainty fix (fixed log-variance bounds, records run before it in "
           f"`results/{COLLAPSED_U_FOLDER}/`): score, U / U_ref (mean U along the training rollouts over its mean "
           "on the model's training data, per lane: 1.0000 in every lane is a constant penalty), the penalty, the "
-          "model fits; the difference is re-run minus old run, paired by seed, with its 95% seed-bootstrap "
-          "interval.", "",
+          "model fits; the difference is re-run minus old run, paired by seed (same seeds and expert data: the same "
+          "expert subset per seed), with its 95% seed-bootstrap interval.", "",
           "| cell | before: score | U / U_ref | penalty | fits | after: score | U / U_ref | penalty | fits | "
           "after - before |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -495,12 +495,15 @@ def _side(rec: dict) -> dict:
 
 
 def _difference(old: dict, new: dict) -> dict:
+    """``new`` minus ``old``: per seed where both ran the same seeds on the same expert data
+    (each seed then has the same expert subset), else as independent seed sets."""
     a, b = old.get("scores"), new.get("scores")
-    if old.get("seeds") == new.get("seeds"):
+    if old.get("seeds") == new.get("seeds") and old.get("expert_sha256") == new.get("expert_sha256"):
         m, lo, hi = seed_bootstrap(np.asarray(b, float) - np.asarray(a, float))
         return {"mean": m, "lo": lo, "hi": hi, "kind": "paired"}
+    why = "the seeds differ" if old.get("seeds") != new.get("seeds") else "the expert data differ"
     m, lo, hi = diff_bootstrap(b, a)
-    return {"mean": m, "lo": lo, "hi": hi, "kind": "unpaired: the seeds differ"}
+    return {"mean": m, "lo": lo, "hi": hi, "kind": f"unpaired: {why}"}
 
 
 def seed_bootstrap(values, n_boot: int = 10_000, seed: int = 0) -> tuple[float, float, float]:

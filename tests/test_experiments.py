@@ -254,10 +254,14 @@ def test_before_after_penalty_fix_pairs_old_and_rerun_records_by_seed(tmp_path, 
     # re-run on other seeds: the difference is unpaired
     put(common.COLLAPSED_U_FOLDER, "d", [0.4, 0.5, 0.6], u=(2.0, 2.0, 2.0))
     put("cells", "d", [0.6, 0.7], u=(2.6, 3.0), seeds=(5, 6))
+    # same seeds, other expert data (other subsets per seed): unpaired too
+    put(common.COLLAPSED_U_FOLDER, "f", [0.4, 0.5, 0.6], u=(2.0, 2.0, 2.0), expert_sha256="aa")
+    put("cells", "f", [0.5, 0.8, 0.6], u=(2.6, 3.0, 2.2), expert_sha256="bb")
 
-    rows, md = common.before_after_penalty_fix({"a", "b", "c", "d", "e"})
+    rows, md = common.before_after_penalty_fix({"a", "b", "c", "d", "e", "f"})
     by = {r["cell"]: r for r in rows}
-    assert sorted(by) == ["a", "b", "d"]
+    assert sorted(by) == ["a", "b", "d", "f"]
+    assert by["f"]["after_minus_before"]["kind"] == "unpaired: the expert data differ"
     a = by["a"]
     assert a["before"]["u_over_ref"] == pytest.approx([1.0, 1.00005, 1.0])
     assert a["after"]["u_over_ref"] == pytest.approx([1.3, 1.5, 1.1])
