@@ -85,6 +85,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     t_start = time.time()
     commit = git_commit()  # the code this run executes (read now: the checkout may move on while it runs)
     expert, behaviour, expert_path, behaviour_path = load_data(max(cfgs, key=lambda c: c.expert_trajs))
+    clock = {"data": time.time()}  # phase -> when it ended (``wall_phases``)
 
     import jax
     import jax.numpy as jnp
@@ -136,11 +137,13 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     def evaluate(params, n):  # [n, final_eval_episodes] returns of n lanes on common start states
         return evaluate_seeds(cfg.env, act_fn, params, n, cfg.final_eval_episodes, seed=123)
 
+    clock["setup"] = time.time()
     if not v.own_policy or cfg.compare_bc or warm:  # BC is the method, shown beside it, or its start
         results["bc"], bc_params = train_then_evaluate(work_dir, "bc", "bc_policy",
                                                        bc_lanes(ac, subsets, seeds, cfg.bc_steps), evaluate, ref, S)
         say(f"bc: normalised score {np.mean(results['bc']['scores']):.3f} +- {np.std(results['bc']['scores']):.3f}")
 
+    clock["bc"] = time.time()
     final_policy = bc_params
     if v.weighting is not None:
         results[cfg.algo], final_policy = train_weighted(cfg, work_dir, behaviour, subsets, ac, evaluate, ref, S,
@@ -152,6 +155,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     if v.own_policy and not cfg.compare_bc:
         results.pop("bc", None)
 
+    clock["method"] = time.time()
     wall = time.time() - t_start
     batch_models = None  # the batch's fitted models (all lanes), split per cell below
     if multi and os.path.exists(os.path.join(work_dir, "models")):
@@ -173,7 +177,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
             "start_states": c.start_states, "horizon": c.horizon, "penalty": c.penalty,
             "penalty_coef": c.penalty_coef, "penalty_scale": c.penalty_scale, "epochs": c.epochs,
             "rollouts": c.rollouts, "model_step": c.model_step, "model_terminate": c.model_terminate,
-            "wall_s": round(wall, 1), "device": device_name(),
+            "wall_s": round(wall, 1), "wall_phases_s": wall_phases(t_start, clock, results.get(c.algo, {})), "device": device_name(),
             "reference_returns": ref_record,
             "expert_data": expert_path, "expert_sha256": expert.checksum(),
             "behaviour_data": behaviour_path, "behaviour_sha256": None if behaviour is None else behaviour.checksum(),
@@ -195,6 +199,25 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
         print_table(summary)
         summaries.append(summary)
     return summaries
+
+
+def wall_phases(t_start: float, clock: dict, main: dict) -> dict:
+    """Where this process's ``wall_s`` went, in seconds: loading the data, setting up, BC
+    (training and evaluation; 0 where the method has none) and the method after it; for a
+    model-based method that last part split into the preparation (model fits or cache loads,
+    U_ref, the epoch's data), the training loop (compiles included; ``of_which_chunk_evals``:
+    the true-env evaluations after its chunks), the final evaluation and the rest. ``clock``:
+    phase -> time it ended, in order."""
+    phases, t = {}, t_start
+    for name, end in clock.items():
+        phases[name], t = end - t, end
+    parts = {"prepare": main.get("prepare_wall_s"), "train_loop": main.get("train_loop_wall_s"),
+             "final_eval": main.get("final_eval_wall_s")}
+    if all(v is not None for v in parts.values()):
+        method = phases.pop("method")
+        phases.update(parts, of_which_chunk_evals=main.get("chunk_eval_wall_s"),
+                      method_rest=method - sum(parts.values()))
+    return {k: round(v, 1) for k, v in phases.items()}
 
 
 def train_weighted(cfg: TrainConfig, work_dir: str, behaviour, subsets, ac, evaluate, ref, S: int, say):

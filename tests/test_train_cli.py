@@ -88,6 +88,13 @@ def test_cli_smoke_run_writes_summary_logs_and_table(uninterrupted):
     assert s["algo"] == "alg2" and s["seeds"] == [0, 1] and len(s["scores"]) == 2
     assert np.all(np.isfinite(s["scores"])) and np.all(np.isfinite(s["results"]["bc"]["scores"]))
     assert "mean+-std" in out and "bc" in out
+    # where the wall time went: disjoint phases that add up to wall_s
+    ph = s["wall_phases_s"]
+    assert sorted(ph) == ["bc", "data", "final_eval", "method_rest", "of_which_chunk_evals", "prepare", "setup",
+                          "train_loop"]
+    assert all(v >= 0 for v in ph.values()) and 0 < ph["of_which_chunk_evals"] <= ph["train_loop"]
+    assert ph["bc"] > 0 and ph["prepare"] > 0 and ph["train_loop"] > 0
+    assert abs(sum(v for k, v in ph.items() if k != "of_which_chunk_evals") - s["wall_s"]) <= 0.5, (ph, s["wall_s"])
     rows = open(os.path.join(run_dir, "metrics.csv")).read().splitlines()
     assert len(rows) == 1 + 6 * 2  # header + epochs x seeds
     assert any(f.startswith("events") for f in os.listdir(os.path.join(run_dir, "tb")))

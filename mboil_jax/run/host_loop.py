@@ -34,7 +34,9 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
 
     seeds = list(cfg.seeds)
     S = len(seeds)
+    t_prep = time.time()
     algo, data, fit_infos = prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir)
+    prep_wall = time.time() - t_prep
     seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
     mesh = seed_mesh(S)
     states = jax.vmap(algo.init)(seed_keys)
@@ -65,6 +67,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     # Ctrl-C stops after the chunk in progress, once its checkpoint is written (a second
     # Ctrl-C interrupts at once): an interrupt never lands inside a checkpoint save.
     stop = {"requested": False}
+    chunk_eval_wall = 0.0
 
     def on_sigint(signum, frame):
         if stop["requested"]:
@@ -77,9 +80,11 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     previous = signal.signal(signal.SIGINT, on_sigint)
     try:
         def after_chunk(epoch, n, states, metrics):
-            nonlocal last_u
+            nonlocal last_u, chunk_eval_wall
             last_u = metrics["uncertainty_mean"].mean(1)  # per seed, mean over the chunk's epochs
+            t_eval = time.time()
             rets = evaluate_seeds(cfg.env, act_fn, states.policy, S, cfg.eval_episodes, seed=epoch)
+            chunk_eval_wall += time.time() - t_eval
             scores = normalise(rets.mean(1), ref)
             evals.append({"epoch": epoch, "scores": scores.tolist(), "returns": rets.mean(1).tolist()})
             logger.log_chunk(epoch - n, metrics, scores)
@@ -117,13 +122,17 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     logger.close()
     ckpt.close()
     loop_wall = time.time() - t_loop
+    t_eval = time.time()
     rets = evaluate_seeds(cfg.env, act_fn, states.policy, S, cfg.final_eval_episodes, seed=99_991)
+    final_eval_wall = time.time() - t_eval
     scores = normalise(rets.mean(1), ref)
     signal = penalty_signal(last_u, fit_infos) if variant(cfg.algo).penalised else None
     if signal and not signal["tracks_state"]:
         say(f"warning: {signal['note']}")
     return {"scores": scores.tolist(), "returns": rets.mean(1).tolist(), "eval_episodes": cfg.final_eval_episodes,
             "model_fits": fit_infos, "train_loop_wall_s": round(loop_wall, 1), "evals": evals[-5:],
+            "prepare_wall_s": round(prep_wall, 1), "chunk_eval_wall_s": round(chunk_eval_wall, 1),
+            "final_eval_wall_s": round(final_eval_wall, 1),
             "uncertainty_mean": None if last_u is None else last_u.tolist(), "penalty_signal": signal}, states.policy
 
 
