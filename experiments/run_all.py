@@ -15,7 +15,8 @@ until its cell is re-run; ``--run`` moves it to ``results/cells_stale/`` first.
 Estimated GPU seconds (``estimate``): the measured wall time of the most similar recorded
 GPU cell (same task and algorithm, else the same algorithm on another task), that record's
 batch wall time divided among the cells it ran with, scaled by the epochs and rollouts
-ratio for the training part and with the fit part kept; cells with no similar record get
+ratio for the training part (its true-env evaluations, where the record's ``wall_phases_s``
+gives them, by the epochs ratio only) and with the fit part kept; cells with no similar record get
 ``None`` ("no estimate"). ``--run`` executes the cells grouped as the table scripts group
 them (cells that differ only in the trajectory count are one ``mboil_jax.batch``), up to
 ``--concurrency`` groups at once as separate processes sharing the GPU, starts a group only
@@ -97,11 +98,15 @@ def estimate(cell: Cell, refs: list[dict]) -> dict | None:
     main = ref.get("results", {}).get(ref.get("algo"), {})
     wall = ref["wall_s"] / n_cells
     train = min(wall, (main.get("train_loop_wall_s") or 0.0) / n_cells)
-    scale = 1.0
+    # the true-env evaluations after each chunk (wall_phases_s, where recorded) grow with the
+    # epochs only; the rest of the loop with epochs x rollouts
+    evals = min(train, ((ref.get("wall_phases_s") or {}).get("of_which_chunk_evals") or 0.0) / n_cells)
+    epochs_ratio = rollouts_ratio = 1.0
     if trains_policy(cell.algo):
-        scale = (PAPER_EPOCHS / max(ref.get("epochs") or PAPER_EPOCHS, 1)) * \
-                (DEFAULT_ROLLOUTS / max(ref.get("rollouts") or DEFAULT_ROLLOUTS, 1))
-    return {"s": round(wall - train + train * scale, 1),
+        epochs_ratio = PAPER_EPOCHS / max(ref.get("epochs") or PAPER_EPOCHS, 1)
+        rollouts_ratio = DEFAULT_ROLLOUTS / max(ref.get("rollouts") or DEFAULT_ROLLOUTS, 1)
+    scaled = (train - evals) * epochs_ratio * rollouts_ratio + evals * epochs_ratio
+    return {"s": round(wall - train + scaled, 1),
             "from": f"{ref['env']}-{ref['algo']}-{ref['behaviour']}-e{ref['expert_trajs']} ({ref['device']})"}
 
 

@@ -288,6 +288,11 @@ def test_run_all_estimate_scales_the_training_part_of_the_most_similar_record():
     assert run_all.estimate(common.Cell("hopper", "advil", "w", 10, (0, 1, 2)), [rec]) is None
     other = run_all.estimate(common.Cell("walker2d", "alg2", "w", 10, (0, 1, 2)), [rec])
     assert other["s"] == 350.0 and other["from"].startswith("hopper-alg2")
+    # with the phases recorded: of the 150 s training per cell 40 s are chunk evaluations, which
+    # grow with the epochs (x2) but not the rollouts (1000 -> 5000: x5); the rest grows with both
+    rec = _record(epochs=1000, rollouts=1000, wall_phases_s={"train_loop": 300.0, "of_which_chunk_evals": 80.0})
+    est = run_all.estimate(common.Cell("hopper", "alg2", "w", 10, (0, 1, 2)), [rec])
+    assert est["s"] == 50.0 + 110.0 * 2 * 5 + 40.0 * 2
 
 
 def test_run_all_plan_covers_every_table_cell_once_and_reads_records(monkeypatch, tmp_path):
