@@ -259,7 +259,9 @@ def rollout_rows(runs: list[dict] | None) -> list[dict]:
     ``ROLLOUT_SHORT``. (advil rolls out in the true env: no model fit enters it.)"""
     rows = []
     usable = [r for r in runs or [] if r.get("config") and r["config"]["algo"] == "advil" and r["env"] in ENVS]
-    other = lambda r: {k: v for k, v in r["config"].items() if k != "rollouts"}  # noqa: E731
+
+    def other(r):  # the run's settings but the rollout count
+        return {k: v for k, v in r["config"].items() if k != "rollouts"}
     for after in usable:
         ca = after["config"]
         if ca["rollouts"] != ROLLOUTS_AFTER:

@@ -56,8 +56,9 @@ def main():
     md += headline(rows)
     md += orderings(rows, ref)
     md += superseded_cells("cells_raw_penalty", "raw penalty lambda * U, lambda 1.0")
-    md += before_after_penalty_fix({c.name for c in cells(seeds=args.seeds, bc_seeds=args.bc_seeds)})[1]
-    md += stale_cells(cells(seeds=args.seeds, bc_seeds=args.bc_seeds))
+    every_cell = cells(seeds=args.seeds, bc_seeds=args.bc_seeds)
+    md += before_after_penalty_fix({c.name for c in every_cell})[1]
+    md += stale_cells(every_cell)
     write_results("table1", rows, "\n".join(md) + "\n", partial)
     _plot(rows, ref)
 
