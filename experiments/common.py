@@ -426,14 +426,21 @@ def constant_penalty(rec: dict) -> bool:
 
 
 def fit_summary(rec: dict) -> str:
-    """The record's dynamics fits in words: shared fit and fine-tunes, epochs (stop reason)."""
+    """The record's dynamics fits in words: shared fit and fine-tunes, epochs (stop reason), and
+    the epochs run on another machine than the record's (a fit resumed from a copied snapshot
+    or loaded from a copied cache: its ``fit_segments``)."""
     fits = rec.get("results", {}).get(rec.get("algo"), {}).get("model_fits") or []
-    shared = sorted({(f["shared_fit"].get("epochs"), f["shared_fit"].get("stop")) for f in fits if f.get("shared_fit")},
-                    key=str)
-    own = sorted({(f.get("epochs"), f.get("stop")) for f in fits}, key=str)
+
+    def key(f):
+        away = tuple((g["epochs"][0], g["epochs"][1], g.get("device")) for g in f.get("fit_segments") or []
+                     if g.get("device") != rec.get("device"))
+        return f.get("epochs"), f.get("stop"), away
+    shared = sorted({key(f["shared_fit"]) for f in fits if f.get("shared_fit")}, key=str)
+    own = sorted({key(f) for f in fits}, key=str)
 
     def say(fs):
-        return ", ".join(f"{e} ({s})" for e, s in fs)
+        return ", ".join(f"{e} ({s}" + "".join(f"; epochs {a}-{b} on {d}" for a, b, d in away) + ")"
+                         for e, s, away in fs)
     return (f"shared {say(shared)}; fine-tunes {say(own)}" if shared else say(own)) if fits else "-"
 
 

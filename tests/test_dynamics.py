@@ -290,8 +290,12 @@ def test_a_fit_cut_off_midway_resumes_to_the_uninterrupted_fit(tmp_path):
     process dies right after the snapshot) resumes from it in a new call and ends with the
     uninterrupted fit's parameters, elites, history and early-stopping epoch; a snapshot
     from another model's shapes is ignored (the fit starts afresh); fit_or_load leaves no
-    snapshot behind."""
-    from mboil_jax.run.model_cache import PartialFit
+    snapshot behind. The snapshots say which machine ran which epochs (``segments``), also
+    for a snapshot written before they were recorded, and fit_or_load's record carries them."""
+    import json
+
+    from mboil_jax.run.model_cache import PartialFit, fit_or_load
+    from mboil_jax.util.provenance import device_name
 
     data, _ = linear_system(2000, 3)
     cfg = DynamicsConfig(num_members=2, num_elites=1, hidden=(16,), weight_decay=(0.0, 0.0), max_epochs=20,
@@ -310,6 +314,33 @@ def test_a_fit_cut_off_midway_resumes_to_the_uninterrupted_fit(tmp_path):
     assert info_r["history"] == info["history"] and info_r["stop"] == info["stop"]
     for a, b in zip(jax.tree_util.tree_leaves(resumed), jax.tree_util.tree_leaves(whole)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    segments = snaps.segments()
+    assert [g["epochs"] for g in segments] == [[0, 3], [3, info["epochs"]]]
+    assert {g["device"] for g in segments} == {device_name()} and all(g["wall_s"] >= 0 for g in segments)
+
+    path = str(tmp_path / "model_y.partial")
+    with pytest.raises(Killed):  # a snapshot as written before segments were recorded
+        dyn.fit(data, jax.random.PRNGKey(4), progress=False, snapshots=snapshots(path, lambda h: len(h) == 2))
+    with open(path + ".json") as f:
+        saved = json.load(f)
+    assert [g["epochs"] for g in saved["segments"]] == [[0, 2]]
+    with open(path + ".json", "w") as f:
+        json.dump({"history": saved["history"]}, f)
+    snaps = snapshots(path)
+    dyn.fit(data, jax.random.PRNGKey(4), progress=False, snapshots=snaps)
+    assert snaps.segments()[0] == {"epochs": [0, 2], "device": "not recorded"}
+    assert snaps.segments()[1]["epochs"] == [2, info["epochs"]]
+
+    class Rows:  # what fit_or_load reads of a Dataset
+        observations, actions, next_observations = data
+
+        @staticmethod
+        def checksum():
+            return "linear_system(2000, 3)"
+
+    _, info_c = fit_or_load(dyn, Rows, 4, str(tmp_path / "cache"), progress=False, log=lambda m: None)
+    assert [g["epochs"] for g in info_c["fit_segments"]] == [[0, info["epochs"]]]
+    assert info_c["history"] == info["history"] and not [n for n in os.listdir(tmp_path / "cache") if "partial" in n]
 
     other = Dynamics(OBS, ACT, dataclasses.replace(cfg, hidden=(8,)))  # the snapshot on disk has hidden 16
     logs = []

@@ -278,6 +278,19 @@ def test_before_after_penalty_fix_pairs_old_and_rerun_records_by_seed(tmp_path, 
     assert all(ln.count("|") == 11 for ln in lines.values())
 
 
+def test_fit_summary_names_the_epochs_run_on_another_machine():
+    rec = _record()
+    here, cpu = rec["device"], "cpu:cpu (x86_64, 2 cores)"
+    shared = {"epochs": 136, "stop": "early_stopping",
+              "fit_segments": [{"epochs": [0, 89], "device": cpu}, {"epochs": [89, 136], "device": here}]}
+    rec["results"]["alg2"]["model_fits"] = [
+        {"epochs": 10, "stop": "max_epochs", "shared_fit": shared, "fit_segments": [{"epochs": [0, 10], "device": here}]}
+        for _ in range(2)]
+    assert common.fit_summary(rec) == f"shared 136 (early_stopping; epochs 0-89 on {cpu}); fine-tunes 10 (max_epochs)"
+    del shared["fit_segments"]  # a record from before segments were recorded
+    assert common.fit_summary(rec) == "shared 136 (early_stopping); fine-tunes 10 (max_epochs)"
+
+
 def test_run_all_estimate_scales_the_training_part_of_the_most_similar_record():
     import run_all
 

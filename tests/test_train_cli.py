@@ -102,6 +102,9 @@ def test_cli_smoke_run_writes_summary_logs_and_table(uninterrupted):
     # T_l: one shared fit on the behaviour data, fine-tuned per seed's expert subset
     fits = s["results"]["alg2"]["model_fits"]
     assert len(fits) == 2 and fits[0]["shared_fit"]["tag"] == fits[1]["shared_fit"]["tag"]
+    # and which machine ran each fit's epochs (a fit resumed elsewhere lists both)
+    for f in fits + [fits[0]["shared_fit"]]:
+        assert [g["epochs"] for g in f["fit_segments"]] == [[0, f["epochs"]]] and f["fit_segments"][0]["device"] == s["device"]
     assert "shared fit on the behaviour data" in out
     # the penalty is lambda * U / U_ref, U_ref measured per lane on its model's training data
     assert s["penalty_scale"] == "data" and s["penalty_coef"] == 0.05

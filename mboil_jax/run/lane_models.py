@@ -94,10 +94,10 @@ def fit_lane_models(cfg, dyn, behaviour, subsets, say=print):
                     "`python -m mboil_jax.diagnose` measures whether U tracks the model's error")
         models.append(m)
         rec = {k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps", "lanes", "penalty_ref",
-                                    "penalty_ref_p90_p10", "own_batch", "n_holdout_own") if k in info}
+                                    "penalty_ref_p90_p10", "own_batch", "n_holdout_own", "fit_segments") if k in info}
         rec["fit_wall_s"] = info.get("fit_wall_s")
         if base is not None:
             rec["shared_fit"] = {k: base[1].get(k) for k in ("tag", "epochs", "stop", "holdout_mse_elites",
-                                                              "grad_steps", "fit_wall_s", "vs_reference")}
+                                                              "grad_steps", "fit_wall_s", "fit_segments", "vs_reference")}
         fit_infos.append(rec)
     return models, fit_infos

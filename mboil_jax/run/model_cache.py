@@ -103,16 +103,29 @@ def save(cache_dir: str, tag: str, model, info: dict, log=print) -> None:
 
 class PartialFit(FitSnapshots):
     """A fit's progress on disk: the ``FitCarry`` in an orbax folder at ``path`` and its
-    epochs' history in ``path.json`` (written last, removed first: a folder without it is
-    an interrupted write and is ignored). Saved at most every ``every_s`` seconds (default
-    ``EVERY_S``)."""
+    epochs' history and ``segments`` in ``path.json`` (written last, removed first: a folder
+    without it is an interrupted write and is ignored). Saved at most every ``every_s`` seconds
+    (default ``EVERY_S``). A snapshot can be resumed on another machine (the cache folder
+    copied there); ``segments()`` says which machine ran which epochs."""
 
     EVERY_S = 60.0
 
     def __init__(self, path: str, every_s: float | None = None, log=print):
         self.path, self.log = path, log
         self.every_s = self.EVERY_S if every_s is None else every_s
-        self.last = time.time()
+        self.last = self.started = time.time()
+        self.earlier: list[dict] = []  # the segments of the processes before this one
+        self.first_epoch = self.end_epoch = 0  # this process's epochs: [first_epoch, end_epoch)
+
+    def segments(self) -> list[dict]:
+        """Where the fit's epochs ran, in order: ``{"epochs": [first, end), "device", "wall_s"}``
+        per process (epochs of a snapshot written before segments were recorded: device
+        "not recorded")."""
+        from mboil_jax.util.provenance import device_name
+
+        own = {"epochs": [self.first_epoch, self.end_epoch], "device": device_name(),
+               "wall_s": round(time.time() - self.started, 1)}
+        return self.earlier + ([own] if self.end_epoch > self.first_epoch else [])
 
     def restore(self, like):
         from mboil_jax.run import checkpoint
@@ -122,17 +135,21 @@ class PartialFit(FitSnapshots):
         try:
             carry = checkpoint.load_tree(self.path, like)
             with open(self.path + ".json") as f:
-                history = json.load(f)["history"]
+                saved = json.load(f)
+            history = saved["history"]
         except Exception as e:  # another shape or format (e.g. written by other code): fit afresh
             self.log(f"could not resume the dynamics fit from {self.path} ({type(e).__name__}: {e}); fitting afresh")
             self.clear()
             return None
-        self.log(f"resuming the dynamics fit from {self.path} after epoch {int(carry.next_epoch)}")
+        self.first_epoch = self.end_epoch = int(carry.next_epoch)
+        self.earlier = saved.get("segments") or [{"epochs": [0, self.first_epoch], "device": "not recorded"}]
+        self.log(f"resuming the dynamics fit from {self.path} after epoch {self.first_epoch}")
         return carry, history
 
     def save(self, carry, history: list[dict]) -> None:
         from mboil_jax.run import checkpoint
 
+        self.end_epoch = int(carry.next_epoch)
         if time.time() - self.last < self.every_s:
             return
         tmp = f"{self.path}.tmp-{os.getpid()}"
@@ -144,7 +161,7 @@ class PartialFit(FitSnapshots):
         except OSError:  # another run fitting the same model renamed its snapshot in meanwhile
             shutil.rmtree(tmp, ignore_errors=True)
             return
-        atomic_write_json(self.path + ".json", {"history": history})
+        atomic_write_json(self.path + ".json", {"history": history, "segments": self.segments()})
         self.last = time.time()
 
     def clear(self) -> None:
@@ -172,6 +189,7 @@ def fit_or_load(dyn, data_ds, key_seed: int, cache_dir: str, progress: bool, log
     model, info = dyn.fit(trans, jax.random.PRNGKey(key_seed), progress=progress, init=init, max_epochs=max_epochs,
                           own_rows=own_rows, snapshots=partial)
     info["fit_wall_s"] = round(time.time() - t, 1)  # this process's part, for a resumed fit
+    info["fit_segments"] = partial.segments()  # which machine ran which epochs
     info["data_sha256"] = data_ds.checksum()
     save(cache_dir, tag, model, info, log)
     partial.clear()
@@ -201,9 +219,10 @@ def finetune_or_load_lanes(dyn, shared_ds, subsets, key_seed: int, cache_dir: st
         partial = PartialFit(os.path.join(cache_dir, f"lanes_{lanes_tag}.partial"), log=log)
         fitted = dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(key_seed)] * len(missing), base,
                                max_epochs=max_epochs, progress=progress, snapshots=partial)
-        wall = round(time.time() - t, 1)
+        wall, segments = round(time.time() - t, 1), partial.segments()
         for i, (model, info) in zip(missing, fitted):
             info["fit_wall_s"] = wall
+            info["fit_segments"] = segments  # of the lanes' common loop
             info["data_sha256"] = fit_sets[i].checksum()
             save(cache_dir, tags[i], model, info, log)
             out[i] = (model, dict(info, tag=tags[i]))
