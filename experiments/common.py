@@ -439,7 +439,8 @@ def fit_summary(rec: dict) -> str:
     own = sorted({key(f) for f in fits}, key=str)
 
     def say(fs):
-        return ", ".join(f"{e} ({s}" + "".join(f"; epochs {a}-{b} on {d}" for a, b, d in away) + ")"
+        return ", ".join(f"{e} ({s}" + "".join(f"; epochs {a}-{b} on {'a machine not recorded' if d == 'not recorded' else d}"
+                                               for a, b, d in away) + ")"
                          for e, s, away in fs)
     return (f"shared {say(shared)}; fine-tunes {say(own)}" if shared else say(own)) if fits else "-"
 

@@ -287,6 +287,8 @@ def test_fit_summary_names_the_epochs_run_on_another_machine():
         {"epochs": 10, "stop": "max_epochs", "shared_fit": shared, "fit_segments": [{"epochs": [0, 10], "device": here}]}
         for _ in range(2)]
     assert common.fit_summary(rec) == f"shared 136 (early_stopping; epochs 0-89 on {cpu}); fine-tunes 10 (max_epochs)"
+    shared["fit_segments"][0]["device"] = "not recorded"  # resumed from a snapshot written before segments were
+    assert "(early_stopping; epochs 0-89 on a machine not recorded)" in common.fit_summary(rec)
     del shared["fit_segments"]  # a record from before segments were recorded
     assert common.fit_summary(rec) == "shared 136 (early_stopping); fine-tunes 10 (max_epochs)"
 
