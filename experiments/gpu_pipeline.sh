@@ -4,17 +4,19 @@
 # R (OUT_DIR/results, with R/cells), T0, `left` (seconds of the budget left) and `stage`
 # (a timestamped line in LOG/stages.txt); copies the repository to OUT_DIR/repo and works
 # there, so the run is independent of later edits; turns off JAX's GPU memory preallocation
-# (several processes share the GPU). MODEL_CACHE_IN=<folder> (e.g. a copy of another machine's
-# ~/.cache/mboil_jax/datasets/models): its fitted models and fit snapshots are copied into this
-# host's model cache first (existing ones kept), so the cells load those fits, or resume the
-# snapshots, instead of fitting from scratch; each record's fit_segments says where which
-# epochs ran.
+# (several processes share the GPU). CACHE_IN=<folder> laid out like the cache
+# (~/.cache/mboil_jax: datasets/*.npz with their .json, datasets/models/): its datasets,
+# fitted models and fit snapshots are copied into this host's cache first (existing ones
+# kept). Datasets built on CPUs with other BLAS kernels differ in their last bits (the H100
+# and H200 hosts' do), so a re-run meant to pair with a recorded cell brings that cell's
+# datasets; cached fits are loaded, snapshots resumed, and each record's fit_segments says
+# where which epochs ran.
 DIR=${2:?usage: $1 OUT_DIR BUDGET_S}
 BUDGET=${3:?usage: $1 OUT_DIR BUDGET_S}
-if [ -n "${MODEL_CACHE_IN:-}" ]; then
-  [ -d "$MODEL_CACHE_IN" ] || { echo "$1: MODEL_CACHE_IN=$MODEL_CACHE_IN is not a folder" >&2; exit 2; }
-  MODELS="${MBOIL_CACHE:-$HOME/.cache/mboil_jax}/datasets/models"; mkdir -p "$MODELS"
-  cp -rn "$MODEL_CACHE_IN"/. "$MODELS"/ || exit 2
+if [ -n "${CACHE_IN:-}" ]; then
+  [ -d "$CACHE_IN" ] || { echo "$1: CACHE_IN=$CACHE_IN is not a folder" >&2; exit 2; }
+  CACHE="${MBOIL_CACHE:-$HOME/.cache/mboil_jax}"; mkdir -p "$CACHE"
+  cp -rn "$CACHE_IN"/. "$CACHE"/ || exit 2
 fi
 T0=$(date +%s)
 left() { echo $(( BUDGET - ($(date +%s) - T0) )); }

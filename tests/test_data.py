@@ -139,6 +139,9 @@ def test_expert_demonstrations_sampled_by_default_deterministic_on_request():
         warnings.warn("expert_det reproduces the recorded demonstrations' first steps but not their "
                       "checksum on this CPU (float rounding)")
     assert max(det.meta["action_noise"]["executed_minus_deterministic_std"]) < 1e-6
+    # the sidecar names what the bits depend on: the CPU and its BLAS kernels
+    assert det.meta["built_on"]["cpu"] and isinstance(det.meta["built_on"]["avx512"], bool)
+    assert det.meta["built_on"]["blas"] and all(b.split()[0] for b in det.meta["built_on"]["blas"])
     sampled = generate("hopper", "expert", size=3, progress=False)
     assert sampled.meta["sources"][0]["mode"] == "sampled" and sampled.meta["kind"] == "expert"
     dev = np.asarray(sampled.meta["action_noise"]["executed_minus_deterministic_std"])

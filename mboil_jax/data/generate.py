@@ -13,8 +13,10 @@
   (sampled actions, as ``expert``, from another random stream, so disjoint from the
   demonstrations) followed by ``MIX_RANDOM_PER_EXPERT * size`` uniform-random episodes.
 
-Same arguments -> identical arrays (numpy Generators seeded from ``seed``, and the policies'
-matrix products on ``BLAS_THREADS`` threads whatever the process's thread settings).
+Same arguments -> identical arrays on one machine (numpy Generators seeded from ``seed``, and
+the policies' matrix products on ``BLAS_THREADS`` threads whatever the process's thread
+settings). Not across CPUs whose BLAS kernels differ: their last bits differ and the episodes
+drift apart (``built_on`` in the sidecar names the CPU and kernels; experiments/README.md).
 """
 
 from __future__ import annotations
@@ -127,13 +129,37 @@ def _stats(ds: Dataset) -> dict:
             "return_histogram": {"counts": hist.tolist(), "edges": [float(e) for e in edges]}}
 
 
+def build_host() -> dict:
+    """The CPU a dataset is built on and the BLAS kernels of its policies' products, e.g.
+    ``{"cpu": "AMD EPYC", "avx512": False, "blas": ["openblas Haswell"]}``: datasets built
+    with other kernels differ in their last bits."""
+    import platform
+
+    from threadpoolctl import threadpool_info
+
+    cpu, flags = platform.processor() or platform.machine(), ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            info = f.read()
+        cpu = next((ln.split(":", 1)[1].strip() for ln in info.splitlines() if ln.startswith("model name")), cpu)
+        flags = next((ln for ln in info.splitlines() if ln.startswith("flags")), "")
+    except OSError:
+        pass
+    return {"cpu": cpu, "avx512": " avx512f" in flags,
+            "blas": sorted({f"{i.get('internal_api')} {i.get('architecture')}" for i in threadpool_info()
+                            if i.get("user_api") == "blas"})}
+
+
 def generate(env: str, kind: str, size: int | None = None, seed: int = 0, progress: bool = True,
              policy_root: str | None = None) -> Dataset:
-    """Builds the dataset ``kind`` in memory (see the module docstring)."""
+    """Builds the dataset ``kind`` in memory (see the module docstring); its meta's
+    ``built_on`` is ``build_host()``."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
-        return _generate(env, kind, size, seed, progress, policy_root)
+        ds = _generate(env, kind, size, seed, progress, policy_root)
+        ds.meta["built_on"] = build_host()
+        return ds
 
 
 def _generate(env: str, kind: str, size: int | None, seed: int, progress: bool, policy_root: str | None) -> Dataset:
