@@ -64,12 +64,16 @@ class Cell:
                 "--run-dir", os.path.join(runs_root, self.name), "--no-progress", *self.extra]
 
 
-def recorded(cell: Cell) -> dict | None:
-    path = os.path.join(CELLS, f"{cell.name}.json")
+def load_record(path: str) -> dict | None:
+    """The JSON record at ``path``, or None where there is none."""
     if not os.path.exists(path):
         return None
     with open(path) as f:
         return json.load(f)
+
+
+def recorded(cell: Cell) -> dict | None:
+    return load_record(os.path.join(CELLS, f"{cell.name}.json"))
 
 
 def is_done(cell: Cell, runs_root: str) -> bool:
@@ -438,10 +442,12 @@ def fit_summary(rec: dict) -> str:
     shared = sorted({key(f["shared_fit"]) for f in fits if f.get("shared_fit")}, key=str)
     own = sorted({key(f) for f in fits}, key=str)
 
+    def elsewhere(away):  # "; epochs a-b on <machine>" per segment run elsewhere
+        return "".join(f"; epochs {a}-{b} on {'a machine not recorded' if d == 'not recorded' else d}"
+                       for a, b, d in away)
+
     def say(fs):
-        return ", ".join(f"{e} ({s}" + "".join(f"; epochs {a}-{b} on {'a machine not recorded' if d == 'not recorded' else d}"
-                                               for a, b, d in away) + ")"
-                         for e, s, away in fs)
+        return ", ".join(f"{e} ({s}{elsewhere(away)})" for e, s, away in fs)
     return (f"shared {say(shared)}; fine-tunes {say(own)}" if shared else say(own)) if fits else "-"
 
 
@@ -454,10 +460,8 @@ def before_after_penalty_fix(names) -> tuple[list[dict], list[str]]:
     interval. Returns the rows and their markdown lines."""
     rows = []
     for name in sorted(names):
-        old_path = os.path.join(RESULTS, COLLAPSED_U_FOLDER, f"{name}.json")
-        new_path = os.path.join(CELLS, f"{name}.json")
-        old = _load(old_path)
-        new = _load(new_path)
+        old = load_record(os.path.join(RESULTS, COLLAPSED_U_FOLDER, f"{name}.json"))
+        new = load_record(os.path.join(CELLS, f"{name}.json"))
         if old is None:
             if new is None or not constant_penalty(new):
                 continue
@@ -480,13 +484,6 @@ def before_after_penalty_fix(names) -> tuple[list[dict], list[str]]:
         md.append(f"| {r['cell']} | {b['score']} | {b['u_over_ref_txt']} | {b['penalty']} | {b['fits']} | {after} | "
                   f"{diff} |")
     return rows, md
-
-
-def _load(path: str) -> dict | None:
-    if not os.path.exists(path):
-        return None
-    with open(path) as f:
-        return json.load(f)
 
 
 def _side(rec: dict) -> dict:
