@@ -35,3 +35,52 @@ def test_pipeline_refuses_a_cache_in_that_is_not_a_folder(script, tmp_path):
 def test_pipeline_states_its_usage_without_arguments(script):
     r = subprocess.run(["bash", os.path.join(ROOT, "experiments", script)], capture_output=True, text=True, timeout=60)
     assert r.returncode != 0 and "usage" in r.stderr
+
+
+def _git(repo, *args):
+    subprocess.run(["git", "-C", str(repo), *args], check=True, capture_output=True)
+
+
+def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tmp_path):
+    work = tmp_path / "work"
+    (work / "results" / "cells").mkdir(parents=True)
+    (work / "results" / "policies").mkdir()
+    (work / "logs").mkdir()
+    (work / "results" / "cells" / "walker2d-alg2-w-e3-behaviour-h10.json").write_text('{"new": 1}')
+    (work / "results" / "finetune_expert.json").write_text("[]")
+    (work / "results" / "policies" / "walker2d-alg2-w-e3-behaviour-h10.npz").write_bytes(b"policy")
+    (work / "logs" / "stages.txt").write_text("0 s: start\n12 s: done\n")
+    dest = tmp_path / "dest"
+    r = subprocess.run(["bash", os.path.join(ROOT, "experiments", "gpu_pack.sh"), str(work), str(dest), "30"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(dest)) == ["policies_walker2d.tar", "results.tgz"]  # no temporaries left
+
+    repo = tmp_path / "repo"
+    (repo / "experiments" / "results" / "cells").mkdir(parents=True)
+    (repo / "experiments" / "results" / "policies").mkdir()
+    for s in ("gpu_unpack.sh",):
+        (repo / "experiments" / s).write_text(open(os.path.join(ROOT, "experiments", s)).read())
+    old = repo / "experiments" / "results" / "cells" / "walker2d-alg2-w-e3-behaviour-h10.json"
+    old.write_text('{"old": 1}')
+    _git(repo, "init", "-q")
+    _git(repo, "add", ".")
+    _git(repo, "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "old")
+    unpack = ["bash", str(repo / "experiments" / "gpu_unpack.sh"), str(dest)]
+    r = subprocess.run(unpack, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert old.read_text() == '{"new": 1}'
+    aside = repo / "experiments" / "results" / "cells_collapsed_u" / old.name
+    assert aside.read_text() == '{"old": 1}'
+    assert (repo / "experiments" / "results" / "policies" / "walker2d-alg2-w-e3-behaviour-h10.npz").read_bytes() == b"policy"
+    assert (repo / "runs" / "unpacked" / "results" / "finetune_expert.json").exists()
+    # a second collection of the same cell keeps the record set aside the first time
+    (dest / "results.tgz").touch()
+    r = subprocess.run(unpack, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and aside.read_text() == '{"old": 1}'
+
+
+def test_unpack_names_a_missing_archive(tmp_path):
+    r = subprocess.run(["bash", os.path.join(ROOT, "experiments", "gpu_unpack.sh"), str(tmp_path)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "results.tgz does not exist" in r.stderr

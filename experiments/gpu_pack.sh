@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Packs what an unattended pipeline (gpu_penalty_fix.sh, gpu_fit_protocol.sh, gpu_peers.sh)
+# has written so far into DEST, every 20 s, for SECONDS_LEFT seconds or until its stages.txt
+# says "done": results.tgz (WORK_DIR/results without the policies, and WORK_DIR/logs) and
+# policies_<env>.tar (the exported policies of that task's cells, so each archive stays small).
+# Each archive is written beside and renamed, so one cut off mid-copy leaves the last complete
+# one. `experiments/gpu_unpack.sh DEST` puts them into the repository.
+#   bash experiments/gpu_pack.sh WORK_DIR DEST SECONDS_LEFT
+set -u
+W=${1:?usage: gpu_pack.sh WORK_DIR DEST SECONDS_LEFT}; D=${2:?usage: gpu_pack.sh WORK_DIR DEST SECONDS_LEFT}
+end=$(( $(date +%s) + ${3:?usage: gpu_pack.sh WORK_DIR DEST SECONDS_LEFT} ))
+mkdir -p "$D"
+pack() {
+  [ -d "$W/results" ] || return 0
+  tar czf "$D/.results.tmp" --exclude=results/policies -C "$W" results logs 2>/dev/null && mv -f "$D/.results.tmp" "$D/results.tgz"
+  for e in hopper walker2d halfcheetah; do
+    fs=$(cd "$W/results/policies" 2>/dev/null && ls "$e"-* 2>/dev/null)
+    [ -n "$fs" ] && tar cf "$D/.pol.tmp" -C "$W/results/policies" $fs && mv -f "$D/.pol.tmp" "$D/policies_$e.tar"
+  done
+  return 0
+}
+while [ "$(date +%s)" -lt "$end" ]; do
+  pack; grep -q ": done" "$W/logs/stages.txt" 2>/dev/null && break; sleep 20
+done
+pack; rm -f "$D/.results.tmp" "$D/.pol.tmp"
+cat "$W/logs/stages.txt" 2>/dev/null; tail -n 4 "$W"/logs/*.log 2>/dev/null | tail -n 50
+ls -la "$D"
