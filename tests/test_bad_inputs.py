@@ -211,7 +211,7 @@ def test_two_processes_building_the_same_dataset_end_with_one_valid_file(tmp_pat
     outs = [p.communicate(timeout=300) for p in procs]
     assert all(p.returncode == 0 for p in procs), [o[1][-1000:] for o in outs]
     files = sorted(os.listdir(tmp_path))
-    assert files == ["hopper_n_4000_seed0.npz", "hopper_n_4000_seed0.npz.json"], files  # no temporary leftovers
+    assert files == ["hopper_n_4000_seed0_g2.npz", "hopper_n_4000_seed0_g2.npz.json"], files  # no temporary leftovers
     ds = load_dataset(str(tmp_path / files[0]), env="hopper")
     assert len(ds) == 4000
 

@@ -1,7 +1,6 @@
 """Dataset generation determinism, round trip, loader errors, trajectory selection."""
 
 
-import warnings
 
 import numpy as np
 import pytest
@@ -111,22 +110,47 @@ def test_episode_index_derived_from_the_end_flags_when_absent(tmp_path):
         load_dataset(_write(tmp_path, "noflags.npz", episode=None, timeouts=None), env="hopper")
 
 
-def test_expert_demonstrations_sampled_by_default_deterministic_on_request():
-    """kind 'expert' records the expert's sampled actions (their deviation from tanh(mean)
-    reported); 'expert_det' reproduces the deterministic data the committed cells were trained
-    on (bit-identical, their recorded checksum, where the CPU rounds as the recording one did;
-    their first steps everywhere) and lives in another file."""
+HOPPER_EXPERT_DET_SHA256 = "167ce4b9b7b14f42764930f95641b2c7dd8d4070e1de683778c817c5ff5a3c4c"
+"""hopper expert_det, 50 episodes, seed 0, generator 2 (built on the 2-core CPU, 2026-12-21)"""
+
+
+def _checksum_in_subprocess(code: str, **env) -> str:
     import json
     import os
+    import subprocess
+    import sys
 
-    from mboil_jax.data.generate import dataset_path, generate
+    p = subprocess.run([sys.executable, "-c", code + "; import json; print(json.dumps(ds.checksum()))"],
+                       env=dict(os.environ, JAX_PLATFORMS="cpu", **env), capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def test_datasets_do_not_depend_on_the_blas_kernels():
+    """OpenBLAS's kernels for other CPUs (what an AVX-512 host or an older one runs) round the
+    policies' float64 products differently in the last place; on the action grid the arrays are
+    the same. Without the grid the same builds differ (shown, so the check can fail)."""
+    build = "from mboil_jax.data.generate import generate; ds = generate('hopper', 'expert_det', progress=False)"
+    raw = ("import numpy as np; import mboil_jax.data.generate as g; "
+           "g.on_action_grid = lambda a: np.clip(a, -1.0, 1.0); ds = g.generate('hopper', 'expert_det', progress=False)")
+    kernels = ("Haswell", "Prescott")
+    raw_sums = {k: _checksum_in_subprocess(raw, OPENBLAS_CORETYPE=k) for k in kernels}
+    if len(set(raw_sums.values())) == 1:
+        pytest.skip("this CPU's OpenBLAS rounds alike under both kernels: nothing to show")
+    sums = {k: _checksum_in_subprocess(build, OPENBLAS_CORETYPE=k) for k in kernels}
+    assert set(sums.values()) == {HOPPER_EXPERT_DET_SHA256}, sums
+
+
+def test_expert_demonstrations_sampled_by_default_deterministic_on_request():
+    """kind 'expert' records the expert's sampled actions (their deviation from tanh(mean)
+    reported); 'expert_det' gives the deterministic demonstrations (the first steps of the data
+    the committed cells were trained on; the same bits on every CPU since the action grid) and
+    lives in another file."""
+    from mboil_jax.data.generate import ACTION_GRID, dataset_path, generate
 
     det = generate("hopper", "expert_det", progress=False)
-    cell = os.path.join(os.path.dirname(__file__), "..", "experiments", "results", "cells",
-                        "hopper-alg2-w-e3-behaviour-h10.json")
-    # Bit-identity holds on CPUs that round float64 as the recording machine did; on others
-    # (e.g. without AVX-512) the 1000-step episodes drift apart in their last float32 bits
-    # late in the episode. Every machine must reproduce the first steps of all 50 episodes.
+    # the first steps of all 50 episodes as the committed cells' demonstrations had them (built
+    # before the action grid, which moves an action by at most 7.6e-6)
     first = np.flatnonzero(np.r_[True, det.episode[1:] != det.episode[:-1]])
     assert len(first) == 50 and np.all(np.bincount(det.episode) == 1000)
     np.testing.assert_allclose(det.observations[first].astype(np.float64).sum(0)[:3],
@@ -135,10 +159,10 @@ def test_expert_demonstrations_sampled_by_default_deterministic_on_request():
                                [[33.673492968082, 28.253580272198, 22.778789132833],
                                 [-29.895650267601, 31.531237930059, 41.090996623039],
                                 [-42.996845841408, 41.892519772053, 47.970431089401]], rtol=1e-5)
-    if det.checksum() != json.load(open(cell))["expert_sha256"]:
-        warnings.warn("expert_det reproduces the recorded demonstrations' first steps but not their "
-                      "checksum on this CPU (float rounding)")
-    assert max(det.meta["action_noise"]["executed_minus_deterministic_std"]) < 1e-6
+    # the same bits on every CPU (the 2-core AMD CPU without AVX-512 and an Intel one with it)
+    assert det.checksum() == HOPPER_EXPERT_DET_SHA256
+    assert det.meta["generator"] == 2 and np.all(det.actions / ACTION_GRID == np.round(det.actions / ACTION_GRID))
+    assert max(det.meta["action_noise"]["executed_minus_deterministic_std"]) < ACTION_GRID
     # the sidecar names what the bits depend on: the CPU and its BLAS kernels
     assert det.meta["built_on"]["cpu"] and isinstance(det.meta["built_on"]["avx512"], bool)
     assert det.meta["built_on"]["blas"] and all(b.split()[0] for b in det.meta["built_on"]["blas"])

@@ -13,10 +13,11 @@
   (sampled actions, as ``expert``, from another random stream, so disjoint from the
   demonstrations) followed by ``MIX_RANDOM_PER_EXPERT * size`` uniform-random episodes.
 
-Same arguments -> identical arrays on one machine (numpy Generators seeded from ``seed``, and
-the policies' matrix products on ``BLAS_THREADS`` threads whatever the process's thread
-settings). Not across CPUs whose BLAS kernels differ: their last bits differ and the episodes
-drift apart (``built_on`` in the sidecar names the CPU and kernels; experiments/README.md).
+Same arguments -> identical arrays, on any x86-64 CPU (numpy Generators seeded from ``seed``;
+executed actions rounded to ``ACTION_GRID`` so that the last-bit rounding of the policies'
+float64 products under other BLAS kernels cannot reach the simulator). Datasets built before
+the grid (file names without ``_g2``; ``GENERATOR_VERSION``) differed across CPUs whose BLAS
+kernels differ (``built_on`` in the sidecar names the CPU and kernels; experiments/README.md).
 """
 
 from __future__ import annotations
@@ -35,12 +36,14 @@ MIX_RANDOM_PER_EXPERT = 10
 random trajectories, ``main_setting_demodice.py``)"""
 KINDS = tuple(DEFAULT_SIZES)
 BLAS_THREADS = 2
-"""BLAS threads for the policies' forward passes while a dataset is built. The arrays depend
-on it: OpenBLAS splits a product over its threads above a size, the rounding changes, and
-MuJoCo's chaos carries a last-bit difference in one action into different episodes
-(walker2d ``expert``, 50 episodes: sha256 098ff2fd... on 2 threads, ef9ffb30... on 1; the 1M
-``w`` sets came out the same). 2: the thread count the recorded datasets were built with (the
-2-core CPU's default)."""
+"""BLAS threads for the policies' forward passes while a dataset is built. Before the action
+grid the arrays depended on it (OpenBLAS splits a product over its threads above a size, the
+rounding changes, and MuJoCo's chaos carried a last-bit difference in one action into other
+episodes: walker2d ``expert``, 50 episodes, sha256 098ff2fd... on 2 threads, ef9ffb30... on 1);
+kept so that a build's speed does not depend on the process's thread settings."""
+GENERATOR_VERSION = 2
+"""2: executed actions on ``ACTION_GRID`` (2026-12-21), file names end in ``_g2``; 1 (no
+suffix): actions as the policies' float64 products gave them, bits that depend on the CPU."""
 FILE_STEMS = {"expert": "expert-sampled", "expert_det": "expert_det", "w": "w", "n": "n", "mix": "mix"}
 """the kind's part of a cached file name (sampled expert data has its own name, so a file
 built when ``expert`` meant deterministic demonstrations is never read as sampled ones)"""
@@ -50,6 +53,23 @@ def default_data_dir() -> str:
     from mboil_jax.util.io import cache_root
 
     return os.path.join(cache_root(), "datasets")
+
+
+ACTION_GRID = 2.0 ** -16
+"""Executed actions are rounded to multiples of this before they step the simulator (and are
+stored so, exactly, in float32). The policies' float64 products round differently under other
+BLAS kernels (AVX-512 or AVX2 hosts, OpenBLAS core types, thread counts) by a few units in the
+last place (an action's error ~1e-15); MuJoCo's chaos would carry that into other episodes.
+Against a grid of 1.5e-5 such an error moves an action across a rounding boundary with
+probability ~1e-10, about once in a thousand 1M-transition datasets, so the same arguments give
+the same arrays on other x86-64 CPUs (measured: OpenBLAS's Haswell, Sandybridge and Prescott
+kernels, 1 and 2 threads; tests/test_data.py). The grid is far below the policies' action noise
+(std 0.1-0.75)."""
+
+
+def on_action_grid(a) -> np.ndarray:
+    """``a`` [B, act] clipped to [-1, 1] and rounded to the nearest multiple of ``ACTION_GRID``."""
+    return np.round(np.clip(np.asarray(a, np.float64), -1.0, 1.0) / ACTION_GRID) * ACTION_GRID
 
 
 def collect(env_name: str, act_fn, size: int | None, rng: np.random.Generator, num_envs: int = 256,
@@ -87,7 +107,7 @@ def collect(env_name: str, act_fn, size: int | None, rng: np.random.Generator, n
         return o
 
     try:
-        run_episodes(env, lambda o, t: np.clip(act_fn(o, rng), -1.0, 1.0), obs, on_step=record,
+        run_episodes(env, lambda o, t: on_action_grid(act_fn(o, rng)), obs, on_step=record,
                      max_steps=None if episodes else int(np.ceil(size / num_envs)),
                      reset_done=None if episodes else reset_done)
     finally:
@@ -171,7 +191,7 @@ def _generate(env: str, kind: str, size: int | None, seed: int, progress: bool, 
     if size < 1:
         raise ValueError(f"--size must be >= 1, got {size}")
     rng = np.random.default_rng([seed, {"expert_det": 1, "w": 2, "n": 3, "expert": 4, "mix": 5}[kind]])
-    meta = {"env": env, "kind": kind, "seed": seed}
+    meta = {"env": env, "kind": kind, "seed": seed, "generator": GENERATOR_VERSION, "action_grid": ACTION_GRID}
     if kind in ("expert", "expert_det"):
         sampled = kind == "expert"
         man = load_manifest(env, policy_root)
@@ -267,7 +287,7 @@ def dataset_path(env: str, kind: str, size: int | None, seed: int, data_dir: str
     if kind not in KINDS:
         raise ValueError(f"unknown dataset kind {kind!r}: expected one of {list(KINDS)}")
     size = DEFAULT_SIZES[kind] if size is None else size
-    tag = "" if kind == "n" else "_" + _policies_tag(env)
+    tag = ("" if kind == "n" else "_" + _policies_tag(env)) + f"_g{GENERATOR_VERSION}"
     return os.path.join(data_dir or default_data_dir(), f"{env}_{FILE_STEMS[kind]}_{size}_seed{seed}{tag}.npz")
 
 
