@@ -144,7 +144,7 @@ def test_datasets_do_not_depend_on_the_blas_kernels():
 def test_expert_demonstrations_sampled_by_default_deterministic_on_request():
     """kind 'expert' records the expert's sampled actions (their deviation from tanh(mean)
     reported); 'expert_det' gives the deterministic demonstrations (the first steps of the data
-    the committed cells were trained on; the same bits on every CPU since the action grid) and
+    the committed cells were trained on; since the action grid, bits pinned by their checksum) and
     lives in another file."""
     from mboil_jax.data.generate import ACTION_GRID, dataset_path, generate
 
@@ -159,7 +159,7 @@ def test_expert_demonstrations_sampled_by_default_deterministic_on_request():
                                [[33.673492968082, 28.253580272198, 22.778789132833],
                                 [-29.895650267601, 31.531237930059, 41.090996623039],
                                 [-42.996845841408, 41.892519772053, 47.970431089401]], rtol=1e-5)
-    # the same bits on every CPU (the 2-core AMD CPU without AVX-512 and an Intel one with it)
+    # pinned: a machine that builds other bits fails here (the grid was meant to prevent that)
     assert det.checksum() == HOPPER_EXPERT_DET_SHA256
     assert det.meta["generator"] == 2 and np.all(det.actions / ACTION_GRID == np.round(det.actions / ACTION_GRID))
     assert max(det.meta["action_noise"]["executed_minus_deterministic_std"]) < ACTION_GRID

@@ -13,9 +13,9 @@
   (sampled actions, as ``expert``, from another random stream, so disjoint from the
   demonstrations) followed by ``MIX_RANDOM_PER_EXPERT * size`` uniform-random episodes.
 
-Same arguments -> identical arrays, on any x86-64 CPU (numpy Generators seeded from ``seed``;
-executed actions rounded to ``ACTION_GRID`` so that the last-bit rounding of the policies'
-float64 products under other BLAS kernels cannot reach the simulator). Datasets built before
+Same arguments -> identical arrays under any BLAS kernels and thread counts (numpy Generators
+seeded from ``seed``; executed actions rounded to ``ACTION_GRID`` so that the last-bit rounding
+of the policies' float64 products cannot reach the simulator). Datasets built before
 the grid (file names without ``_g2``; ``GENERATOR_VERSION``) differed across CPUs whose BLAS
 kernels differ (``built_on`` in the sidecar names the CPU and kernels; experiments/README.md).
 """
@@ -61,9 +61,8 @@ stored so, exactly, in float32). The policies' float64 products round differentl
 BLAS kernels (AVX-512 or AVX2 hosts, OpenBLAS core types, thread counts) by a few units in the
 last place (an action's error ~1e-15); MuJoCo's chaos would carry that into other episodes.
 Against a grid of 1.5e-5 such an error moves an action across a rounding boundary with
-probability ~1e-10, about once in a thousand 1M-transition datasets, so the same arguments give
-the same arrays on other x86-64 CPUs (measured: OpenBLAS's Haswell, Sandybridge and Prescott
-kernels, 1 and 2 threads; tests/test_data.py). The grid is far below the policies' action noise
+probability ~1e-10, about once in a thousand 1M-transition datasets (measured: the same arrays
+under OpenBLAS's Haswell, Sandybridge and Prescott kernels, 1 and 2 threads; tests/test_data.py). The grid is far below the policies' action noise
 (std 0.1-0.75)."""
 
 
