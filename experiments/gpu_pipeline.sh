@@ -30,3 +30,8 @@ export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
 # process's settings: the arrays depend on that count), so that several builds share the cores
 cpu_data() { OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 JAX_PLATFORMS=cpu \
              python3 -m mboil_jax.data make --env "$1" --kind "$2" "${@:3}"; }
+# the dataset generator's bits on this host against the 2-core CPU's (tests/test_data.py pins
+# them): one line in stages.txt, built beside the pipeline's first stage
+( sha=$(cpu_data hopper expert_det --data-dir "$DIR/generator_check" 2>/dev/null | sed -n 's/.*"sha256": "\([0-9a-f]*\)".*/\1/p')
+  case "$sha" in 167ce4b9b7b1*) same="the same bits";; "") same="build failed";; *) same="OTHER bits";; esac
+  stage "generator check: hopper expert_det ${sha:0:12} on this host, 167ce4b9b7b1 on the 2-core CPU: $same" ) &
