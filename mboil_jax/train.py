@@ -24,7 +24,7 @@ from mboil_jax.method.variants import POLICY_TRAINING, variant
 from mboil_jax.run.config import TrainConfig
 from mboil_jax.run.dataset_policy import train_then_evaluate
 from mboil_jax.run.host_loop import run_model_based
-from mboil_jax.run.inputs import load_data, prepare_run_dir, validate
+from mboil_jax.run.inputs import check_run_data, load_data, prepare_run_dir, validate
 from mboil_jax.util.io import atomic_write_json
 from mboil_jax.util.provenance import device_name, git_commit
 
@@ -101,6 +101,10 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
         ref, ref_record = expert_reference(base.env, expert, expert_path)
     except FileNotFoundError as e:
         raise UserError(str(e)) from None
+    data_record = {"expert_data": expert_path, "expert_sha256": expert.checksum(), "behaviour_data": behaviour_path,
+                   "behaviour_sha256": None if behaviour is None else behaviour.checksum()}
+    for rd in run_dirs + ([work_dir] if multi else []):
+        check_run_data(rd, data_record)  # before anything is written: a refused resume changes nothing
     for c, rd in zip(cfgs, run_dirs):
         os.makedirs(rd, exist_ok=True)
         atomic_write_json(os.path.join(rd, "config.json"), c.identity())
@@ -179,8 +183,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
             "rollouts": c.rollouts, "model_step": c.model_step, "model_terminate": c.model_terminate,
             "wall_s": round(wall, 1), "wall_phases_s": wall_phases(t_start, clock, results.get(c.algo, {})), "device": device_name(),
             "reference_returns": ref_record,
-            "expert_data": expert_path, "expert_sha256": expert.checksum(),
-            "behaviour_data": behaviour_path, "behaviour_sha256": None if behaviour is None else behaviour.checksum(),
+            **data_record,
             "command": " ".join(sys.argv), "commit": commit,
             "results": res,
         }

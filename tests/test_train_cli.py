@@ -217,6 +217,28 @@ def test_existing_run_dir_needs_resume_or_overwrite(assets, uninterrupted):
     assert p.returncode == 2 and "different config" in p.stderr and "horizon" in p.stderr
 
 
+def test_resume_on_other_data_is_refused_and_changes_nothing(assets, uninterrupted, tmp_path):
+    """A run copied to a machine whose datasets have other bits (same file names) must not go on
+    training on them: data.json keeps the checksums the run started on."""
+    import shutil
+
+    run_a, _, tmp = uninterrupted
+    record = json.load(open(os.path.join(run_a, "data.json")))
+    summary = json.load(open(os.path.join(run_a, "summary.json")))
+    assert record["expert_sha256"] == summary["expert_sha256"] and record["behaviour_sha256"] == summary["behaviour_sha256"]
+    run_b = str(tmp_path / "copied")
+    shutil.copytree(run_a, run_b, ignore=shutil.ignore_patterns("*.lock"))
+    json.dump(dict(record, expert_sha256="0" * 64), open(os.path.join(run_b, "data.json"), "w"))
+    before = {f: os.path.getmtime(os.path.join(d, f)) for d, _, fs in os.walk(run_b) for f in fs}
+    p = subprocess.run(train_cmd(assets, run_b, "--resume"), env=cli_env(assets, tmp), capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr[-2000:]
+    assert "was started on expert data 000000000000" in p.stderr and "--overwrite" in p.stderr
+    after = {f: os.path.getmtime(os.path.join(d, f)) for d, _, fs in os.walk(run_b) for f in fs}
+    assert {f: t for f, t in after.items() if not f.endswith(".lock")} == {f: t for f, t in before.items()
+                                                                            if not f.endswith(".lock")}
+
+
 @pytest.mark.parametrize("extra,needle", [
     (["--expert-trajs", "0"], "--expert-trajs must be >= 1"),
     (["--expert-trajs", "50"], "more than the 6 trajectories"),
