@@ -22,6 +22,10 @@
 # MODEL_TERMINATE=0 runs the tuning and the cells with fixed-horizon model rollouts
 # (--no-model-terminate, as the authors' code; files tagged _noterm); NOTERM_ENVS="walker2d ..."
 # does so for those tasks only.
+# DATA_GENERATOR=1 builds the datasets with generator 1 under OpenBLAS's SkylakeX kernels (needs
+# AVX-512: the recorded cells' own bits, e.g. walker2d expert_det 8f1fba5b...) and runs the Table 1
+# cells on those files (--expert-data / --behaviour-data), so their before / after pairs seed by
+# seed with the records they replace; default 2, the generator of new cells.
 # PIPE_ENVS (default all three) picks the tasks; TABLE_ENVS (default PIPE_ENVS) those whose
 # cells run; TABLE_TRAJS (default "1 3 10") their expert-trajectory counts; select_penalty.py
 # adds each tuned task's choice to the recorded ones, so the tasks can be tuned in separate
@@ -35,7 +39,13 @@ ENVS="${PIPE_ENVS:-hopper halfcheetah walker2d}"
 TABLE="${TABLE_ENVS:-$ENVS}"
 TRAJS="${TABLE_TRAJS:-1 3 10}"
 EST=${PENALTY:-}; LAMS=${LAMBDAS:-}
-data() { cpu_data "$@"; }
+GEN=${DATA_GENERATOR:-2}
+data() { if [ "$GEN" = 1 ]; then OPENBLAS_CORETYPE=SkylakeX cpu_data "$@" --generator 1; else cpu_data "$@"; fi; }
+data_args() {  # ENV: the cells' dataset flags under DATA_GENERATOR=1, else none
+  [ "$GEN" = 1 ] || return 0
+  python3 -c "import sys; from mboil_jax.data.generate import dataset_path as p; e = sys.argv[1]
+print(f' --expert-data {p(e, \"expert_det\", None, 0, generator=1)} --behaviour-data {p(e, \"w\", None, 0, generator=1)}')" "$1"
+}
 lam_of() { echo "$LAMS" | tr ' ' '\n' | sed -n "s/^$1=//p"; }
 in_table() { case " $TABLE " in *" $1 "*) return 0;; esac; return 1; }
 noterm() { [ "${MODEL_TERMINATE:-1}" = 0 ] && return 0; case " ${NOTERM_ENVS:-} " in *" $1 "*) return 0;; esac; return 1; }
@@ -76,7 +86,7 @@ stage "2: estimator '$EST'"
 fi
 
 cells() {  # ENV LAMBDA: Table 1's alg2 w cells of one task, then its policies exported
-  local e=$1 lam=$2 term; term=$(term_arg "$1")
+  local e=$1 lam=$2 term; term=$(term_arg "$1")$(data_args "$1")
   if [ "$(left)" -lt "${TABLE_MIN_S:-660}" ]; then stage "4: table1 $e skipped (budget left $(left) s)"; return; fi
   stage "4: table1 $e, lambda $lam$term"
   # the records run before the fix make table1.py skip these cells: set them aside in this copy

@@ -126,19 +126,41 @@ def _checksum_in_subprocess(code: str, **env) -> str:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+def _kernels():
+    """OpenBLAS kernel sets this CPU can run: SkylakeX (what the H100 / H200 hosts' OpenBLAS picks)
+    needs AVX-512."""
+    from mboil_jax.data.generate import build_host
+
+    return ("Haswell", "Prescott") + (("SkylakeX",) if build_host()["avx512"] else ())
+
+
 def test_datasets_do_not_depend_on_the_blas_kernels():
-    """OpenBLAS's kernels for other CPUs (what an AVX-512 host or an older one runs) round the
-    policies' float64 products differently in the last place; on the action grid the arrays are
-    the same. Without the grid the same builds differ (shown, so the check can fail)."""
-    build = "from mboil_jax.data.generate import generate; ds = generate('hopper', 'expert_det', progress=False)"
-    raw = ("import numpy as np; import mboil_jax.data.generate as g; "
-           "g.on_action_grid = lambda a: np.clip(a, -1.0, 1.0); ds = g.generate('hopper', 'expert_det', progress=False)")
-    kernels = ("Haswell", "Prescott")
-    raw_sums = {k: _checksum_in_subprocess(raw, OPENBLAS_CORETYPE=k) for k in kernels}
+    """OpenBLAS's kernels for other CPUs round the policies' float64 products differently in the
+    last place; on the action grid (generator 2) the arrays are the same. Generator 1, without
+    the grid, gives other arrays under other kernels (shown, so the check can fail)."""
+    build = "from mboil_jax.data.generate import generate; ds = generate('hopper', 'expert_det', progress=False{})"
+    raw_sums = {k: _checksum_in_subprocess(build.format(", generator=1"), OPENBLAS_CORETYPE=k) for k in _kernels()}
     if len(set(raw_sums.values())) == 1:
-        pytest.skip("this CPU's OpenBLAS rounds alike under both kernels: nothing to show")
-    sums = {k: _checksum_in_subprocess(build, OPENBLAS_CORETYPE=k) for k in kernels}
+        pytest.skip("this CPU's OpenBLAS rounds alike under every kernel set: nothing to show")
+    sums = {k: _checksum_in_subprocess(build.format(""), OPENBLAS_CORETYPE=k) for k in _kernels()}
     assert set(sums.values()) == {HOPPER_EXPERT_DET_SHA256}, sums
+
+
+def test_generator_1_rebuilds_the_recorded_cells_demonstrations_under_their_kernels():
+    """The recorded hopper cells' deterministic demonstrations (built on an H200 host before
+    generator 2) come out bit for bit from generator 1 under OpenBLAS's SkylakeX kernels."""
+    import json
+    import os
+
+    from mboil_jax.data.generate import build_host
+
+    if not build_host()["avx512"]:
+        pytest.skip("OpenBLAS's SkylakeX kernels need AVX-512")
+    cell = os.path.join(os.path.dirname(__file__), "..", "experiments", "results", "cells",
+                        "hopper-alg2-w-e3-behaviour-h10.json")
+    recorded = json.load(open(cell))["expert_sha256"]
+    build = "from mboil_jax.data.generate import generate; ds = generate('hopper', 'expert_det', progress=False, generator=1)"
+    assert _checksum_in_subprocess(build, OPENBLAS_CORETYPE="SkylakeX") == recorded
 
 
 def test_expert_demonstrations_sampled_by_default_deterministic_on_request():

@@ -1,4 +1,4 @@
-"""``python -m mboil_jax.data make --env E --kind {expert,expert_det,w,n,mix} [--size N] [--seed S]``."""
+"""``python -m mboil_jax.data make --env E --kind {expert,expert_det,w,n,mix} [--size N] [--seed S] [--generator G]``."""
 
 from __future__ import annotations
 
@@ -30,9 +30,14 @@ class MakeArgs:
     """default: ~/.cache/mboil_jax/datasets"""
     force: bool = False
     """rebuild even if the file exists"""
+    generator: int = 2
+    """2: actions on a 2^-16 grid, the same bits under any BLAS kernels (files end in _g2); 1:
+    the generator of the cells recorded before it (their bits: OPENBLAS_CORETYPE=SkylakeX on a
+    CPU with AVX-512)"""
 
 
-MAKE_RANGES = {"size": Range(lo=1, integer=True), "seed": Range(lo=0, integer=True)}
+MAKE_RANGES = {"size": Range(lo=1, integer=True), "seed": Range(lo=0, integer=True),
+               "generator": Range(lo=1, hi=2, integer=True)}
 IMPORT_RANGES: dict = {}
 
 
@@ -72,11 +77,11 @@ def make(args: MakeArgs) -> dict:
 
     from mboil_jax.data.generate import dataset_path, ensure_dataset
 
-    path = dataset_path(args.env, args.kind, args.size, args.seed, args.data_dir)
+    path = dataset_path(args.env, args.kind, args.size, args.seed, args.data_dir, args.generator)
     if args.force and os.path.exists(path):
         os.unlink(path)
     t = time.time()
-    ds, path = ensure_dataset(args.env, args.kind, args.size, args.seed, args.data_dir)
+    ds, path = ensure_dataset(args.env, args.kind, args.size, args.seed, args.data_dir, generator=args.generator)
     out = {"path": path, "size": len(ds), "episodes": ds.num_episodes, "sha256": ds.meta.get("sha256"),
            "wall_s": round(time.time() - t, 1), "build_wall_s": ds.meta.get("build_wall_s")}
     for k in ("return_mean", "return_min", "return_max"):

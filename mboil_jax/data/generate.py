@@ -43,7 +43,12 @@ episodes: walker2d ``expert``, 50 episodes, sha256 098ff2fd... on 2 threads, ef9
 kept so that a build's speed does not depend on the process's thread settings."""
 GENERATOR_VERSION = 2
 """2: executed actions on ``ACTION_GRID`` (2026-12-21), file names end in ``_g2``; 1 (no
-suffix): actions as the policies' float64 products gave them, bits that depend on the CPU."""
+suffix): actions as the policies' float64 products gave them, bits that depend on the BLAS
+kernels. ``generator=1`` rebuilds the datasets of the cells recorded before version 2: on a CPU
+with AVX-512 under ``OPENBLAS_CORETYPE=SkylakeX`` (the kernels the H200 hosts' OpenBLAS picked)
+the 2-core CPU rebuilt their hopper / walker2d / halfcheetah expert_det bit for bit (903477cb...,
+8f1fba5b..., 3983a6e8...)."""
+GENERATORS = (1, 2)
 FILE_STEMS = {"expert": "expert-sampled", "expert_det": "expert_det", "w": "w", "n": "n", "mix": "mix"}
 """the kind's part of a cached file name (sampled expert data has its own name, so a file
 built when ``expert`` meant deterministic demonstrations is never read as sampled ones)"""
@@ -72,8 +77,9 @@ def on_action_grid(a) -> np.ndarray:
 
 
 def collect(env_name: str, act_fn, size: int | None, rng: np.random.Generator, num_envs: int = 256,
-            episodes: int | None = None, progress=None) -> Dataset:
-    """Runs ``num_envs`` copies with ``act_fn(obs [B, d], rng) -> [B, a]``.
+            episodes: int | None = None, progress=None, grid: bool = True) -> Dataset:
+    """Runs ``num_envs`` copies with ``act_fn(obs [B, d], rng) -> [B, a]``, its actions clipped
+    to [-1, 1] and (``grid``, generator 2) rounded to ``ACTION_GRID``.
 
     Stops after ``size`` transitions (whole rows, the last partial episodes marked as
     timeouts) or, with ``episodes``, after that many complete episodes (one per copy,
@@ -106,7 +112,8 @@ def collect(env_name: str, act_fn, size: int | None, rng: np.random.Generator, n
         return o
 
     try:
-        run_episodes(env, lambda o, t: on_action_grid(act_fn(o, rng)), obs, on_step=record,
+        step_action = on_action_grid if grid else (lambda a: np.clip(a, -1.0, 1.0))
+        run_episodes(env, lambda o, t: step_action(act_fn(o, rng)), obs, on_step=record,
                      max_steps=None if episodes else int(np.ceil(size / num_envs)),
                      reset_done=None if episodes else reset_done)
     finally:
@@ -170,19 +177,26 @@ def build_host() -> dict:
 
 
 def generate(env: str, kind: str, size: int | None = None, seed: int = 0, progress: bool = True,
-             policy_root: str | None = None) -> Dataset:
-    """Builds the dataset ``kind`` in memory (see the module docstring); its meta's
-    ``built_on`` is ``build_host()``."""
+             policy_root: str | None = None, generator: int = GENERATOR_VERSION) -> Dataset:
+    """Builds the dataset ``kind`` in memory (see the module docstring) with ``generator``
+    (``GENERATORS``); its meta's ``built_on`` is ``build_host()``."""
     from threadpoolctl import threadpool_limits
 
+    if generator not in GENERATORS:
+        raise ValueError(f"--generator must be one of {list(GENERATORS)}, got {generator}")
     with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
-        ds = _generate(env, kind, size, seed, progress, policy_root)
+        ds = _generate(env, kind, size, seed, progress, policy_root, generator)
         ds.meta["built_on"] = build_host()
         return ds
 
 
-def _generate(env: str, kind: str, size: int | None, seed: int, progress: bool, policy_root: str | None) -> Dataset:
+def _generate(env: str, kind: str, size: int | None, seed: int, progress: bool, policy_root: str | None,
+              generator: int) -> Dataset:
+    from functools import partial
+
     from tqdm import tqdm
+
+    collect_ = partial(collect, grid=generator >= 2)
 
     if kind not in KINDS:
         raise ValueError(f"unknown dataset kind {kind!r}: expected one of {list(KINDS)}")
@@ -190,13 +204,14 @@ def _generate(env: str, kind: str, size: int | None, seed: int, progress: bool, 
     if size < 1:
         raise ValueError(f"--size must be >= 1, got {size}")
     rng = np.random.default_rng([seed, {"expert_det": 1, "w": 2, "n": 3, "expert": 4, "mix": 5}[kind]])
-    meta = {"env": env, "kind": kind, "seed": seed, "generator": GENERATOR_VERSION, "action_grid": ACTION_GRID}
+    meta = {"env": env, "kind": kind, "seed": seed, "generator": generator,
+            "action_grid": ACTION_GRID if generator >= 2 else None}
     if kind in ("expert", "expert_det"):
         sampled = kind == "expert"
         man = load_manifest(env, policy_root)
         pol = load_policy_file(env, man["expert"]["file"], policy_root)
         bar = tqdm(total=size * 1000, desc=f"{env} {kind}", disable=not progress, mininterval=2)
-        ds = collect(env, lambda o, r: pol.act(o, r, deterministic=not sampled), None, rng, num_envs=size,
+        ds = collect_(env, lambda o, r: pol.act(o, r, deterministic=not sampled), None, rng, num_envs=size,
                      episodes=size, progress=bar)
         bar.close()
         meta.update(sources=[{"file": man["expert"]["file"], "mode": "sampled" if sampled else "deterministic"}],
@@ -206,9 +221,9 @@ def _generate(env: str, kind: str, size: int | None, seed: int, progress: bool, 
         pol = load_policy_file(env, man["expert"]["file"], policy_root)
         n_rand = MIX_RANDOM_PER_EXPERT * size
         bar = tqdm(total=size * 1000 + n_rand * 30, desc=f"{env} mix", disable=not progress, mininterval=2)
-        exp = collect(env, lambda o, r: pol.act(o, r, deterministic=False), None, rng, num_envs=size,
+        exp = collect_(env, lambda o, r: pol.act(o, r, deterministic=False), None, rng, num_envs=size,
                       episodes=size, progress=bar)
-        rand = collect(env, lambda o, r: r.uniform(-1, 1, size=(len(o), _act_size(env))), None, rng,
+        rand = collect_(env, lambda o, r: r.uniform(-1, 1, size=(len(o), _act_size(env))), None, rng,
                        num_envs=n_rand, episodes=n_rand, progress=bar)
         bar.close()
         ds = concat([exp, rand])
@@ -218,7 +233,7 @@ def _generate(env: str, kind: str, size: int | None, seed: int, progress: bool, 
                     **_stats(ds))
     elif kind == "n":
         bar = tqdm(total=size, desc=f"{env} random", disable=not progress, mininterval=2)
-        ds = collect(env, lambda o, r: r.uniform(-1, 1, size=(len(o), _act_size(env))), size, rng,
+        ds = collect_(env, lambda o, r: r.uniform(-1, 1, size=(len(o), _act_size(env))), size, rng,
                      num_envs=_num_envs(size), progress=bar)
         bar.close()
         meta.update(sources=[{"policy": "uniform random actions"}], **_stats(ds))
@@ -233,7 +248,7 @@ def _generate(env: str, kind: str, size: int | None, seed: int, progress: bool, 
         bar = tqdm(total=size, desc=f"{env} w", disable=not progress, mininterval=2)
         for entry, share in zip(curve, shares):
             pol = load_policy_file(env, entry["file"], policy_root)
-            part = collect(env, lambda o, r, p=pol: p.act(o, r, deterministic=False), int(share), rng,
+            part = collect_(env, lambda o, r, p=pol: p.act(o, r, deterministic=False), int(share), rng,
                            num_envs=_num_envs(int(share)), progress=bar)
             parts.append(part)
             st = _stats(part)
@@ -282,22 +297,24 @@ def _policies_tag(env: str) -> str:
         return hashlib.sha256(f.read()).hexdigest()[:10]
 
 
-def dataset_path(env: str, kind: str, size: int | None, seed: int, data_dir: str | None = None) -> str:
+def dataset_path(env: str, kind: str, size: int | None, seed: int, data_dir: str | None = None,
+                 generator: int = GENERATOR_VERSION) -> str:
+    """The cache file of a dataset; generator 1's files keep their names from before version 2."""
     if kind not in KINDS:
         raise ValueError(f"unknown dataset kind {kind!r}: expected one of {list(KINDS)}")
     size = DEFAULT_SIZES[kind] if size is None else size
-    tag = ("" if kind == "n" else "_" + _policies_tag(env)) + f"_g{GENERATOR_VERSION}"
+    tag = ("" if kind == "n" else "_" + _policies_tag(env)) + (f"_g{generator}" if generator >= 2 else "")
     return os.path.join(data_dir or default_data_dir(), f"{env}_{FILE_STEMS[kind]}_{size}_seed{seed}{tag}.npz")
 
 
 def ensure_dataset(env: str, kind: str, size: int | None = None, seed: int = 0, data_dir: str | None = None,
-                   progress: bool = True) -> tuple[Dataset, str]:
+                   progress: bool = True, generator: int = GENERATOR_VERSION) -> tuple[Dataset, str]:
     """Loads the cached dataset, building (and caching) it on first use."""
-    path = dataset_path(env, kind, size, seed, data_dir)
+    path = dataset_path(env, kind, size, seed, data_dir, generator)
     if os.path.exists(path):
         return load_dataset(path, env=env, kind=kind), path
     t = time.time()
-    ds = generate(env, kind, size, seed, progress=progress)
+    ds = generate(env, kind, size, seed, progress=progress, generator=generator)
     ds.meta["build_wall_s"] = round(time.time() - t, 1)
     save_dataset(path, ds)
     return load_dataset(path, env=env, kind=kind), path
