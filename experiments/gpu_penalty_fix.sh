@@ -85,9 +85,26 @@ stage "2: estimator '$EST'"
 [ -n "$EST" ] && [ "$EST" != none ] || { stage "no estimator passes on every task: stopping"; exit 1; }
 fi
 
+data_check() {  # ENV: under DATA_GENERATOR=1, a stage line saying whether the built files are the recorded cells' data
+  [ "$GEN" = 1 ] || return 0
+  stage "data $1: $(python3 - "$1" <<'PY' 2>&1 | tail -n 1
+import glob, json, sys
+from mboil_jax.data import load_dataset
+from mboil_jax.data.generate import dataset_path
+e = sys.argv[1]
+have = {k: load_dataset(dataset_path(e, kind, None, 0, generator=1), env=e).checksum()
+        for k, kind in (("expert", "expert_det"), ("behaviour", "w"))}
+recs = [json.load(open(p)) for p in sorted(glob.glob(f"experiments/results/cells*/{e}-alg2-w-e*-behaviour-h10.json"))]
+same = [r for r in recs if (r.get("expert_sha256"), r.get("behaviour_sha256")) == (have["expert"], have["behaviour"])]
+print(f"expert {have['expert'][:8]}, behaviour {have['behaviour'][:8]}: the data of {len(same)} of the {len(recs)} "
+      f"recorded alg2 w cell records")
+PY
+)"
+}
 cells() {  # ENV LAMBDA: Table 1's alg2 w cells of one task, then its policies exported
   local e=$1 lam=$2 term; term=$(term_arg "$1")$(data_args "$1")
   if [ "$(left)" -lt "${TABLE_MIN_S:-660}" ]; then stage "4: table1 $e skipped (budget left $(left) s)"; return; fi
+  data_check "$e"
   stage "4: table1 $e, lambda $lam$term"
   # the records run before the fix make table1.py skip these cells: set them aside in this copy
   mkdir -p experiments/results/cells_collapsed_u
