@@ -89,10 +89,9 @@ data_check() {  # ENV: under DATA_GENERATOR=1, a stage line saying whether the b
   [ "$GEN" = 1 ] || return 0
   stage "data $1: $(python3 - "$1" <<'PY' 2>&1 | tail -n 1
 import glob, json, sys
-from mboil_jax.data import load_dataset
 from mboil_jax.data.generate import dataset_path
 e = sys.argv[1]
-have = {k: load_dataset(dataset_path(e, kind, None, 0, generator=1), env=e).checksum()
+have = {k: json.load(open(dataset_path(e, kind, None, 0, generator=1) + ".json"))["sha256"]  # the sidecar's checksum
         for k, kind in (("expert", "expert_det"), ("behaviour", "w"))}
 recs = [json.load(open(p)) for p in sorted(glob.glob(f"experiments/results/cells*/{e}-alg2-w-e*-behaviour-h10.json"))]
 same = [r for r in recs if (r.get("expert_sha256"), r.get("behaviour_sha256")) == (have["expert"], have["behaviour"])]

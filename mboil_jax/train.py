@@ -24,7 +24,7 @@ from mboil_jax.method.variants import POLICY_TRAINING, variant
 from mboil_jax.run.config import TrainConfig
 from mboil_jax.run.dataset_policy import train_then_evaluate
 from mboil_jax.run.host_loop import run_model_based
-from mboil_jax.run.inputs import check_run_data, load_data, prepare_run_dir, validate
+from mboil_jax.run.inputs import check_run_data, load_data, prepare_run_dir, record_run_data, validate
 from mboil_jax.util.io import atomic_write_json
 from mboil_jax.util.provenance import device_name, git_commit
 
@@ -104,13 +104,15 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     data_record = {"expert_data": expert_path, "expert_sha256": expert.checksum(), "behaviour_data": behaviour_path,
                    "behaviour_sha256": None if behaviour is None else behaviour.checksum()}
     for rd in run_dirs + ([work_dir] if multi else []):
-        check_run_data(rd, data_record)  # before anything is written: a refused resume changes nothing
+        check_run_data(rd, data_record)  # every directory before any is written: a refused resume changes nothing
     for c, rd in zip(cfgs, run_dirs):
         os.makedirs(rd, exist_ok=True)
         atomic_write_json(os.path.join(rd, "config.json"), c.identity())
+        record_run_data(rd, data_record)
     if multi:
         os.makedirs(work_dir, exist_ok=True)
         atomic_write_json(os.path.join(work_dir, "batch.json"), [c.identity() for c in cfgs])
+        record_run_data(work_dir, data_record)
     task = get_task(base.env)
     d, a = expert.observations.shape[1], expert.actions.shape[1]
     lanes = [(i, s) for i, c in enumerate(cfgs) for s in c.seeds]  # (cell index, seed)

@@ -67,8 +67,8 @@ BLAS kernels (AVX-512 or AVX2 hosts, OpenBLAS core types, thread counts) by a fe
 last place (an action's error ~1e-15); MuJoCo's chaos would carry that into other episodes.
 Against a grid of 1.5e-5 such an error moves an action across a rounding boundary with
 probability ~1e-10, about once in a thousand 1M-transition datasets (measured: the same arrays
-under OpenBLAS's Haswell, Sandybridge and Prescott kernels, 1 and 2 threads; tests/test_data.py). The grid is far below the policies' action noise
-(std 0.1-0.75)."""
+under OpenBLAS's Haswell, Sandybridge, Prescott and SkylakeX kernels, 1 and 2 threads;
+tests/test_data.py). The grid is far below the policies' action noise (std 0.1-0.75)."""
 
 
 def on_action_grid(a) -> np.ndarray:

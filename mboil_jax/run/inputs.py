@@ -101,24 +101,28 @@ def check_run_data(run_dir: str, data: dict) -> None:
     """Refuses to continue a run on other data: ``data`` (``expert_data``, ``expert_sha256``,
     ``behaviour_data``, ``behaviour_sha256``) against the run directory's ``data.json`` from
     when the run started (a run copied to a machine that built other datasets, or a dataset
-    file replaced). A directory without the record (a new run, or one started before it was
-    kept) gets it."""
+    file replaced). Writes nothing; a directory without the record passes."""
     import json
 
+    path = os.path.join(run_dir, DATA_RECORD)
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        old = json.load(f)
+    for kind in ("expert", "behaviour"):
+        was, now = old.get(f"{kind}_sha256"), data.get(f"{kind}_sha256")
+        if was != now:
+            raise UserError(
+                f"run directory {run_dir} was started on {kind} data {str(was)[:12]} ({old.get(f'{kind}_data')}); "
+                f"the {kind} data here ({data.get(f'{kind}_data')}) is {str(now)[:12]}: continuing would mix two "
+                f"datasets. Bring the run's datasets (--data-dir, --expert-data / --behaviour-data) or start "
+                f"again with --overwrite")
+
+
+def record_run_data(run_dir: str, data: dict) -> None:
+    """Writes ``data.json`` (see ``check_run_data``) where the directory has none yet."""
     from mboil_jax.util.io import atomic_write_json
 
     path = os.path.join(run_dir, DATA_RECORD)
-    if os.path.exists(path):
-        with open(path) as f:
-            old = json.load(f)
-        for kind in ("expert", "behaviour"):
-            was, now = old.get(f"{kind}_sha256"), data.get(f"{kind}_sha256")
-            if was != now:
-                raise UserError(
-                    f"run directory {run_dir} was started on {kind} data {str(was)[:12]} ({old.get(f'{kind}_data')}); "
-                    f"the {kind} data here ({data.get(f'{kind}_data')}) is {str(now)[:12]}: continuing would mix two "
-                    f"datasets. Bring the run's datasets (--data-dir, --expert-data / --behaviour-data) or start "
-                    f"again with --overwrite")
-        return
-    os.makedirs(run_dir, exist_ok=True)
-    atomic_write_json(path, data)
+    if not os.path.exists(path):
+        atomic_write_json(path, data)
