@@ -110,16 +110,12 @@ cells() {  # ENV LAMBDA: Table 1's alg2 w cells of one task, then its policies e
   for n in $TRAJS; do
     f="experiments/results/cells/$e-alg2-w-e$n-behaviour-h10.json"; [ -f "$f" ] && mv "$f" experiments/results/cells_collapsed_u/
   done
-  # one trajectory count at a time, its record and policies copied out as soon as it is done,
-  # so a run cut off mid-task keeps every finished cell
-  for n in $TRAJS; do
-    python3 experiments/table1.py --envs "$e" --trajs "$n" --algos alg2_w --seeds 5 \
-      --train-args "--epochs 1000 --penalty $EST --penalty-coef $lam --model-finetune-lanes --expert-demos deterministic$term" >> "$LOG/table1_$e.log" 2>&1
-    stage "table1 $e e$n: exit $?"
-    cp "experiments/results/cells/$e-alg2-w-e$n-behaviour-h10.json" "$R/cells/" 2>/dev/null
-    JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$R/policies" "runs/table1/$e-alg2-w-e$n-behaviour-h10" \
-      >> "$LOG/table1_$e.log" 2>&1
-  done
+  python3 experiments/table1.py --envs "$e" --trajs $TRAJS --algos alg2_w --seeds 5 \
+    --train-args "--epochs 1000 --penalty $EST --penalty-coef $lam --model-finetune-lanes --expert-demos deterministic$term" > "$LOG/table1_$e.log" 2>&1
+  stage "table1 $e: exit $?"
+  cp experiments/results/cells/"$e"-alg2-w-e*-behaviour-h10.json "$R/cells/" 2>/dev/null
+  JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$R/policies" runs/table1/"$e"-alg2-w-e*-behaviour-h10 \
+    >> "$LOG/table1_$e.log" 2>&1
 }
 tune() {  # ENV MODEL_STEP: the lambda grid on tuning seeds 10-12, then the choice recorded
   local TERM_ARG TAG=""; TERM_ARG=$(term_arg "$1"); [ -n "$TERM_ARG" ] && TAG="_noterm"
