@@ -26,8 +26,8 @@ mkdir -p "$LOG" "$R/cells"; : > "$LOG/stages.txt"
 rm -rf "$DIR/repo"; cp -r "$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)" "$DIR/repo"; cd "$DIR/repo" || exit 2
 export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
 # cpu_data ENV KIND [ARGS...]: build (or find cached) a dataset on the host's CPU, one thread
-# outside the policies' products (which generate.py runs on its BLAS_THREADS, 2, whatever the
-# process's settings: the arrays depend on that count), so that several builds share the cores
+# outside the policies' products (which generate.py runs on its BLAS_THREADS for the generator,
+# whatever the process's settings) and the MuJoCo stepping threads, so that several builds share the cores
 cpu_data() { OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 JAX_PLATFORMS=cpu \
              python3 -m mboil_jax.data make --env "$1" --kind "$2" "${@:3}"; }
 # the dataset generator's bits on this host against the 2-core CPU's (tests/test_data.py pins

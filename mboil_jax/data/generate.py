@@ -35,12 +35,15 @@ MIX_RANDOM_PER_EXPERT = 10
 """``mix``: random episodes per expert episode (DWBC's DemoDICE setting: 200 expert + 2000
 random trajectories, ``main_setting_demodice.py``)"""
 KINDS = tuple(DEFAULT_SIZES)
-BLAS_THREADS = 2
-"""BLAS threads for the policies' forward passes while a dataset is built. Before the action
-grid the arrays depended on it (OpenBLAS splits a product over its threads above a size, the
-rounding changes, and MuJoCo's chaos carried a last-bit difference in one action into other
-episodes: walker2d ``expert``, 50 episodes, sha256 098ff2fd... on 2 threads, ef9ffb30... on 1);
-kept so that a build's speed does not depend on the process's thread settings."""
+BLAS_THREADS = {1: 2, 2: 1}
+"""BLAS threads for the policies' forward passes while a dataset is built, per generator, so a
+build's bits and speed do not depend on the process's thread settings. Generator 1's arrays
+depend on it (OpenBLAS splits a product over its threads above a size, the rounding changes,
+and MuJoCo's chaos carried a last-bit difference in one action into other episodes: walker2d
+``expert``, 50 episodes, sha256 098ff2fd... on 2 threads, ef9ffb30... on 1), so it keeps the 2
+its recorded datasets were built with. Generator 2's grid makes the bits independent of it,
+and one thread leaves the cores to the MuJoCo stepping threads (``CpuVecEnv``): walker2d ``w``
+(1M) 105.0 s on 2 threads, 74.8 s on 1, the same bits (2-core CPU, 2026-12-21)."""
 GENERATOR_VERSION = 2
 """2: executed actions on ``ACTION_GRID`` (2026-12-21), file names end in ``_g2``; 1 (no
 suffix): actions as the policies' float64 products gave them, bits that depend on the BLAS
@@ -184,7 +187,7 @@ def generate(env: str, kind: str, size: int | None = None, seed: int = 0, progre
 
     if generator not in GENERATORS:
         raise ValueError(f"--generator must be one of {list(GENERATORS)}, got {generator}")
-    with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+    with threadpool_limits(limits=BLAS_THREADS[generator], user_api="blas"):
         ds = _generate(env, kind, size, seed, progress, policy_root, generator)
         ds.meta["built_on"] = build_host()
         return ds

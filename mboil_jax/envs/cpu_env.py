@@ -29,6 +29,12 @@ class StepResult:
     x_velocity: np.ndarray
 
 
+MIN_ENVS_PER_THREAD = 8
+"""copies stepped per thread at least (a walker2d step is ~80 us, a thread's task ~30 us to
+hand over; each copy is stepped alone, so the split changes no result). 32 before 2026-12-21:
+a ``w`` build's 35-71 copies per policy then stepped on one thread."""
+
+
 def _default_threads() -> int:
     return max(1, min(os.cpu_count() or 1, 8))
 
@@ -58,7 +64,7 @@ class CpuVecEnv:
         self.qpos = np.zeros((num_envs, self.nq))
         self.qvel = np.zeros((num_envs, self.nv))
         threads = num_threads or _default_threads()
-        self._threads = max(1, min(threads, num_envs // 32 or 1))
+        self._threads = max(1, min(threads, num_envs // MIN_ENVS_PER_THREAD))
         self._pool = ThreadPoolExecutor(self._threads) if self._threads > 1 else None
 
     # ------------------------------------------------------------------ helpers
