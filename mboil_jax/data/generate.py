@@ -43,7 +43,7 @@ and MuJoCo's chaos carried a last-bit difference in one action into other episod
 ``expert``, 50 episodes, sha256 098ff2fd... on 2 threads, ef9ffb30... on 1), so it keeps the 2
 its recorded datasets were built with. Generator 2's grid makes the bits independent of it,
 and one thread leaves the cores to the MuJoCo stepping threads (``CpuVecEnv``): walker2d ``w``
-(1M) 105.0 s on 2 threads, 74.8 s on 1, the same bits (2-core CPU, 2026-12-21)."""
+(1M) 94.7 s on 2 threads, 58.9 s on 1, the same bits (2-core CPU, ``benchmarks/data_build.py``)."""
 GENERATOR_VERSION = 2
 """2: executed actions on ``ACTION_GRID`` (2026-12-21), file names end in ``_g2``; 1 (no
 suffix): actions as the policies' float64 products gave them, bits that depend on the BLAS

@@ -32,7 +32,7 @@ class StepResult:
 MIN_ENVS_PER_THREAD = 8
 """copies stepped per thread at least (a walker2d step is ~80 us, a thread's task ~30 us to
 hand over; each copy is stepped alone, so the split changes no result). 32 before 2026-12-21:
-a ``w`` build's 35-71 copies per policy then stepped on one thread."""
+a 1M ``w`` build's 33-35 copies per policy then stepped on one thread."""
 
 
 def _default_threads() -> int:
