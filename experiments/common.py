@@ -486,6 +486,67 @@ def before_after_penalty_fix(names) -> tuple[list[dict], list[str]]:
     return rows, md
 
 
+ABLATION_FOLDER = "cells_ablation"
+"""records of a Table 1 cell re-run with some flags changed, named ``<cell>--<tag>.json``; each is
+set beside the cell's current record and the one it replaced (``COLLAPSED_U_FOLDER``)"""
+PATH_FLAGS = ("--run-dir", "--run-dirs", "--batch-dir", "--expert-data", "--behaviour-data", "--expert-trajs")
+"""flags whose value names where a run wrote or read, or which lanes it batched: not a setting"""
+
+
+def command_flags(command: str) -> dict[str, tuple[str, ...]]:
+    """A record's command as {flag: values} (a bare flag maps to ()), path flags left out."""
+    flags, key = {}, None
+    for tok in command.split()[1:]:
+        if tok.startswith("--"):
+            key = tok
+            flags[key] = ()
+        elif key is not None:
+            flags[key] += (tok,)
+    return {k: v for k, v in flags.items() if k not in PATH_FLAGS}
+
+
+def flag_difference(command: str, reference: str) -> str:
+    """The settings in which ``command`` differs from ``reference``, as flags; "none" if none."""
+    a, b = command_flags(command), command_flags(reference)
+    out = [" ".join((k, *a[k])) for k in a if a[k] != b.get(k)]
+    out += [f"no {k}" for k in b if k not in a]
+    return " ".join(out) or "none"
+
+
+def ablations() -> tuple[list[dict], list[str]]:
+    """Each record in ``results/cells_ablation/`` beside its cell's current record and the record
+    that one replaced: the flags it changed against the current one, the three scores, and the
+    ablation minus each of the other two per seed (paired where seeds and expert data agree)
+    with its 95% seed-bootstrap interval. Returns the rows and their markdown lines."""
+    import glob
+
+    rows = []
+    for path in sorted(glob.glob(os.path.join(RESULTS, ABLATION_FOLDER, "*--*.json"))):
+        name, tag = os.path.basename(path)[:-5].split("--", 1)
+        abl = load_record(path)
+        cur = load_record(os.path.join(CELLS, f"{name}.json"))
+        old = load_record(os.path.join(RESULTS, COLLAPSED_U_FOLDER, f"{name}.json"))
+        if cur is None:
+            raise SystemExit(f"{path}: ablates cell {name}, which has no record in {CELLS}")
+        rows.append({"cell": name, "tag": tag, "changed": flag_difference(abl["command"], cur["command"]),
+                     "ablation": _side(abl), "current": _side(cur), "replaced": None if old is None else _side(old),
+                     "minus_current": _difference(cur, abl), "minus_replaced": None if old is None else _difference(old, abl)})
+    if not rows:
+        return rows, []
+    md = ["", f"Ablations (records in `results/{ABLATION_FOLDER}/`): a cell re-run with the flags shown changed against "
+          "its current record, beside that record and the one it replaced; differences are the ablation minus each, "
+          "paired by seed, with 95% seed-bootstrap intervals.", "",
+          "| cell | changed against current | ablation: score | fits | current: score | fits | replaced: score | fits | "
+          "ablation - current | ablation - replaced |", "|---|---|---|---|---|---|---|---|---|---|"]
+    txt = lambda d: "" if d is None else f"{d['mean']:+.3f} [{d['lo']:+.3f}, {d['hi']:+.3f}] ({d['kind']})"  # noqa: E731
+    for r in rows:
+        a, c, o = r["ablation"], r["current"], r["replaced"]
+        rep = "- | -" if o is None else f"{o['score']} | {o['fits']}"
+        md.append(f"| {r['cell']} ({r['tag']}) | `{r['changed']}` | {a['score']} | {a['fits']} | {c['score']} | "
+                  f"{c['fits']} | {rep} | {txt(r['minus_current'])} | {txt(r['minus_replaced'])} |")
+    return rows, md
+
+
 def _side(rec: dict) -> dict:
     ratio = u_over_ref(rec)
     scale = rec.get("penalty_scale")

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 
-from common import Cell, before_after_penalty_fix, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results, stale_cells
+from common import Cell, ablations, before_after_penalty_fix, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results, stale_cells
 
 from mboil_jax.method.variants import VARIANTS
 
@@ -58,6 +58,7 @@ def main():
     md += superseded_cells("cells_raw_penalty", "raw penalty lambda * U, lambda 1.0")
     every_cell = cells(seeds=args.seeds, bc_seeds=args.bc_seeds)
     md += before_after_penalty_fix({c.name for c in every_cell})[1]
+    md += ablations()[1]
     md += stale_cells(every_cell)
     write_results("table1", rows, "\n".join(md) + "\n", partial)
     _plot(rows, ref)

@@ -278,6 +278,39 @@ def test_before_after_penalty_fix_pairs_old_and_rerun_records_by_seed(tmp_path, 
     assert all(ln.count("|") == 11 for ln in lines.values())
 
 
+def test_ablations_set_a_rerun_beside_its_cell_and_name_the_changed_flags(tmp_path, monkeypatch):
+    import json
+
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    monkeypatch.setattr(common, "CELLS", str(tmp_path / "cells"))
+    for d in ("cells", common.COLLAPSED_U_FOLDER, common.ABLATION_FOLDER):
+        (tmp_path / d).mkdir()
+    base = "batch.py --env walker2d --seeds 0 1 2 --run-dirs /a/x --penalty-coef 0.0 --model-finetune-lanes"
+
+    def put(folder, name, scores, command):
+        rec = _record(u=(2.6, 3.0, 2.2), ref=2.0, seeds=[0, 1, 2], scores=list(scores))
+        rec.update(mean=sum(scores) / len(scores), std=0.0, penalty="aleatoric", penalty_coef=0.0, command=command)
+        (tmp_path / folder / f"{name}.json").write_text(json.dumps(rec))
+
+    put("cells", "w", [0.3, 0.4, 0.5], base)
+    put(common.COLLAPSED_U_FOLDER, "w", [0.5, 0.5, 0.5], base.replace("0.0 --model-finetune-lanes", "0.05"))
+    put(common.ABLATION_FOLDER, "w--capped", [0.4, 0.6, 0.5],
+        base.replace("/a/x", "/b/y") + " --model-max-epochs 30 --model-finetune-epochs 3")
+    rows, md = common.ablations()
+    (r,) = rows
+    # the run directory differs too, but it is not a setting
+    assert (r["cell"], r["tag"]) == ("w", "capped")
+    assert r["changed"] == "--model-max-epochs 30 --model-finetune-epochs 3"
+    assert r["minus_current"]["kind"] == "paired" and r["minus_current"]["mean"] == pytest.approx(0.1)
+    assert r["minus_replaced"]["mean"] == pytest.approx(0.0)
+    assert common.flag_difference(base, base.replace(" --model-finetune-lanes", "")) == "--model-finetune-lanes"
+    assert common.flag_difference(base.replace(" --model-finetune-lanes", ""), base) == "no --model-finetune-lanes"
+    assert sum(ln.startswith("| w (capped)") for ln in md) == 1
+    put(common.ABLATION_FOLDER, "z--x", [0.1, 0.1, 0.1], base)  # an ablation of a cell with no record
+    with pytest.raises(SystemExit, match="z--x.json: ablates cell z"):
+        common.ablations()
+
+
 def test_fit_summary_names_the_epochs_run_on_another_machine():
     rec = _record()
     here, cpu = rec["device"], "cpu:cpu (x86_64, 2 cores)"
