@@ -44,6 +44,7 @@ import table1
 import table2
 import table3
 from mboil_jax.method.variants import VARIANTS
+from mboil_jax.run.config import PRESETS
 from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, constant_penalty,
                     deterministic_demos, group_key, penalised, recorded, run_batch, run_cell, trains_policy)
 
@@ -53,10 +54,15 @@ STALE = os.path.join(RESULTS, STALE_FOLDER)
 
 # ------------------------------------------------------------------ staleness
 def capped_fits(rec: dict) -> bool:
-    """Whether any of the record's dynamics fits (shared or fine-tune) stopped at its epoch cap."""
+    """Whether any of the record's dynamics fits stopped at an epoch cap below the paper preset's
+    budget for that fit: a fine-tune (a fit with a ``shared_fit``) ``model_finetune_epochs``, a
+    shared or single fit ``model_max_epochs``. A fit that ran the preset's whole budget followed
+    the preset's rule (its fine-tunes are 10 epochs at most); one without ``epochs`` counts as capped."""
+    paper = PRESETS["paper"]
     fits = rec.get("results", {}).get(rec.get("algo"), {}).get("model_fits") or []
-    stops = [f.get("stop") for f in fits] + [(f.get("shared_fit") or {}).get("stop") for f in fits]
-    return "max_epochs" in stops
+    budgets = [(f, paper["model_finetune_epochs"] if f.get("shared_fit") else paper["model_max_epochs"]) for f in fits]
+    budgets += [(f["shared_fit"], paper["model_max_epochs"]) for f in fits if f.get("shared_fit")]
+    return any(f.get("stop") == "max_epochs" and (f.get("epochs") or 0) < budget for f, budget in budgets)
 
 
 STALE_CHECKS = {

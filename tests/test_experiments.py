@@ -224,6 +224,17 @@ def test_run_all_finds_each_stale_reason_and_only_those():
     assert run_all.stale_reasons(_record(expert="hopper_expert_det_50_seed0_x.npz")) == ["deterministic demonstrations"]
     assert run_all.stale_reasons(_record(expert="hopper_expert_50_seed0_x.npz")) == ["deterministic demonstrations"]
     assert run_all.stale_reasons(_record(stop="max_epochs")) == ["model fit capped (no early stopping)"]
+    # a fine-tune that ran the paper preset's whole 10 epochs followed its rule; 3 of them, or a
+    # shared fit stopped at 30 of the preset's 200, did not
+    rec = _record(stop="max_epochs")
+    for f in rec["results"]["alg2"]["model_fits"]:
+        f["epochs"], f["shared_fit"]["epochs"] = 10, 108
+    assert run_all.stale_reasons(rec) == []
+    rec["results"]["alg2"]["model_fits"][1]["epochs"] = 3
+    assert run_all.stale_reasons(rec) == ["model fit capped (no early stopping)"]
+    rec["results"]["alg2"]["model_fits"][1]["epochs"] = 10
+    rec["results"]["alg2"]["model_fits"][0]["shared_fit"].update(epochs=30, stop="max_epochs")
+    assert run_all.stale_reasons(rec) == ["model fit capped (no early stopping)"]
     # U equal to U_ref to 1% in every lane: constant; one lane off by more: not
     assert run_all.stale_reasons(_record(u=(2.0320, 2.0321), ref=2.03204)) == ["constant uncertainty penalty"]
     assert run_all.stale_reasons(_record(u=(2.0320, 2.2), ref=2.03204)) == []
