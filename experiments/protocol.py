@@ -289,8 +289,10 @@ def length_rows(tl: dict | None) -> list[dict]:
     rows = []
     for env, v in tl["verdict"].items():
         cells = [c for c in tl["cells"] if c["env"] == env]
+        spans = sorted({f"{int(c['epochs'][0])}-{int(c['epochs'][-1])}" for c in cells})
         rows.append({
-            "change": "training length", "env": env, "setting": f"{len(cells)} recorded cells, epochs 600-1000",
+            "change": "training length", "env": env,
+            "setting": f"{len(cells)} recorded cells, epochs {' / '.join(spans)}",
             "before": "1000 epochs", "after": "2000 epochs (paper preset)",
             "metric": "largest lower bound of the per-cell slope interval (score per 1000 epochs)",
             "tuning_seeds": None,

@@ -2,8 +2,9 @@
 
 Every adversarial cell record (``experiments/results/cells/<env>-<algo>-<behaviour>-e<n>-
 behaviour-h10.json``) keeps, per seed, the score of the evaluations run during training
-(every 100 epochs from epoch 600, each over the episodes its command's ``--eval-episodes``
-gives). For each cell this reports the per-seed least-squares slope of score against epoch
+(the last five: every 100 epochs from 600 in the runs with ``--chunk-epochs 100``, every 50 from
+800 in those with the paper preset's 50; each over the episodes its command's ``--eval-episodes``
+gives, else the trainer's default). For each cell this reports the per-seed least-squares slope of score against epoch
 over those evaluations (in score per 1000 epochs) and the late gain (mean of the last two
 evaluations minus the first two), each as a mean over seeds with its seed-bootstrap 95%
 interval. A task counts as flat at 1000 epochs when no cell of it has a slope interval
@@ -17,6 +18,7 @@ Writes experiments/results/training_length.{md,json}. Reads records only: no tra
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import glob
 import json
 import os
@@ -29,12 +31,18 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from common import CELLS, RESULTS, seed_bootstrap  # noqa: E402
 
+from mboil_jax.run.config import TrainConfig  # noqa: E402
+
 NAME = re.compile(r"^(?P<env>[a-z0-9]+)-(?P<algo>[a-z0-9_]+)-(?P<beh>[a-z]+)-e(?P<n>\d+)-behaviour-h10\.json$")
 
 
-def eval_episodes(command: str) -> int | None:
+def eval_episodes(command: str) -> int:
+    """The episodes of each training-time evaluation: the command's ``--eval-episodes``, else the
+    trainer's default (``TrainConfig.eval_episodes``; no preset sets it)."""
     m = re.search(r"--eval-episodes (\d+)", command)
-    return int(m.group(1)) if m else None
+    if m:
+        return int(m.group(1))
+    return next(f.default for f in dataclasses.fields(TrainConfig) if f.name == "eval_episodes")
 
 
 def cell_curve(path: str) -> dict | None:
@@ -94,7 +102,7 @@ def markdown(rows: list[dict], verdict: dict, prov: dict) -> str:
                      f"{r['seeds']} | {' '.join(f'{v:.3f}' for v in r['curve'])} | {fmt(r['slope'])} | {fmt(r['gain'])} |")
     lines += ["", "## Verdict", ""]
     for env, v in verdict.items():
-        lines.append(f"* {env}: " + ("not shown to rise after epoch 600 (every cell's slope interval contains or lies "
+        lines.append(f"* {env}: " + ("not shown to rise over the last evaluations (every cell's slope interval contains or lies "
                                       "below zero)" if v["flat_at_1000"]
                                      else "still rising at 1000 epochs in " + ", ".join(v["rising_cells"])))
     flat = all(v["flat_at_1000"] for v in verdict.values())
