@@ -101,6 +101,46 @@ def run_process(cmd: list[str], deadline: float | None = None) -> int:
             return p.wait()
 
 
+PENALTY_SELECTION = "penalty_selection.json"
+"""results/penalty_selection.json: the estimator and, per task, lambda and the model-rollout
+termination chosen by ``select_penalty.py`` on tuning seeds (the one procedure every task's
+lambda comes from)"""
+
+
+def tuned_penalty(env: str, estimator: str = "aleatoric", model_step: str = "sample") -> dict | None:
+    """The recorded choice for ``env``: {"penalty_coef": lambda, "model_terminate": bool, "key": the
+    choice's key in penalty_selection.json}, or None where that task has no recorded choice. Where
+    the task was tuned both with and without its fall rule on model rollouts, the termination choice
+    picks which tuning's lambda applies."""
+    path = os.path.join(RESULTS, PENALTY_SELECTION)
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        sel = json.load(f)
+    base = f"{env}/{estimator}/{model_step}/quick"
+    terminate = (sel.get("termination", {}).get(base) or {}).get("choice", "terminate") == "terminate"
+    key = base if terminate else base + "/no-terminate"
+    rec = sel.get("lambda", {}).get(key)
+    if rec is None:
+        return None
+    return {"penalty_coef": float(rec["choice"]), "model_terminate": terminate, "key": key}
+
+
+def penalty_args(cell: Cell, given: list[str] | tuple[str, ...] = ()) -> list[str]:
+    """The flags that give a penalised cell its task's tuned lambda (and termination choice), unless
+    the cell itself or the ``given`` flags set them (e.g. the horizon study's own lambda); [] for
+    algorithms without the penalty or tasks without a recorded choice."""
+    if not penalised(cell.algo) or "--penalty-coef" in (*cell.extra, *given):
+        return []
+    tuned = tuned_penalty(cell.env)
+    if tuned is None:
+        return []
+    out = ["--penalty-coef", f"{tuned['penalty_coef']:g}"]
+    if not tuned["model_terminate"] and not any(a.endswith("model-terminate") for a in (*cell.extra, *given)):
+        out.append("--no-model-terminate")
+    return out
+
+
 def run_cell(cell: Cell, runs_root: str, preset: str, run_missing: bool = True, train_args: list[str] = (),
              deadline: float | None = None) -> dict | None:
     """Runs the cell unless it is recorded or its summary exists (resumes an interrupted
@@ -115,7 +155,7 @@ def run_cell(cell: Cell, runs_root: str, preset: str, run_missing: bool = True, 
     if not os.path.exists(summary):
         args = cell.argv(runs_root, preset)
         resume = ["--resume"] if os.path.exists(os.path.join(runs_root, cell.name, "config.json")) else []
-        cmd = [sys.executable, "-m", "mboil_jax.train", *args, *train_args, *resume]
+        cmd = [sys.executable, "-m", "mboil_jax.train", *args, *penalty_args(cell, train_args), *train_args, *resume]
         print("+", " ".join(shlex.quote(c) for c in cmd), flush=True)
         code = run_process(cmd, deadline)
         if code != 0 or not os.path.exists(summary):
@@ -191,7 +231,7 @@ def run_batch(cells: list[Cell], runs_root: str, preset: str, extra: list[str] =
     args[i:i + 2] = ["--run-dirs", *(os.path.join(runs_root, c.name) for c in cells), "--batch-dir", batch_dir]
     started = [os.path.join(batch_dir, "batch.json")] + [os.path.join(runs_root, c.name, "config.json") for c in cells]
     resume = ["--resume"] if any(os.path.exists(p) for p in started) else []
-    cmd = [sys.executable, "-m", "mboil_jax.batch", *args, *extra, *resume]
+    cmd = [sys.executable, "-m", "mboil_jax.batch", *args, *penalty_args(c0, extra), *extra, *resume]
     print("+", " ".join(shlex.quote(c) for c in cmd), flush=True)
     code = run_process(cmd, deadline)
     for c in cells:

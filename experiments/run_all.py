@@ -9,7 +9,10 @@ A record is **stale** when a protocol fix since it ran changes what it measures 
 reasons, ``STALE_CHECKS``): fewer epochs than the paper preset, fewer rollouts than the
 default, the raw penalty, demonstrations with the deterministic mean action, a dynamics fit
 stopped by its epoch cap instead of early stopping, or an uncertainty penalty that is a
-constant along every lane's rollouts. A stale record stays in the table (with its marks)
+constant along every lane's rollouts; and, for a penalised cell that does not set its own lambda,
+a lambda or model-rollout termination other than the task's tuned choice
+(``results/penalty_selection.json``, ``select_penalty.py``), which is also what ``--run`` gives
+such cells (``common.penalty_args``). A stale record stays in the table (with its marks)
 until its cell is re-run; ``--run`` moves it to ``results/cells_stale/`` first.
 
 Estimated GPU seconds (``estimate``): the measured wall time of the most similar recorded
@@ -46,7 +49,8 @@ import table3
 from mboil_jax.method.variants import VARIANTS
 from mboil_jax.run.config import PRESETS
 from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, constant_penalty,
-                    deterministic_demos, group_key, penalised, recorded, run_batch, run_cell, trains_policy)
+                    deterministic_demos, group_key, penalised, recorded, run_batch, run_cell, trains_policy,
+                    tuned_penalty)
 
 TABLES = {"table1": table1, "table2": table2, "table3": table3, "horizon": horizon}
 STALE = os.path.join(RESULTS, STALE_FOLDER)
@@ -76,8 +80,21 @@ STALE_CHECKS = {
 }
 
 
-def stale_reasons(rec: dict) -> list[str]:
-    return [why for why, check in STALE_CHECKS.items() if check(rec)]
+TUNED_LAMBDA = "lambda other than the task's tuned value"
+
+
+def stale_reasons(rec: dict, cell: Cell | None = None) -> list[str]:
+    """``STALE_CHECKS`` that hold for the record, and, for a penalised ``cell`` that does not set
+    its own lambda (the horizon study's cells do), a lambda other than the one the task's tuning
+    chose (``common.tuned_penalty``, penalty_selection.json)."""
+    why = [w for w, check in STALE_CHECKS.items() if check(rec)]
+    if cell is not None and penalised(cell.algo) and "--penalty-coef" not in cell.extra:
+        tuned = tuned_penalty(cell.env, rec.get("penalty") or "aleatoric", rec.get("model_step") or "sample")
+        if tuned is not None and rec.get("penalty_coef") is not None and (
+                abs(float(rec["penalty_coef"]) - tuned["penalty_coef"]) > 1e-9
+                or bool(rec.get("model_terminate", True)) != tuned["model_terminate"]):
+            why.append(TUNED_LAMBDA)
+    return why
 
 
 # ------------------------------------------------------------------ estimates
@@ -130,7 +147,7 @@ def plan(tables, envs) -> list[dict]:
         if rec is None:
             e.update(status="missing", reasons=[], measured_s=None)
         else:
-            why = stale_reasons(rec)
+            why = stale_reasons(rec, e["cell"])
             e.update(status="stale" if why else "current", reasons=why, measured_s=rec.get("wall_s"),
                      device=rec.get("device"))
         e["estimate"] = estimate(e["cell"], refs) if e["status"] != "current" else None

@@ -242,6 +242,38 @@ def test_run_all_finds_each_stale_reason_and_only_those():
     assert run_all.stale_reasons(_record(algo="bc", epochs=1000, rollouts=1000, penalty_scale="none")) == []
 
 
+def test_penalised_cells_take_their_task_s_tuned_lambda_and_records_under_another_are_stale(tmp_path, monkeypatch):
+    import json
+
+    import run_all
+
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    sel = {"lambda": {"hopper/aleatoric/sample/quick": {"choice": 0.0},
+                      "walker2d/aleatoric/sample/quick": {"choice": 0.0},
+                      "walker2d/aleatoric/sample/quick/no-terminate": {"choice": 0.5},
+                      "halfcheetah/aleatoric/sample/quick": {"choice": 0.2}},
+           "termination": {"hopper/aleatoric/sample/quick": {"choice": "terminate"},
+                           "walker2d/aleatoric/sample/quick": {"choice": "no-terminate"}}}
+    (tmp_path / common.PENALTY_SELECTION).write_text(json.dumps(sel))
+    cell = lambda env, algo="alg2", extra=(): common.Cell(env, algo, "w", 3, (0, 1, 2), extra=extra)  # noqa: E731
+    assert common.penalty_args(cell("hopper")) == ["--penalty-coef", "0"]
+    assert common.penalty_args(cell("halfcheetah")) == ["--penalty-coef", "0.2"]
+    # the termination choice picks the tuning whose lambda applies, and turns termination off
+    assert common.penalty_args(cell("walker2d")) == ["--penalty-coef", "0.5", "--no-model-terminate"]
+    # a cell or a command that sets lambda keeps it; BC carries no penalty; an untuned task: none
+    assert common.penalty_args(cell("hopper", extra=("--penalty-coef", "0.05"))) == []
+    assert common.penalty_args(cell("hopper"), ["--penalty-coef", "1.0"]) == []
+    assert common.penalty_args(cell("hopper", algo="bc")) == []
+    assert common.penalty_args(cell("ant")) == []
+    rec = _record(penalty="aleatoric", penalty_coef=0.05, model_step="sample", model_terminate=True)
+    assert run_all.stale_reasons(rec) == []
+    assert run_all.stale_reasons(rec, cell("hopper")) == [run_all.TUNED_LAMBDA]
+    assert run_all.stale_reasons({**rec, "penalty_coef": 0.0}, cell("hopper")) == []
+    assert run_all.stale_reasons({**rec, "penalty_coef": 0.5}, cell("walker2d")) == [run_all.TUNED_LAMBDA]
+    assert run_all.stale_reasons({**rec, "penalty_coef": 0.5, "model_terminate": False}, cell("walker2d")) == []
+    assert run_all.stale_reasons(rec, cell("hopper", extra=("--penalty-coef", "0.05"))) == []
+
+
 def test_before_after_penalty_fix_pairs_old_and_rerun_records_by_seed(tmp_path, monkeypatch):
     import json
 
