@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Puts what experiments/gpu_pack.sh packed into DEST into this repository: the cell records into
-# results/cells/ (a record already there is first moved, with `git mv`, to
-# results/cells_collapsed_u/ unless that folder holds one of the same name already), the exported
+# results/cells/ (a record already there is first moved, with `git mv`, to results/cells_stale/ if
+# the run set it aside as stale, else to results/cells_collapsed_u/, unless that folder holds one
+# of the same name already; a record byte-equal to the committed one is skipped), the exported
 # policies into results/policies/; the other results stay unpacked in runs/unpacked/results for
 # the scripts that read them (e.g. finetune_expert.json for protocol.py). Then rebuild the
 # tables: `python experiments/table1.py --plan-only`, `python experiments/protocol.py`.
@@ -14,12 +15,27 @@ G=runs/unpacked; rm -rf "$G"; mkdir -p "$G"
 tar xzf "$F/results.tgz" -C "$G" || { echo "gpu_unpack: $F/results.tgz is not a readable archive" >&2; exit 2; }
 for t in "$F"/policies_*.tar; do [ -f "$t" ] && mkdir -p "$G/policies" && tar xf "$t" -C "$G/policies"; done
 cat "$G/logs/stages.txt" 2>/dev/null
-mkdir -p experiments/results/cells_collapsed_u
+# a record the run set aside as stale (run_all.py --run: its results/cells_stale/reasons.json names
+# it) goes to results/cells_stale/ with its reasons; any other replaced record to cells_collapsed_u/
+# (the records run before the fixed log-variance bounds); a record equal to the committed one
+# (a pipeline carries the committed records in its copy of the repository) is not a re-run
+STALE_NAMES=$(python3 -c "import json, sys; print(' '.join(json.load(open(sys.argv[1]))))" \
+  "$G/results/cells_stale/reasons.json" 2>/dev/null)
 for f in "$G"/results/cells/*.json; do
-  [ -f "$f" ] || continue; b=$(basename "$f")
-  if [ -f "experiments/results/cells/$b" ] && [ ! -f "experiments/results/cells_collapsed_u/$b" ]; then
-    git mv "experiments/results/cells/$b" "experiments/results/cells_collapsed_u/$b"
-  fi
-  cp "$f" "experiments/results/cells/$b"; echo "cell $b"
+  [ -f "$f" ] || continue; b=$(basename "$f"); here="experiments/results/cells/$b"
+  if [ -f "$here" ] && cmp -s "$f" "$here"; then continue; fi
+  case " $STALE_NAMES " in *" ${b%.json} "*) away=cells_stale;; *) away=cells_collapsed_u;; esac
+  mkdir -p "experiments/results/$away"
+  if [ -f "$here" ] && [ ! -f "experiments/results/$away/$b" ]; then git mv "$here" "experiments/results/$away/$b"; fi
+  cp "$f" "$here"; echo "cell $b (a replaced record goes to $away/)"
 done
+if [ -n "$STALE_NAMES" ]; then
+  python3 - "$G/results/cells_stale/reasons.json" experiments/results/cells_stale/reasons.json <<'PY'
+import json, os, sys
+from mboil_jax.util.io import atomic_write_json
+new, path = json.load(open(sys.argv[1])), sys.argv[2]
+known = json.load(open(path)) if os.path.exists(path) else {}
+atomic_write_json(path, {**known, **new})
+PY
+fi
 if [ -d "$G/policies" ]; then cp "$G"/policies/*.npz experiments/results/policies/ && ls "$G/policies"; fi
