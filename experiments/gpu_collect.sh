@@ -13,10 +13,10 @@ pack() {
   (cd "$work" && tar czf "$DEST/.results.tmp" experiments/results/cells experiments/results/figure1* runs/figure1/*/summary.json -C "$LOG" --exclude=./policies . 2>/dev/null
    mv -f "$DEST/.results.tmp" "$DEST/results.tar.gz"
    # policies of Table 1 / Table 3 cells and the Figure 1 runs (other studies' cells keep
-   # only their records: eight returned files at most)
+   # only their records, so the archives stay few)
    dirs=$(for s in runs/table1/*/summary.json runs/figure1/*/summary.json; do [ -f "$s" ] && dirname "$s"; done)
    [ -n "$dirs" ] && JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$LOG/policies" $dirs > /dev/null 2>&1
-   # one archive per (env, algo, behaviour): each stays under the 16 MiB a returned file may hold
+   # one archive per (env, algo, behaviour), so that each stays small
    # (a Figure 1 run's file, <env>-alg2-w-e3.npz, groups under its own name)
    for g in $(ls "$LOG/policies" 2>/dev/null | sed -E 's/\.npz$//; s/-e[0-9]+-.*//; s/-e[0-9]+$//' | sort -u); do
      tar cf "$DEST/.pol.tmp" -C "$LOG/policies" $(cd "$LOG/policies" && ls "$g"-e*.npz) && mv -f "$DEST/.pol.tmp" "$DEST/policies_$g.tar"
