@@ -13,7 +13,7 @@ constant along every lane's rollouts; and, for a penalised cell that does not se
 a lambda or model-rollout termination other than the task's tuned choice
 (``results/penalty_selection.json``, ``select_penalty.py``), which is also what ``--run`` gives
 such cells (``common.penalty_args``). A stale record stays in the table (with its marks)
-until its cell is re-run; ``--run`` moves it to ``results/cells_stale/`` first.
+until its cell is re-run; ``--run`` moves it to ``results/cells_stale/`` when the cell's group starts.
 
 Estimated GPU seconds (``estimate``): the measured wall time of the most similar recorded
 GPU cell (same task and algorithm, else the same algorithm on another task), that record's
@@ -210,9 +210,6 @@ def run(entries: list[dict], args) -> dict:
     t0 = time.time()
     deadline = t0 + args.budget_s
     todo = [e for e in entries if e["status"] != "current" and (not args.algos or e["cell"].algo in args.algos)]
-    for e in todo:
-        if e["status"] == "stale":
-            set_aside(e["cell"], e["reasons"])
     groups: dict[tuple, list[dict]] = {}
     for e in todo:
         groups.setdefault(group_key(e["cell"]), []).append(e)
@@ -229,6 +226,9 @@ def run(entries: list[dict], args) -> dict:
                 skipped.append([e["cell"].name for e in g])
                 continue
             cells = [e["cell"] for e in g]
+            for e in g:  # only the groups that start lose their stale records from the tables
+                if e["status"] == "stale":
+                    set_aside(e["cell"], e["reasons"])
             futures[pool.submit(run_group, cells, args.runs_root, train_args, deadline)] = cells
             started.append([c.name for c in cells])
         for f in concurrent.futures.as_completed(futures):
