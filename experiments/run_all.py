@@ -3,7 +3,7 @@ stale under today's protocol, what is missing, and an estimate of each missing c
 time; with ``--run``, runs the missing and stale cells on one GPU within a time budget.
 
     python experiments/run_all.py --plan [--tables table1 table2] [--envs hopper]
-    python experiments/run_all.py --run --budget-s 3000 [--concurrency 3] [--train-args '...'] [--algos bc]
+    python experiments/run_all.py --run --budget-s 3000 [--concurrency 3] [--train-args '...'] [--algos bc] [--behaviours w]
 
 A record is **stale** when a protocol fix since it ran changes what it measures (the
 reasons, ``STALE_CHECKS``): fewer epochs than the paper preset, fewer rollouts than the
@@ -209,7 +209,8 @@ def run_group(group: list[Cell], runs_root: str, train_args: list[str], deadline
 def run(entries: list[dict], args) -> dict:
     t0 = time.time()
     deadline = t0 + args.budget_s
-    todo = [e for e in entries if e["status"] != "current" and (not args.algos or e["cell"].algo in args.algos)]
+    todo = [e for e in entries if e["status"] != "current" and (not args.algos or e["cell"].algo in args.algos)
+            and (not getattr(args, "behaviours", None) or e["cell"].behaviour in args.behaviours)]
     groups: dict[tuple, list[dict]] = {}
     for e in todo:
         groups.setdefault(group_key(e["cell"]), []).append(e)
@@ -252,6 +253,8 @@ def main(argv=None):
     ap.add_argument("--envs", nargs="*", default=["hopper", "halfcheetah", "walker2d"])
     ap.add_argument("--algos", nargs="*", default=None, choices=sorted(VARIANTS),
                     help="with --run: only these algorithms' cells (e.g. bc, which needs no GPU, on a CPU)")
+    ap.add_argument("--behaviours", nargs="*", default=None, choices=["w", "n", "none"],
+                    help="with --run: only the cells on these behaviour datasets (alg2 w without alg2 n, say)")
     ap.add_argument("--budget-s", type=float, default=3000.0)
     ap.add_argument("--concurrency", type=int, default=3, help="groups running at once (processes on one GPU)")
     ap.add_argument("--runs-root", default=os.path.join(RUNS, "run_all"))

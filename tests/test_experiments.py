@@ -434,6 +434,10 @@ def test_run_all_algos_filter_runs_and_sets_aside_only_those_cells(monkeypatch, 
     assert started and all(set(g) == {"bc"} for g in started)
     assert sorted(os.listdir(tmp_path / "stale")) == sorted([f"{bc.name}.json", "reasons.json"])
     assert (cells_dir / f"{alg2.name}.json").exists()  # the alg2 record stays: not selected
+    # only the n data's cells: the alg2 w group does not start
+    started.clear()
+    run_all.run(run_all.plan(["table1"], ["hopper"]), argparse.Namespace(**{**vars(args), "algos": None, "behaviours": ["n"]}))
+    assert started and all(set(g) == {"alg2"} for g in started) and (cells_dir / f"{alg2.name}.json").exists()
     # no budget: the alg2 group does not start, so its stale record stays in the tables
     started.clear()
     run_all.run(run_all.plan(["table1"], ["hopper"]), argparse.Namespace(**{**vars(args), "algos": None, "budget_s": 0}))

@@ -1,0 +1,65 @@
+#!/usr/bin/env bash
+# The stale and missing cells of the selected tables (experiments/run_all.py --run) on one GPU,
+# unattended, within BUDGET_S seconds:
+#   1. the datasets on the host's CPU cores, the tasks in parallel (each task's sampled expert
+#      demonstrations, its `w` and its `n` behaviour data);
+#   2. run_all.py --run with the budget left less PACK_S (default 60): it sets each stale record
+#      aside (results/cells_stale/, with its reasons), runs the cells grouped as the table scripts
+#      group them (a task's trajectory counts are lanes of one batch), up to CONCURRENCY groups
+#      at once (default 3), each with the paper preset and, where penalised, its task's tuned
+#      lambda (results/penalty_selection.json), and stops the groups still running at the
+#      budget's end at their last checkpoint;
+#   3. every record that lands is copied within 30 s into OUT_DIR/results/cells (with
+#      cells_stale/reasons.json and the plan, run_all.{json,md}), and the finished cells'
+#      policies into OUT_DIR/results/policies.
+# `experiments/gpu_pack.sh OUT_DIR DEST SECONDS` packs what is there, as often as it is called;
+# `experiments/gpu_unpack.sh DEST` puts it into the repository. RUN_TABLES (default table1),
+# RUN_ENVS (default all three tasks), RUN_ALGOS (default every algorithm), RUN_BEHAVIOURS (default
+# every behaviour dataset) and TRAIN_ARGS (extra
+# flags for every cell, recorded in its command) select the cells; CACHE_IN (gpu_pipeline.sh)
+# brings fitted models and datasets.
+#   bash experiments/gpu_run_all.sh OUT_DIR BUDGET_S
+set -u
+. "$(dirname "$0")/gpu_pipeline.sh" gpu_run_all.sh "$@"
+ENVS="${RUN_ENVS:-hopper halfcheetah walker2d}"
+TABLES="${RUN_TABLES:-table1}"
+PACK=${PACK_S:-60}
+
+stage "1: datasets (budget ${BUDGET} s)"
+for e in $ENVS; do
+  ( for k in expert w n; do cpu_data "$e" "$k"; done ) > "$LOG/data_$e.log" 2>&1 &
+done
+wait
+stage "1: datasets built"
+
+mkdir -p "$R/cells_stale"
+touch "$DIR/.run_start"
+sync_records() {  # the records written since the run started, the stale index and the plan
+  find experiments/results/cells -name '*.json' -newer "$DIR/.run_start" -exec cp -p {} "$R/cells/" \;
+  cp -p experiments/results/cells_stale/reasons.json "$R/cells_stale/" 2>/dev/null
+  cp -p experiments/results/run_all.json experiments/results/run_all.md "$R/" 2>/dev/null
+  return 0
+}
+( while :; do sync_records; sleep 30; done ) &
+SYNC=$!
+
+run_s=$(( $(left) - PACK ))
+if [ "$run_s" -le 0 ]; then
+  stage "2: skipped (budget left $(left) s, ${PACK} s kept for packing)"
+else
+  stage "2: run_all --run, ${run_s} s: tables $TABLES, tasks $ENVS${RUN_ALGOS:+, algorithms $RUN_ALGOS}${RUN_BEHAVIOURS:+, behaviour $RUN_BEHAVIOURS}"
+  # shellcheck disable=SC2086  # the lists are word lists
+  python3 experiments/run_all.py --run --budget-s "$run_s" --tables $TABLES --envs $ENVS \
+    ${RUN_ALGOS:+--algos $RUN_ALGOS} ${RUN_BEHAVIOURS:+--behaviours $RUN_BEHAVIOURS} --concurrency "${CONCURRENCY:-3}" \
+    ${TRAIN_ARGS:+--train-args "$TRAIN_ARGS"} > "$LOG/run_all.log" 2>&1
+  stage "2: run_all: exit $?"
+fi
+kill "$SYNC" 2>/dev/null
+sync_records
+dirs=$(for f in $(ls "$R"/cells/*.json 2>/dev/null); do
+         d="runs/run_all/$(basename "$f" .json)"; [ -f "$d/summary.json" ] && echo "$d"; done)
+if [ -n "$dirs" ]; then
+  # shellcheck disable=SC2086
+  JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$R/policies" $dirs >> "$LOG/run_all.log" 2>&1
+fi
+stage "3: $(ls "$R"/cells/*.json 2>/dev/null | wc -l) records: done"
