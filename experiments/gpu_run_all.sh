@@ -2,7 +2,7 @@
 # The stale and missing cells of the selected tables (experiments/run_all.py --run) on one GPU,
 # unattended, within BUDGET_S seconds:
 #   1. the datasets on the host's CPU cores, the tasks in parallel (each task's sampled expert
-#      demonstrations, its `w` and its `n` behaviour data);
+#      demonstrations and its `w` and `n` behaviour data, or those of RUN_BEHAVIOURS);
 #   2. run_all.py --run with the budget left less PACK_S (default 60): it sets each stale record
 #      aside (results/cells_stale/, with its reasons), runs the cells grouped as the table scripts
 #      group them (a task's trajectory counts are lanes of one batch), up to CONCURRENCY groups
@@ -27,7 +27,7 @@ PACK=${PACK_S:-60}
 
 stage "1: datasets (budget ${BUDGET} s)"
 for e in $ENVS; do
-  ( for k in expert w n; do cpu_data "$e" "$k"; done ) > "$LOG/data_$e.log" 2>&1 &
+  ( for k in expert ${RUN_BEHAVIOURS:-w n}; do [ "$k" = none ] || cpu_data "$e" "$k"; done ) > "$LOG/data_$e.log" 2>&1 &
 done
 wait
 stage "1: datasets built"
