@@ -29,12 +29,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import RESULTS  # noqa: E402
 
-
-def auc(pos: np.ndarray, neg: np.ndarray) -> float:
-    """P(weight of a random positive > weight of a random negative), ties counted half."""
-    neg = np.sort(neg)
-    below, upto = np.searchsorted(neg, pos, "left"), np.searchsorted(neg, pos, "right")
-    return float(np.mean(below + 0.5 * (upto - below)) / len(neg))
+from mboil_jax.run.disc_check import auc  # noqa: E402
 
 
 def weights(wbc, nets, data, obs, act, nxt):

@@ -8,6 +8,11 @@ restored exactly from their stored qpos/qvel.
   - s_{t+1}||_2, ``open_loop_error`` ||s_hat_t - s_t||_2 (s_hat follows T_l's mean under
   the same actions) and ``uncertainty`` U(s_t, a_t); the discriminator's mean logit on
   expert vs these states. ``diagnose.json``, ``diagnose.png``.
+* **Discriminator report** (``--run-dir``, a state discriminator): per sample, does its reward
+  sigmoid(f(s)) score held-out expert states above the states of whole true-env episodes of
+  the run's policies (with and without action noise) and of random actions (AUC per group),
+  and does an episode's mean reward rank it as its true return does (Spearman over all
+  episodes)? ``discriminator.json``.
 * **Uncertainty report** (always): per sample, does U(s, a) rank T_l's true one-step
   error? For the BC policy, the trained policy (where there is one) and uniform random
   actions, ``--check-horizon`` steps from ``--n`` behaviour states: Spearman rho(U, error)
@@ -79,6 +84,8 @@ class DiagnoseArgs:
     """transitions in the held-out behaviour dataset built for the report"""
     sample_seed: int = 0
     """start-state draw and random actions"""
+    disc_episodes: int = 10
+    """discriminator report (--run-dir): true-env episodes per policy and action-noise level"""
     data_dir: str | None = None
     out_dir: str | None = None
     """default: the run directory, or runs/diagnose-ENV-BEHAVIOUR-eN-sS"""
@@ -91,7 +98,7 @@ DIAGNOSE_RANGES = {"seed_index": Range(lo=0, integer=True), "expert_trajs": Rang
                    "model_lr": Range(lo=0.0, lo_open=True), "model_batch": Range(lo=1, integer=True),
                    "n": Range(lo=2, integer=True), "horizon": Range(lo=1, integer=True),
                    "check_horizon": Range(lo=1, integer=True), "heldout_size": Range(lo=100, integer=True),
-                   "sample_seed": Range(lo=0, integer=True)}
+                   "sample_seed": Range(lo=0, integer=True), "disc_episodes": Range(lo=3, integer=True)}
 
 
 @dataclasses.dataclass
@@ -109,6 +116,8 @@ class Source:
     penalty: str
     horizon: int
     disc: Any = None
+    disc_loss: str = "gail"
+    """the run's discriminator loss (its reward is sigmoid(f) for 'gail', f for 'ipm')"""
     fit_info: dict | None = None
     """the lane model's fit record (``--env`` sources)"""
 
@@ -146,7 +155,7 @@ def source_from_run(args: DiagnoseArgs) -> Source:
     if variant(cfg["algo"]).trains_policy:
         policies[cfg["algo"]] = jax.jit(load_policy(args.run_dir, args.seed_index))
     return Source(env, dyn, model, behaviour, expert, subset, policies, penalty, args.horizon or cfg["horizon"],
-                  disc=_discriminator(args.run_dir, args.seed_index, cfg))
+                  disc=_discriminator(args.run_dir, args.seed_index, cfg), disc_loss=cfg.get("disc_loss", "gail"))
 
 
 def source_from_setting(args: DiagnoseArgs) -> Source:
@@ -260,6 +269,55 @@ def rollout_report(src: Source, policy, n: int, sample_seed: int) -> dict:
             net = Discriminator(d)
             out["disc_logit_expert"] = float(np.asarray(net.logits(src.disc, jnp.asarray(src.expert.observations))).mean())
             out["disc_logit_rollout"] = float(np.asarray(net.logits(src.disc, jnp.asarray(tr.next_obs))).mean())
+    return out
+
+
+# --------------------------------------------------------------------------- discriminator report
+DISC_NOISE = (0.0, 0.3)
+"""action-noise stds (Gaussian, before clipping to [-1, 1]) under which each of the run's
+policies plays the discriminator report's episodes: the noise spreads their returns"""
+
+
+def discriminator_check(src: Source, episodes: int, sample_seed: int) -> dict | None:
+    """Does the run's discriminator separate expert states from the policies' and rank whole
+    episodes as the task's return does? ``disc_check.discriminator_report`` over: half of the
+    expert episodes the run was not given (its reference states), the other half as a group,
+    and ``episodes`` true-env episodes from common initial states of every policy of the run at
+    each ``DISC_NOISE`` and of uniform random actions. None without a state discriminator."""
+    import jax
+    import jax.numpy as jnp
+
+    from mboil_jax.method.discriminator import DiscConfig, Discriminator
+    from mboil_jax.run.disc_check import Episodes, discriminator_report, policy_episodes
+
+    ex = src.expert
+    d = ex.observations.shape[1]
+    if src.disc is None or np.asarray(src.disc["params"]["Dense_0"]["kernel"]).shape[0] != d:
+        return None
+    net = Discriminator(d, DiscConfig(loss=src.disc_loss))
+    f = jax.jit(net.reward)
+
+    def reward(x):
+        return np.asarray(f(src.disc, jnp.asarray(x)))
+
+    others = np.setdiff1d(np.unique(ex.episode), np.asarray(src.subset_episodes))
+    if len(others) < 2:
+        raise ValueError(f"discriminator report: {len(others)} expert episodes outside the run's subset (need 2)")
+    others = np.random.default_rng([sample_seed, 5]).permutation(others)
+    ref, held = others[: len(others) // 2], others[len(others) // 2:]
+    rows = np.isin(ex.episode, held)
+    ep = np.searchsorted(np.sort(held), ex.episode[rows])
+    order = np.sort(held)
+    groups = {"expert (held-out episodes)": Episodes(
+        ex.next_observations[rows], ep, np.array([ex.rewards[ex.episode == e].sum() for e in order], float),
+        np.array([(ex.episode == e).sum() for e in order]))}
+    for name, pol in src.policies.items():
+        for sd in DISC_NOISE:
+            groups[name + (f" + noise {sd:g}" if sd else "")] = policy_episodes(
+                src.env, pol, episodes, sd, np.random.default_rng([sample_seed, 6]))
+    groups["random"] = policy_episodes(src.env, None, episodes, 0.0, np.random.default_rng([sample_seed, 6]))
+    out = discriminator_report(reward, ex.next_observations[np.isin(ex.episode, ref)], groups, seed=sample_seed)
+    out.update(reference_episodes=len(ref), disc_loss=src.disc_loss, noise=list(DISC_NOISE))
     return out
 
 
@@ -424,6 +482,13 @@ def diagnose(args: DiagnoseArgs) -> dict:
         atomic_write_json(os.path.join(out_dir, "diagnose.json"), roll)
         plot_rollout(roll, title, os.path.join(out_dir, "diagnose.png"))
         result["rollout"] = roll
+        disc = discriminator_check(src, args.disc_episodes, args.sample_seed)
+        if disc is not None:
+            disc.update(run_dir=args.run_dir, env=src.env, seed_index=args.seed_index)
+            atomic_write_json(os.path.join(out_dir, "discriminator.json"), disc)
+            result["discriminator"] = {k: v for k, v in disc.items() if k != "groups"}
+            result["discriminator"]["auc_expert_vs_group"] = {
+                k: g["auc_expert_vs_group"] for k, g in disc["groups"].items()}
     rep = uncertainty_report(src, args.n, args.check_horizon, args.sample_seed, args.data_dir, args.heldout_size)
     rep["title"] = title
     rep["source"] = {"run_dir": args.run_dir} if args.run_dir else {

@@ -357,12 +357,19 @@ def test_alg2_starts_from_the_bc_policy(uninterrupted):
 def test_diagnose_writes_json_and_png(assets, uninterrupted):
     run_dir, _, tmp = uninterrupted
     p = subprocess.run([sys.executable, "-m", "mboil_jax.diagnose", "--run-dir", run_dir, "--n", "16", "--horizon", "4",
-                        "--check-horizon", "5", "--heldout-size", "2000"],
+                        "--check-horizon", "5", "--heldout-size", "2000", "--disc-episodes", "3"],
                        env=cli_env(assets, tmp), capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     out = json.load(open(os.path.join(run_dir, "diagnose.json")))
     assert len(out["one_step_error"]) == 4 and all(np.isfinite(out["open_loop_error"]))
     assert "disc_logit_expert" in out and os.path.getsize(os.path.join(run_dir, "diagnose.png")) > 1000
+    # the discriminator report: held-out expert episodes and every policy with and without noise
+    disc = json.load(open(os.path.join(run_dir, "discriminator.json")))
+    assert set(disc["groups"]) == {"expert (held-out episodes)", "bc", "bc + noise 0.3", "alg2", "alg2 + noise 0.3",
+                                   "random"}
+    assert all(0.0 <= g["auc_expert_vs_group"] <= 1.0 and g["states"] > 0 for g in disc["groups"].values())
+    assert disc["episodes"] == sum(g["episodes"] for g in disc["groups"].values())
+    assert -1.0 <= disc["spearman_episode_reward_return"] <= 1.0 and disc["reference_episodes"] >= 1
     # the per-sample uncertainty report: every estimator, for BC, the run's policy and random actions
     rep = json.load(open(os.path.join(run_dir, "uncertainty.json")))
     from mboil_jax.method.dynamics import UNCERTAINTY
