@@ -18,7 +18,6 @@ Writes experiments/results/training_length.{md,json}. Reads records only: no tra
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import glob
 import json
 import os
@@ -42,7 +41,7 @@ def eval_episodes(command: str) -> int:
     m = re.search(r"--eval-episodes (\d+)", command)
     if m:
         return int(m.group(1))
-    return next(f.default for f in dataclasses.fields(TrainConfig) if f.name == "eval_episodes")
+    return TrainConfig.eval_episodes
 
 
 def cell_curve(path: str) -> dict | None:

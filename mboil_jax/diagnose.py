@@ -261,14 +261,10 @@ def rollout_report(src: Source, policy, n: int, sample_seed: int) -> dict:
             open_loop.append(float(np.linalg.norm(s_hat - tr.next_obs[rows], axis=-1).mean()))
     out = {"n": int(len(qpos)), "horizon": src.horizon, "one_step_error": one_step, "open_loop_error": open_loop,
            "open_loop_starts": int(len(full)), "uncertainty": unc, "penalty": src.penalty}
-    if src.disc is not None:
-        from mboil_jax.method.discriminator import Discriminator
-
-        d = src.expert.observations.shape[1]
-        if np.asarray(src.disc["params"]["Dense_0"]["kernel"]).shape[0] == d:
-            net = Discriminator(d)
-            out["disc_logit_expert"] = float(np.asarray(net.logits(src.disc, jnp.asarray(src.expert.observations))).mean())
-            out["disc_logit_rollout"] = float(np.asarray(net.logits(src.disc, jnp.asarray(tr.next_obs))).mean())
+    net = state_discriminator(src)
+    if net is not None:
+        out["disc_logit_expert"] = float(np.asarray(net.logits(src.disc, jnp.asarray(src.expert.observations))).mean())
+        out["disc_logit_rollout"] = float(np.asarray(net.logits(src.disc, jnp.asarray(tr.next_obs))).mean())
     return out
 
 
@@ -276,6 +272,17 @@ def rollout_report(src: Source, policy, n: int, sample_seed: int) -> dict:
 DISC_NOISE = (0.0, 0.3)
 """action-noise stds (Gaussian, before clipping to [-1, 1]) under which each of the run's
 policies plays the discriminator report's episodes: the noise spreads their returns"""
+
+
+def state_discriminator(src: Source):
+    """The run's discriminator network (its config's loss) where it scores states alone (input
+    size = the observation size), else None (no discriminator, or a state-action one)."""
+    from mboil_jax.method.discriminator import DiscConfig, Discriminator
+
+    d = src.expert.observations.shape[1]
+    if src.disc is None or np.asarray(src.disc["params"]["Dense_0"]["kernel"]).shape[0] != d:
+        return None
+    return Discriminator(d, DiscConfig(loss=src.disc_loss))
 
 
 def discriminator_check(src: Source, episodes: int, sample_seed: int) -> dict | None:
@@ -287,14 +294,12 @@ def discriminator_check(src: Source, episodes: int, sample_seed: int) -> dict | 
     import jax
     import jax.numpy as jnp
 
-    from mboil_jax.method.discriminator import DiscConfig, Discriminator
     from mboil_jax.run.disc_check import Episodes, discriminator_report, policy_episodes
 
     ex = src.expert
-    d = ex.observations.shape[1]
-    if src.disc is None or np.asarray(src.disc["params"]["Dense_0"]["kernel"]).shape[0] != d:
+    net = state_discriminator(src)
+    if net is None:
         return None
-    net = Discriminator(d, DiscConfig(loss=src.disc_loss))
     f = jax.jit(net.reward)
 
     def reward(x):
@@ -306,11 +311,9 @@ def discriminator_check(src: Source, episodes: int, sample_seed: int) -> dict | 
     others = np.random.default_rng([sample_seed, 5]).permutation(others)
     ref, held = others[: len(others) // 2], others[len(others) // 2:]
     rows = np.isin(ex.episode, held)
-    ep = np.searchsorted(np.sort(held), ex.episode[rows])
-    order = np.sort(held)
+    _, ep = np.unique(ex.episode[rows], return_inverse=True)
     groups = {"expert (held-out episodes)": Episodes(
-        ex.next_observations[rows], ep, np.array([ex.rewards[ex.episode == e].sum() for e in order], float),
-        np.array([(ex.episode == e).sum() for e in order]))}
+        ex.next_observations[rows], ep, np.bincount(ep, weights=ex.rewards[rows]), np.bincount(ep))}
     for name, pol in src.policies.items():
         for sd in DISC_NOISE:
             groups[name + (f" + noise {sd:g}" if sd else "")] = policy_episodes(
@@ -377,8 +380,9 @@ def uncertainty_report(src: Source, n: int, check_horizon: int, sample_seed: int
 
 
 def _percentiles(x) -> dict:
-    p10, p50, p90 = (float(v) for v in np.percentile(x, [10, 50, 90]))
-    return {"p10": p10, "p50": p50, "p90": p90, "mean": float(np.mean(x))}
+    from mboil_jax.run.model_error import percentiles
+
+    return {**percentiles(x), "mean": float(np.mean(x))}
 
 
 def _bounds(b: dict) -> dict:

@@ -19,7 +19,7 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from mboil_jax.run.model_error import spearman
+from mboil_jax.run.model_error import percentiles, spearman
 
 
 def auc(pos, neg) -> float:
@@ -90,26 +90,21 @@ def discriminator_report(reward: Callable, expert_states: np.ndarray, groups: di
         return x if len(x) <= max_states else x[rng.choice(len(x), max_states, replace=False)]
 
     r_expert = np.asarray(reward(sample(expert_states)), float)
-    out = {"expert_heldout": {"states": int(len(r_expert)), **_pct(r_expert)}, "groups": {}}
+    out = {"expert_heldout": {"states": int(len(r_expert)), **percentiles(r_expert)}, "groups": {}}
     ep_reward, ep_return = [], []
     for name, g in groups.items():
         r = np.asarray(reward(g.states), float)
-        per_ep = np.array([r[g.episode == i].mean() if np.any(g.episode == i) else np.nan
-                           for i in range(len(g.returns))])
-        ok = np.isfinite(per_ep)
+        n = np.bincount(g.episode, minlength=len(g.returns))
+        ok = n > 0
+        per_ep = np.where(ok, np.bincount(g.episode, weights=r, minlength=len(g.returns)) / np.maximum(n, 1), np.nan)
         ep_reward += per_ep[ok].tolist()
         ep_return += g.returns[ok].tolist()
         out["groups"][name] = {
             "episodes": int(len(g.returns)), "return_mean": float(g.returns.mean()),
-            "length_mean": float(g.lengths.mean()), "states": int(len(r)), **_pct(r),
+            "length_mean": float(g.lengths.mean()), "states": int(len(r)), **percentiles(r),
             "auc_expert_vs_group": auc(r_expert, sample(r)),
             "spearman_within": spearman(per_ep[ok], g.returns[ok]) if ok.sum() >= 3 else None,
             "episode_reward": per_ep.tolist(), "episode_return": g.returns.tolist()}
     out["spearman_episode_reward_return"] = spearman(ep_reward, ep_return)
     out["episodes"] = len(ep_reward)
     return out
-
-
-def _pct(x) -> dict:
-    p10, p50, p90 = (float(v) for v in np.percentile(x, [10, 50, 90]))
-    return {"p10": p10, "p50": p50, "p90": p90}

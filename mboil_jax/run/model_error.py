@@ -124,8 +124,14 @@ def spearman(x, y) -> float:
     return float(np.corrcoef(rx, ry)[0, 1])
 
 
+def percentiles(x) -> dict:
+    """``x``'s 10th / 50th / 90th percentiles as {"p10", "p50", "p90"}."""
+    p10, p50, p90 = (float(v) for v in np.percentile(x, [10, 50, 90]))
+    return {"p10": p10, "p50": p50, "p90": p90}
+
+
 def rank_summary(u, err) -> dict:
     """Spearman rho(U, error), U's 10th / 50th / 90th percentiles and their 90/10 ratio."""
-    p10, p50, p90 = (float(v) for v in np.percentile(u, [10, 50, 90]))
-    return {"spearman": spearman(u, err), "p10": p10, "p50": p50, "p90": p90,
-            "p90_p10": p90 / p10 if p10 > 0 else float("inf"), "n": int(len(u))}
+    p = percentiles(u)
+    return {"spearman": spearman(u, err), **p,
+            "p90_p10": p["p90"] / p["p10"] if p["p10"] > 0 else float("inf"), "n": int(len(u))}
