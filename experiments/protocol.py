@@ -289,14 +289,14 @@ def length_rows(tl: dict | None) -> list[dict]:
     rows = []
     for env, v in tl["verdict"].items():
         cells = [c for c in tl["cells"] if c["env"] == env]
-        spans = sorted({f"{int(c['epochs'][0])}-{int(c['epochs'][-1])}" for c in cells})
+        spans = sorted({"-".join(str(e) for e in c["window"]) for c in cells})
         rows.append({
             "change": "training length", "env": env,
             "setting": f"{len(cells)} recorded cells, epochs {' / '.join(spans)}",
             "before": "1000 epochs", "after": "2000 epochs (paper preset)",
             "metric": "largest lower bound of the per-cell slope interval (score per 1000 epochs)",
             "tuning_seeds": None,
-            "all_seeds": {"rising_cells": v["rising_cells"],
+            "all_seeds": {"rising_cells": v["rising_cells"], "rising_at_2000": v.get("rising_at_2000", []),
                           "max_slope_lower": max(c["slope"][1] for c in cells)},
             "note": "reported seeds' records (the evaluation curves already logged), not a tuning run",
             "runs": [prov(tl, "training_length.json")]})
@@ -346,7 +346,9 @@ def markdown(rows: list[dict], pending: list[dict], p: dict) -> str:
             if "d4rl" in a:
                 every += f" (D4RL {fmt(a['d4rl'])})"
         elif "rising_cells" in a:
-            every = ("rising at 1000: " + ", ".join(a["rising_cells"])) if a["rising_cells"] else "none shown rising"
+            every = ("rising at 1000: " + ", ".join(a["rising_cells"])) if a["rising_cells"] else "none shown rising at 1000"
+            if a.get("rising_at_2000"):
+                every += "; still rising at 2000: " + ", ".join(a["rising_at_2000"])
             every += f"; largest slope lower bound {a['max_slope_lower']:+.3f}"
         else:
             every = "-"

@@ -159,34 +159,50 @@ def test_bc_demos_records_each_kind_with_its_references(tmp_path):
 
 
 def test_training_length_finds_the_rising_cell(tmp_path):
-    """training_length.py on two synthetic cell records: per-seed slopes recovered exactly
-    (score per 1000 epochs), the rising cell named, the flat task called flat."""
+    """training_length.py on synthetic cell records: per-seed slopes over the last five
+    evaluations recovered exactly (score per 1000 epochs), the rising cell named, the flat task
+    called flat; a 2000-epoch record with its whole curve that is flat at its end but rose after
+    epoch 1000 makes its task not flat at 1000 (the gain from 1000 recovered exactly), and a
+    record in the replaced folder is read and labelled as such."""
     import json
 
     import numpy as np
     import training_length
 
-    epochs = [600, 700, 800, 900, 1000]
     rng = np.random.default_rng(0)
+    current, replaced = tmp_path / "cells", tmp_path / "stale"
+    current.mkdir(), replaced.mkdir()
 
-    def write(name, slope_per_epoch, seeds=5):
+    def write(folder, name, score_at, epochs=(600, 700, 800, 900, 1000), seeds=5):
         offsets = rng.normal(0, 0.05, seeds)
-        evals = [{"epoch": e, "returns": [0.0] * seeds,
-                  "scores": [float(0.3 + o + slope_per_epoch * e) for o in offsets]} for e in epochs]
-        rec = {"algo": "alg2", "epochs": 1000, "command": "x --eval-episodes 5", "device": "cpu", "commit": "c",
-               "results": {"alg2": {"evals": evals, "scores": [0.5] * seeds}}}
-        (tmp_path / name).write_text(json.dumps(rec))
+        evals = [{"epoch": e, "returns": [0.0] * seeds, "scores": [float(score_at(e) + o) for o in offsets]}
+                 for e in epochs]
+        rec = {"algo": "alg2", "epochs": int(epochs[-1]), "command": "x --eval-episodes 5", "device": "cpu",
+               "commit": "c", "results": {"alg2": {"evals": evals, "scores": [0.5] * seeds}}}
+        (folder / name).write_text(json.dumps(rec))
 
-    write("hopper-alg2-w-e3-behaviour-h10.json", 4e-4)
-    write("walker2d-alg2-w-e3-behaviour-h10.json", 0.0)
-    (tmp_path / "hopper-bc-w-e3-behaviour-h10.json").write_text(json.dumps({"algo": "bc", "results": {"bc": {}}}))
+    write(current, "hopper-alg2-w-e3-behaviour-h10.json", lambda e: 0.3 + 4e-4 * e)
+    write(current, "walker2d-alg2-w-e3-behaviour-h10.json", lambda e: 0.3)
+    write(replaced, "walker2d-alg2-w-e1-behaviour-h10.json", lambda e: 0.2)
+    # whole curve every 50 epochs to 2000: rises 2e-4 per epoch until 1800, flat after
+    write(current, "halfcheetah-alg2-w-e3-behaviour-h10.json", lambda e: 0.3 + 2e-4 * min(e, 1800),
+          epochs=tuple(range(50, 2001, 50)))
+    (current / "hopper-bc-w-e3-behaviour-h10.json").write_text(json.dumps({"algo": "bc", "results": {"bc": {}}}))
     out = tmp_path / "tl"
-    training_length.main(["--cells", str(tmp_path), "--out", str(out)])
+    training_length.main(["--cells", str(current), str(replaced), "--out", str(out)])
     res = json.loads((tmp_path / "tl.json").read_text())
-    by = {c["env"]: c for c in res["cells"]}
-    assert set(by) == {"hopper", "walker2d"}  # the BC record has no evaluations
-    assert abs(by["hopper"]["slope"][0] - 0.4) < 1e-6 and abs(by["walker2d"]["slope"][0]) < 1e-6
-    assert res["verdict"]["hopper"] == {"flat_at_1000": False, "rising_cells": ["alg2 w e3"]}
+    by = {(c["env"], c["expert_trajs"]): c for c in res["cells"]}
+    assert set(by) == {("hopper", 3), ("walker2d", 3), ("walker2d", 1), ("halfcheetah", 3)}  # BC has no evaluations
+    assert abs(by["hopper", 3]["slope"][0] - 0.4) < 1e-6 and abs(by["walker2d", 3]["slope"][0]) < 1e-6
+    assert by["walker2d", 1]["source"] == "replaced" and by["walker2d", 3]["source"] == "current"
+    hc = by["halfcheetah", 3]
+    assert hc["window"] == [1800, 2000] and abs(hc["slope"][0]) < 1e-6
+    # last two (1950, 2000) minus the two ending at 1000 (950, 1000): 2e-4 * (1800 - 975)
+    assert abs(hc["gain_from_1000"][0] - 2e-4 * 825) < 1e-6 and hc["gain_from_1000"][1] > 0
+    assert res["verdict"]["hopper"]["flat_at_1000"] is False and res["verdict"]["hopper"]["rising_cells"] == ["alg2 w e3"]
+    assert res["verdict"]["halfcheetah"]["flat_at_1000"] is False
+    assert res["verdict"]["halfcheetah"]["rising_cells"] == ["alg2 w e3 (gain from 1000)"]
+    assert res["verdict"]["halfcheetah"]["rising_at_2000"] == []
     assert res["verdict"]["walker2d"]["flat_at_1000"] is True
     assert "no: the tables need 2000 epochs" in (tmp_path / "tl.md").read_text()
 

@@ -79,6 +79,19 @@ def uninterrupted(assets, tmp_path_factory):
     return run_dir, p.stdout, tmp
 
 
+def test_summary_keeps_the_whole_evaluation_curve(assets, tmp_path):
+    """An evaluation after every epoch of six: the summary keeps all six (training_length reads
+    the gain from epoch 1000 to the end from it), the same as evals.json."""
+    run_dir = str(tmp_path / "run")
+    p = subprocess.run(train_cmd(assets, run_dir, "--chunk-epochs", "1", "--seeds", "0"),
+                       env=cli_env(assets, str(tmp_path)), capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    s = json.load(open(os.path.join(run_dir, "summary.json")))
+    curve = json.load(open(os.path.join(run_dir, "evals.json")))
+    assert [e["epoch"] for e in curve] == [1, 2, 3, 4, 5, 6]
+    assert s["results"]["alg2"]["evals"] == curve
+
+
 def test_cli_smoke_run_writes_summary_logs_and_table(uninterrupted):
     run_dir, out, _ = uninterrupted
     with open(os.path.join(run_dir, "summary.json")) as f:

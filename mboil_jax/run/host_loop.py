@@ -130,7 +130,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     if signal and not signal["tracks_state"]:
         say(f"warning: {signal['note']}")
     return {"scores": scores.tolist(), "returns": rets.mean(1).tolist(), "eval_episodes": cfg.final_eval_episodes,
-            "model_fits": fit_infos, "train_loop_wall_s": round(loop_wall, 1), "evals": evals[-5:],
+            "model_fits": fit_infos, "train_loop_wall_s": round(loop_wall, 1), "evals": evals,
             "prepare_wall_s": round(prep_wall, 1), "chunk_eval_wall_s": round(chunk_eval_wall, 1),
             "final_eval_wall_s": round(final_eval_wall, 1),
             "uncertainty_mean": None if last_u is None else last_u.tolist(), "penalty_signal": signal}, states.policy
