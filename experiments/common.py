@@ -72,8 +72,16 @@ def load_record(path: str) -> dict | None:
         return json.load(f)
 
 
-def recorded(cell: Cell) -> dict | None:
-    return load_record(os.path.join(CELLS, f"{cell.name}.json"))
+def record_path(cell: Cell, tag: str = "") -> str:
+    """Where the cell's record goes: ``results/cells/<cell>.json``, or, for an ablation run with
+    ``tag`` (some flags changed against the cell's protocol), ``results/cells_ablation/<cell>--<tag>.json``."""
+    if tag:
+        return os.path.join(RESULTS, ABLATION_FOLDER, f"{cell.name}--{tag}.json")
+    return os.path.join(CELLS, f"{cell.name}.json")
+
+
+def recorded(cell: Cell, tag: str = "") -> dict | None:
+    return load_record(record_path(cell, tag))
 
 
 def is_done(cell: Cell, runs_root: str) -> bool:
@@ -142,11 +150,11 @@ def penalty_args(cell: Cell, given: list[str] | tuple[str, ...] = ()) -> list[st
 
 
 def run_cell(cell: Cell, runs_root: str, preset: str, run_missing: bool = True, train_args: list[str] = (),
-             deadline: float | None = None) -> dict | None:
+             deadline: float | None = None, tag: str = "") -> dict | None:
     """Runs the cell unless it is recorded or its summary exists (resumes an interrupted
     one; with ``run_missing=False`` only reads; stopped at ``deadline``, see
-    ``run_process``). Returns the summary and records it under ``results/cells/``."""
-    rec = recorded(cell)
+    ``run_process``). Returns the summary and records it at ``record_path(cell, tag)``."""
+    rec = recorded(cell, tag)
     if rec is not None:
         return rec
     summary = os.path.join(runs_root, cell.name, "summary.json")
@@ -165,8 +173,9 @@ def run_cell(cell: Cell, runs_root: str, preset: str, run_missing: bool = True, 
         out = json.load(f)
     from mboil_jax.util.io import atomic_write_json
 
-    os.makedirs(CELLS, exist_ok=True)
-    atomic_write_json(os.path.join(CELLS, f"{cell.name}.json"), out)
+    path = record_path(cell, tag)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    atomic_write_json(path, out)
     return out
 
 
@@ -217,10 +226,10 @@ def train_args(args) -> list[str]:
 
 
 def run_batch(cells: list[Cell], runs_root: str, preset: str, extra: list[str] = (),
-              deadline: float | None = None) -> None:
+              deadline: float | None = None, tag: str = "") -> None:
     """One ``mboil_jax.batch`` invocation for cells that differ only in expert_trajs
     (resumed if its batch directory exists; stopped at ``deadline``, see ``run_process``);
-    records every finished cell."""
+    records every finished cell (at ``record_path(cell, tag)``)."""
     c0 = cells[0]
     name = c0.name.replace(f"-e{c0.expert_trajs}-", "-batch-" + "-".join(f"e{c.expert_trajs}" for c in cells) + "-")
     batch_dir = os.path.join(runs_root, name)
@@ -235,7 +244,7 @@ def run_batch(cells: list[Cell], runs_root: str, preset: str, extra: list[str] =
     print("+", " ".join(shlex.quote(c) for c in cmd), flush=True)
     code = run_process(cmd, deadline)
     for c in cells:
-        if run_cell(c, runs_root, preset, run_missing=False) is None:
+        if run_cell(c, runs_root, preset, run_missing=False, tag=tag) is None:
             print(f"cell {c.name} failed (batch exit {code})", flush=True)
 
 
@@ -491,27 +500,45 @@ def fit_summary(rec: dict) -> str:
     return (f"shared {say(shared)}; fine-tunes {say(own)}" if shared else say(own)) if fits else "-"
 
 
+def pairs_with(a: dict, b: dict) -> bool:
+    """Whether two records ran the same seeds on the same expert data (so each seed had the same
+    expert subset) and can be compared seed by seed."""
+    return a.get("seeds") == b.get("seeds") and a.get("expert_sha256") == b.get("expert_sha256")
+
+
+def paired_record(name: str, like: dict) -> dict | None:
+    """The cell's record that pairs with ``like`` (``pairs_with``): its current one in
+    ``results/cells/`` or, once that was itself replaced, the one in ``results/cells_stale/``;
+    the current one where neither pairs; None where the cell has neither."""
+    found = [r for r in (load_record(os.path.join(CELLS, f"{name}.json")),
+                         load_record(os.path.join(RESULTS, STALE_FOLDER, f"{name}.json"))) if r is not None]
+    return next((r for r in found if pairs_with(r, like)), found[0] if found else None)
+
+
 def before_after_penalty_fix(names) -> tuple[list[dict], list[str]]:
     """Each of the cells ``names`` run before the fixed log-variance bounds beside its re-run:
     the old record from ``results/cells_collapsed_u/`` (set aside when the cell was re-run) and
-    the new one from ``results/cells/``, or, not re-run yet, the record still in ``cells/`` whose
+    its re-run (``paired_record``: the record of the same seeds and expert data in ``cells/`` or,
+    replaced since, ``cells_stale/``), or, not re-run yet, the record still in ``cells/`` whose
     penalty is constant. Per side: score, U / U_ref per lane, the penalty, the fits; and the
     re-run minus the old run per seed (paired where the seeds agree) with its 95% seed-bootstrap
     interval. Returns the rows and their markdown lines."""
     rows = []
     for name in sorted(names):
         old = load_record(os.path.join(RESULTS, COLLAPSED_U_FOLDER, f"{name}.json"))
-        new = load_record(os.path.join(CELLS, f"{name}.json"))
+        new = load_record(os.path.join(CELLS, f"{name}.json")) if old is None else paired_record(name, old)
         if old is None:
             if new is None or not constant_penalty(new):
                 continue
             old, new = new, None
         rows.append({"cell": name, "before": _side(old), "after": None if new is None else _side(new),
-                     "after_minus_before": None if new is None else _difference(old, new)})
+                     "after_minus_before": None if new is None else _difference(old, new),
+                     "after_is_current": new is not None and new == load_record(os.path.join(CELLS, f"{name}.json"))})
     if not rows:
         return rows, []
     md = ["", "Before and after the uncertainty fix (fixed log-variance bounds, records run before it in "
-          f"`results/{COLLAPSED_U_FOLDER}/`): score, U / U_ref (mean U along the training rollouts over its mean "
+          f"`results/{COLLAPSED_U_FOLDER}/`) beside the re-run that pairs with it (same seeds and expert data; "
+          f"marked † where that re-run has since been replaced, in `results/{STALE_FOLDER}/`): score, U / U_ref (mean U along the training rollouts over its mean "
           "on the model's training data, per lane: 1.0000 in every lane is a constant penalty), the penalty, the "
           "model fits; the difference is re-run minus old run, paired by seed (same seeds and expert data: the same "
           "expert subset per seed), with its 95% seed-bootstrap interval.", "",
@@ -519,7 +546,9 @@ def before_after_penalty_fix(names) -> tuple[list[dict], list[str]]:
           "after - before |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         b, a, d = r["before"], r["after"], r["after_minus_before"]
-        after = "not re-run yet | | | " if a is None else f"{a['score']} | {a['u_over_ref_txt']} | {a['penalty']} | {a['fits']}"
+        mark = "" if a is None or r["after_is_current"] else "†"
+        after = ("not re-run yet | | | " if a is None else
+                 f"{a['score']}{mark} | {a['u_over_ref_txt']} | {a['penalty']} | {a['fits']}")
         diff = "" if d is None else f"{d['mean']:+.3f} [{d['lo']:+.3f}, {d['hi']:+.3f}] ({d['kind']})"
         md.append(f"| {r['cell']} | {b['score']} | {b['u_over_ref_txt']} | {b['penalty']} | {b['fits']} | {after} | "
                   f"{diff} |")
@@ -554,9 +583,10 @@ def flag_difference(command: str, reference: str) -> str:
 
 
 def ablations() -> tuple[list[dict], list[str]]:
-    """Each record in ``results/cells_ablation/`` beside its cell's current record and the record
-    that one replaced: the flags it changed against the current one, the three scores, and the
-    ablation minus each of the other two per seed (paired where seeds and expert data agree)
+    """Each record in ``results/cells_ablation/`` beside the record it ablates (``paired_record``:
+    the cell's record of the same seeds and expert data, current or since replaced) and the
+    record that one replaced: the flags it changed against the ablated one, the three scores, and
+    the ablation minus each of the other two per seed (paired where seeds and expert data agree)
     with its 95% seed-bootstrap interval. Returns the rows and their markdown lines."""
     import glob
 
@@ -564,26 +594,29 @@ def ablations() -> tuple[list[dict], list[str]]:
     for path in sorted(glob.glob(os.path.join(RESULTS, ABLATION_FOLDER, "*--*.json"))):
         name, tag = os.path.basename(path)[:-5].split("--", 1)
         abl = load_record(path)
-        cur = load_record(os.path.join(CELLS, f"{name}.json"))
+        cur = paired_record(name, abl)
         old = load_record(os.path.join(RESULTS, COLLAPSED_U_FOLDER, f"{name}.json"))
         if cur is None:
-            raise SystemExit(f"{path}: ablates cell {name}, which has no record in {CELLS}")
+            raise SystemExit(f"{path}: ablates cell {name}, which has no record in {CELLS} or "
+                             f"{os.path.join(RESULTS, STALE_FOLDER)}")
         rows.append({"cell": name, "tag": tag, "changed": flag_difference(abl["command"], cur["command"]),
-                     "ablation": _side(abl), "current": _side(cur), "replaced": None if old is None else _side(old),
-                     "minus_current": _difference(cur, abl), "minus_replaced": None if old is None else _difference(old, abl)})
+                     "ablation": _side(abl), "ablated": _side(cur), "replaced": None if old is None else _side(old),
+                     "minus_ablated": _difference(cur, abl), "minus_replaced": None if old is None else _difference(old, abl)})
     if not rows:
         return rows, []
     md = ["", f"Ablations (records in `results/{ABLATION_FOLDER}/`): a cell re-run with the flags shown changed against "
-          "its current record, beside that record and the one it replaced; differences are the ablation minus each, "
-          "paired by seed, with 95% seed-bootstrap intervals.", "",
-          "| cell | changed against current | ablation: score | fits | current: score | fits | replaced: score | fits | "
-          "ablation - current | ablation - replaced |", "|---|---|---|---|---|---|---|---|---|---|"]
+          "the record it ablates (the cell's record of the same seeds and expert data: its current one, or the one "
+          f"since replaced, in `results/{STALE_FOLDER}/`), beside that record and the one it replaced in "
+          f"`results/{COLLAPSED_U_FOLDER}/`; differences are the ablation minus each, paired by seed, with 95% "
+          "seed-bootstrap intervals.", "",
+          "| cell | changed against the ablated record | ablation: score | fits | ablated: score | fits | replaced: score "
+          "| fits | ablation - ablated | ablation - replaced |", "|---|---|---|---|---|---|---|---|---|---|"]
     txt = lambda d: "" if d is None else f"{d['mean']:+.3f} [{d['lo']:+.3f}, {d['hi']:+.3f}] ({d['kind']})"  # noqa: E731
     for r in rows:
-        a, c, o = r["ablation"], r["current"], r["replaced"]
+        a, c, o = r["ablation"], r["ablated"], r["replaced"]
         rep = "- | -" if o is None else f"{o['score']} | {o['fits']}"
         md.append(f"| {r['cell']} ({r['tag']}) | `{r['changed']}` | {a['score']} | {a['fits']} | {c['score']} | "
-                  f"{c['fits']} | {rep} | {txt(r['minus_current'])} | {txt(r['minus_replaced'])} |")
+                  f"{c['fits']} | {rep} | {txt(r['minus_ablated'])} | {txt(r['minus_replaced'])} |")
     return rows, md
 
 
@@ -604,7 +637,7 @@ def _difference(old: dict, new: dict) -> dict:
     """``new`` minus ``old``: per seed where both ran the same seeds on the same expert data
     (each seed then has the same expert subset), else as independent seed sets."""
     a, b = old.get("scores"), new.get("scores")
-    if old.get("seeds") == new.get("seeds") and old.get("expert_sha256") == new.get("expert_sha256"):
+    if pairs_with(old, new):
         m, lo, hi = seed_bootstrap(np.asarray(b, float) - np.asarray(a, float))
         return {"mean": m, "lo": lo, "hi": hi, "kind": "paired"}
     why = "the seeds differ" if old.get("seeds") != new.get("seeds") else "the expert data differ"

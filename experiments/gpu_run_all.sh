@@ -16,7 +16,11 @@
 # `experiments/gpu_unpack.sh DEST` puts it into the repository. RUN_TABLES (default table1),
 # RUN_ENVS (default all three tasks), RUN_ALGOS (default every algorithm), RUN_BEHAVIOURS (default
 # every behaviour dataset) and TRAIN_ARGS (extra
-# flags for every cell, recorded in its command) select the cells; CACHE_IN (gpu_pipeline.sh)
+# flags for every cell, recorded in its command) select the cells; RUN_ABLATION=TAG runs them,
+# current ones included, as ablations with TRAIN_ARGS (records in results/cells_ablation/
+# <cell>--TAG.json, copied to OUT_DIR/results/cells_ablation; run_all.py --ablation); RUN_DATA
+# replaces the datasets stage 1 builds (default "expert" and the behaviour datasets; e.g.
+# "expert_det w" for an ablation with --expert-demos deterministic); CACHE_IN (gpu_pipeline.sh)
 # brings fitted models and datasets.
 #   bash experiments/gpu_run_all.sh OUT_DIR BUDGET_S
 set -u
@@ -27,15 +31,16 @@ PACK=${PACK_S:-60}
 
 stage "1: datasets (budget ${BUDGET} s)"
 for e in $ENVS; do
-  ( for k in expert ${RUN_BEHAVIOURS:-w n}; do [ "$k" = none ] || cpu_data "$e" "$k"; done ) > "$LOG/data_$e.log" 2>&1 &
+  ( for k in ${RUN_DATA:-expert ${RUN_BEHAVIOURS:-w n}}; do [ "$k" = none ] || cpu_data "$e" "$k"; done ) > "$LOG/data_$e.log" 2>&1 &
 done
 wait
 stage "1: datasets built"
 
-mkdir -p "$R/cells_stale"
+mkdir -p "$R/cells_stale" "$R/cells_ablation"
 touch "$DIR/.run_start"
 sync_records() {  # the records written since the run started, the stale index and the plan
   find experiments/results/cells -name '*.json' -newer "$DIR/.run_start" -exec cp -p {} "$R/cells/" \;
+  find experiments/results/cells_ablation -name '*.json' -newer "$DIR/.run_start" -exec cp -p {} "$R/cells_ablation/" \; 2>/dev/null
   cp -p experiments/results/cells_stale/reasons.json "$R/cells_stale/" 2>/dev/null
   cp -p experiments/results/run_all.json experiments/results/run_all.md "$R/" 2>/dev/null
   return 0
@@ -47,10 +52,11 @@ run_s=$(( $(left) - PACK ))
 if [ "$run_s" -le 0 ]; then
   stage "2: skipped (budget left $(left) s, ${PACK} s kept for packing)"
 else
-  stage "2: run_all --run, ${run_s} s: tables $TABLES, tasks $ENVS${RUN_ALGOS:+, algorithms $RUN_ALGOS}${RUN_BEHAVIOURS:+, behaviour $RUN_BEHAVIOURS}"
+  stage "2: run_all --run, ${run_s} s: tables $TABLES, tasks $ENVS${RUN_ALGOS:+, algorithms $RUN_ALGOS}${RUN_BEHAVIOURS:+, behaviour $RUN_BEHAVIOURS}${RUN_ABLATION:+, ablation $RUN_ABLATION: $TRAIN_ARGS}"
   # shellcheck disable=SC2086  # the lists are word lists
   python3 experiments/run_all.py --run --budget-s "$run_s" --tables $TABLES --envs $ENVS \
     ${RUN_ALGOS:+--algos $RUN_ALGOS} ${RUN_BEHAVIOURS:+--behaviours $RUN_BEHAVIOURS} --concurrency "${CONCURRENCY:-3}" \
+    ${RUN_ABLATION:+--ablation $RUN_ABLATION} \
     ${TRAIN_ARGS:+--train-args "$TRAIN_ARGS"} > "$LOG/run_all.log" 2>&1
   stage "2: run_all: exit $?"
 fi
@@ -62,4 +68,4 @@ if [ -n "$dirs" ]; then
   # shellcheck disable=SC2086
   JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$R/policies" $dirs >> "$LOG/run_all.log" 2>&1
 fi
-stage "3: $(ls "$R"/cells/*.json 2>/dev/null | wc -l) records: done"
+stage "3: $(ls "$R"/cells/*.json "$R"/cells_ablation/*.json 2>/dev/null | wc -l) records: done"

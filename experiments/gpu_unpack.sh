@@ -3,7 +3,7 @@
 # results/cells/ (a record already there is first moved, with `git mv`, to results/cells_stale/ if
 # the run set it aside as stale, else to results/cells_collapsed_u/, unless that folder holds one
 # of the same name already; a record byte-equal to the committed one is skipped), the exported
-# policies into results/policies/; the other results stay unpacked in runs/unpacked/results for
+# policies into results/policies/, new ablation records into results/cells_ablation/; the other results stay unpacked in runs/unpacked/results for
 # the scripts that read them (e.g. finetune_expert.json for protocol.py). Then rebuild the
 # tables: `python experiments/table1.py --plan-only`, `python experiments/protocol.py`.
 #   bash experiments/gpu_unpack.sh DEST
@@ -28,6 +28,12 @@ for f in "$G"/results/cells/*.json; do
   mkdir -p "experiments/results/$away"
   if [ -f "$here" ] && [ ! -f "experiments/results/$away/$b" ]; then git mv "$here" "experiments/results/$away/$b"; fi
   cp "$f" "$here"; echo "cell $b (a replaced record goes to $away/)"
+done
+for f in "$G"/results/cells_ablation/*.json; do  # ablation records (run_all.py --ablation): new ones only
+  [ -f "$f" ] || continue; here="experiments/results/cells_ablation/$(basename "$f")"
+  if [ -f "$here" ] && cmp -s "$f" "$here"; then continue; fi
+  [ -f "$here" ] && { echo "gpu_unpack: $here exists and differs; kept it, the new one is in $f" >&2; continue; }
+  mkdir -p experiments/results/cells_ablation; cp "$f" "$here"; echo "ablation $(basename "$f")"
 done
 if [ -n "$STALE_NAMES" ]; then
   python3 - "$G/results/cells_stale/reasons.json" experiments/results/cells_stale/reasons.json <<'PY'

@@ -4,6 +4,7 @@ time; with ``--run``, runs the missing and stale cells on one GPU within a time 
 
     python experiments/run_all.py --plan [--tables table1 table2] [--envs hopper]
     python experiments/run_all.py --run --budget-s 3000 [--concurrency 3] [--train-args '...'] [--algos bc] [--behaviours w]
+    python experiments/run_all.py --run --ablation TAG --train-args '--expert-demos deterministic' --algos alg2 --behaviours w
 
 A record is **stale** when a protocol fix since it ran changes what it measures (the
 reasons, ``STALE_CHECKS``): fewer epochs than the paper preset, fewer rollouts than the
@@ -27,7 +28,9 @@ while the budget left covers its estimate, and stops (SIGINT, then the checkpoin
 last finished chunk is what a later ``--run`` resumes from) at the budget's end. Every
 invocation writes ``results/run_all.{json,md}``: the plan with estimated and measured
 seconds per cell, and rebuilds every table from the records (``--plan-only`` of each
-script).
+script). With ``--ablation TAG`` the selected cells run, current ones included, with the
+``--train-args`` flags and each record goes to ``results/cells_ablation/<cell>--TAG.json`` (table1
+sets it beside the record it pairs with); nothing is set aside.
 """
 
 from __future__ import annotations
@@ -196,20 +199,24 @@ def set_aside(cell: Cell, reasons: list[str]) -> None:
     atomic_write_json(index, known)
 
 
-def run_group(group: list[Cell], runs_root: str, train_args: list[str], deadline: float) -> int:
+def run_group(group: list[Cell], runs_root: str, train_args: list[str], deadline: float, tag: str = "") -> int:
     """Runs one group as the table scripts do (one train or batch process, ``common``),
-    stopped at ``deadline``; records the cells that finished. Returns 0 if all did."""
+    stopped at ``deadline``; records the cells that finished (as ablations ``tag``, if given).
+    Returns 0 if all did."""
     if len(group) == 1:
-        run_cell(group[0], runs_root, "paper", train_args=train_args, deadline=deadline)
+        run_cell(group[0], runs_root, "paper", train_args=train_args, deadline=deadline, tag=tag)
     else:
-        run_batch(group, runs_root, "paper", train_args, deadline=deadline)
-    return 0 if all(recorded(c) is not None for c in group) else 1
+        run_batch(group, runs_root, "paper", train_args, deadline=deadline, tag=tag)
+    return 0 if all(recorded(c, tag) is not None for c in group) else 1
 
 
 def run(entries: list[dict], args) -> dict:
     t0 = time.time()
     deadline = t0 + args.budget_s
-    todo = [e for e in entries if e["status"] != "current" and (not args.algos or e["cell"].algo in args.algos)
+    tag = getattr(args, "ablation", None) or ""
+    # an ablation runs every selected cell (its record goes beside the cell's, not over it)
+    todo = [e for e in entries if (e["status"] != "current" if not tag else recorded(e["cell"], tag) is None)
+            and (not args.algos or e["cell"].algo in args.algos)
             and (not getattr(args, "behaviours", None) or e["cell"].behaviour in args.behaviours)]
     groups: dict[tuple, list[dict]] = {}
     for e in todo:
@@ -228,14 +235,14 @@ def run(entries: list[dict], args) -> dict:
                 continue
             cells = [e["cell"] for e in g]
             for e in g:  # only the groups that start lose their stale records from the tables
-                if e["status"] == "stale":
+                if e["status"] == "stale" and not tag:
                     set_aside(e["cell"], e["reasons"])
-            futures[pool.submit(run_group, cells, args.runs_root, train_args, deadline)] = cells
+            futures[pool.submit(run_group, cells, args.runs_root, train_args, deadline, tag)] = cells
             started.append([c.name for c in cells])
         for f in concurrent.futures.as_completed(futures):
             print(f"group {[c.name for c in futures[f]]}: exit {f.result()}", flush=True)
     return {"run_wall_s": round(time.time() - t0, 1), "budget_s": args.budget_s, "groups_started": started,
-            "groups_skipped_for_budget": skipped, "train_args": args.train_args}
+            "groups_skipped_for_budget": skipped, "train_args": args.train_args, "ablation": tag or None}
 
 
 def rebuild_tables(tables) -> None:
@@ -257,9 +264,22 @@ def main(argv=None):
                     help="with --run: only the cells on these behaviour datasets (alg2 w without alg2 n, say)")
     ap.add_argument("--budget-s", type=float, default=3000.0)
     ap.add_argument("--concurrency", type=int, default=3, help="groups running at once (processes on one GPU)")
-    ap.add_argument("--runs-root", default=os.path.join(RUNS, "run_all"))
+    ap.add_argument("--runs-root", default=None, help="run directories (default runs/run_all, or "
+                    "runs/run_all-TAG with --ablation)")
     ap.add_argument("--train-args", default="", help="extra flags for every cell's command (recorded in it)")
+    ap.add_argument("--ablation", default=None, metavar="TAG",
+                    help="with --run and --train-args: run the selected cells, current ones included, with those "
+                         "flags and record each as results/cells_ablation/<cell>--TAG.json beside the cell's own "
+                         "record (table1 sets it beside the record it pairs with); nothing is set aside")
     args = ap.parse_args(argv)
+    if args.ablation is not None:
+        import re
+        if not args.run or not args.train_args:
+            ap.error("--ablation needs --run and the flags it changes (--train-args)")
+        if not re.fullmatch(r"[a-z0-9][a-z0-9-]*", args.ablation) or "--" in args.ablation:
+            ap.error(f"--ablation {args.ablation!r}: expected a tag of lower-case letters, digits and single hyphens")
+    if args.runs_root is None:
+        args.runs_root = os.path.join(RUNS, "run_all" + (f"-{args.ablation}" if args.ablation else ""))
     entries = plan(args.tables, args.envs)
     extra = None
     if args.run:

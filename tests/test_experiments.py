@@ -316,10 +316,20 @@ def test_before_after_penalty_fix_pairs_old_and_rerun_records_by_seed(tmp_path, 
     # same seeds, other expert data (other subsets per seed): unpaired too
     put(common.COLLAPSED_U_FOLDER, "f", [0.4, 0.5, 0.6], u=(2.0, 2.0, 2.0), expert_sha256="aa")
     put("cells", "f", [0.5, 0.8, 0.6], u=(2.6, 3.0, 2.2), expert_sha256="bb")
+    # re-run, and that re-run itself replaced since (cells_stale/) by a record on other seeds:
+    # the paired one is the re-run, marked as replaced
+    (tmp_path / common.STALE_FOLDER).mkdir()
+    put(common.COLLAPSED_U_FOLDER, "g", [0.4, 0.5, 0.6], u=(2.0, 2.0, 2.0))
+    put(common.STALE_FOLDER, "g", [0.6, 0.6, 0.6], u=(2.6, 3.0, 2.2))
+    put("cells", "g", [0.1, 0.1], u=(2.6, 3.0), seeds=(0, 1))
 
-    rows, md = common.before_after_penalty_fix({"a", "b", "c", "d", "e", "f"})
+    rows, md = common.before_after_penalty_fix({"a", "b", "c", "d", "e", "f", "g"})
     by = {r["cell"]: r for r in rows}
-    assert sorted(by) == ["a", "b", "d", "f"]
+    assert sorted(by) == ["a", "b", "d", "f", "g"]
+    g = by["g"]
+    assert g["after"]["scores"] == [0.6, 0.6, 0.6] and not g["after_is_current"]
+    assert g["after_minus_before"]["kind"] == "paired" and g["after_minus_before"]["mean"] == pytest.approx(0.1)
+    assert by["a"]["after_is_current"]
     assert by["f"]["after_minus_before"]["kind"] == "unpaired: the expert data differ"
     a = by["a"]
     assert a["before"]["u_over_ref"] == pytest.approx([1.0, 1.00005, 1.0])
@@ -334,6 +344,7 @@ def test_before_after_penalty_fix_pairs_old_and_rerun_records_by_seed(tmp_path, 
     lines = {ln.split(" | ")[0].strip("| "): ln for ln in md if ln.startswith("| ") and not ln.startswith("| cell")}
     assert "1.0000-1.0001" in lines["a"] and "1.1000-1.5000" in lines["a"] and "+0.133" in lines["a"]
     assert "not re-run yet" in lines["b"] and "1.0000 |" in lines["b"]
+    assert "(3 seeds)†" in lines["g"] and "†" not in lines["a"]
     assert all(ln.count("|") == 11 for ln in lines.values())
 
 
@@ -360,8 +371,19 @@ def test_ablations_set_a_rerun_beside_its_cell_and_name_the_changed_flags(tmp_pa
     # the run directory differs too, but it is not a setting
     assert (r["cell"], r["tag"]) == ("w", "capped")
     assert r["changed"] == "--model-max-epochs 30 --model-finetune-epochs 3"
-    assert r["minus_current"]["kind"] == "paired" and r["minus_current"]["mean"] == pytest.approx(0.1)
+    assert r["minus_ablated"]["kind"] == "paired" and r["minus_ablated"]["mean"] == pytest.approx(0.1)
     assert r["minus_replaced"]["mean"] == pytest.approx(0.0)
+    # the cell re-run since on other expert data, its ablated record set aside in cells_stale/:
+    # the ablation stays beside the record it pairs with
+    (tmp_path / common.STALE_FOLDER).mkdir()
+    os.replace(tmp_path / "cells" / "w.json", tmp_path / common.STALE_FOLDER / "w.json")
+    rec = json.loads((tmp_path / common.STALE_FOLDER / "w.json").read_text())
+    (tmp_path / "cells" / "w.json").write_text(json.dumps({**rec, "expert_sha256": "other", "scores": [0.9] * 3,
+                                                           "command": base + " --epochs 2000"}))
+    (r,) = common.ablations()[0]
+    assert r["ablated"]["scores"] == [0.3, 0.4, 0.5] and r["minus_ablated"]["mean"] == pytest.approx(0.1)
+    assert r["changed"] == "--model-max-epochs 30 --model-finetune-epochs 3"
+    os.replace(tmp_path / common.STALE_FOLDER / "w.json", tmp_path / "cells" / "w.json")
     assert common.flag_difference(base, base.replace(" --model-finetune-lanes", "")) == "--model-finetune-lanes"
     assert common.flag_difference(base.replace(" --model-finetune-lanes", ""), base) == "no --model-finetune-lanes"
     assert sum(ln.startswith("| w (capped)") for ln in md) == 1
@@ -462,6 +484,44 @@ def test_run_all_algos_filter_runs_and_sets_aside_only_those_cells(monkeypatch, 
     started.clear()
     run_all.run(run_all.plan(["table1"], ["hopper"]), args)
     assert any("alg2" in g for g in started)
+
+
+def test_run_all_ablation_runs_current_cells_beside_their_records(monkeypatch, tmp_path):
+    """``--run --ablation TAG``: the selected cells run whatever their status, with the tag (their
+    records go to cells_ablation/<cell>--TAG.json), nothing is set aside, and a cell whose
+    ablation record exists does not run again."""
+    import argparse
+    import json
+
+    import run_all
+    import table1
+
+    cells_dir = tmp_path / "cells"
+    cells_dir.mkdir()
+    for mod in (common, run_all):
+        monkeypatch.setattr(mod, "CELLS", str(cells_dir))
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    monkeypatch.setattr(run_all, "STALE", str(tmp_path / "stale"))
+    alg2 = table1.cell_of("hopper", 3, "alg2_w")
+    (cells_dir / f"{alg2.name}.json").write_text(json.dumps(_record(epochs=2000, expert="hopper_expert-sampled_50.npz")))
+    started = []
+    monkeypatch.setattr(run_all, "run_group", lambda cells, *a: started.append(([c.name for c in cells], a[-1])) or 0)
+    args = argparse.Namespace(budget_s=1e9, concurrency=1, train_args="--expert-demos deterministic",
+                              runs_root=str(tmp_path / "runs"), algos=["alg2"], behaviours=["w"], ablation="det-demos")
+    run_all.run(run_all.plan(["table1"], ["hopper"]), args)
+    (group, tag), = [g for g in started if alg2.name in g[0]]
+    assert tag == "det-demos" and not (tmp_path / "stale").exists()
+    assert common.record_path(alg2, "det-demos") == str(tmp_path / common.ABLATION_FOLDER / f"{alg2.name}--det-demos.json")
+    assert common.record_path(alg2) == str(cells_dir / f"{alg2.name}.json")
+    os.makedirs(tmp_path / common.ABLATION_FOLDER)
+    open(common.record_path(alg2, "det-demos"), "w").write(json.dumps(_record()))
+    started.clear()
+    run_all.run(run_all.plan(["table1"], ["hopper"]), args)
+    assert all(alg2.name not in g for g, _ in started)
+    with pytest.raises(SystemExit):
+        run_all.main(["--plan", "--ablation", "x"])
+    with pytest.raises(SystemExit):
+        run_all.main(["--run", "--ablation", "a--b", "--train-args", "--epochs 5"])
 
 
 def test_ordering_row_reads_the_bootstrap_interval_of_the_difference():

@@ -48,6 +48,8 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
     (work / "logs").mkdir()
     (work / "results" / "cells" / "walker2d-alg2-w-e3-behaviour-h10.json").write_text('{"new": 1}')
     (work / "results" / "finetune_expert.json").write_text("[]")
+    (work / "results" / "cells_ablation").mkdir()
+    (work / "results" / "cells_ablation" / "walker2d-alg2-w-e3-behaviour-h10--det.json").write_text('{"abl": 1}')
     (work / "results" / "policies" / "walker2d-alg2-w-e3-behaviour-h10.npz").write_bytes(b"policy")
     (work / "logs" / "stages.txt").write_text("0 s: start\n12 s: done\n")
     dest = tmp_path / "dest"
@@ -74,6 +76,11 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
     assert aside.read_text() == '{"old": 1}'
     assert (repo / "experiments" / "results" / "policies" / "walker2d-alg2-w-e3-behaviour-h10.npz").read_bytes() == b"policy"
     assert (repo / "runs" / "unpacked" / "results" / "finetune_expert.json").exists()
+    abl = repo / "experiments" / "results" / "cells_ablation" / "walker2d-alg2-w-e3-behaviour-h10--det.json"
+    assert abl.read_text() == '{"abl": 1}'
+    abl.write_text('{"abl": "kept"}')  # an ablation record already there is never overwritten
+    r = subprocess.run(unpack, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and abl.read_text() == '{"abl": "kept"}' and "exists and differs" in r.stderr
     # a second collection of the same cell keeps the record set aside the first time
     (dest / "results.tgz").touch()
     r = subprocess.run(unpack, capture_output=True, text=True, timeout=60)
