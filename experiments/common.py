@@ -283,6 +283,15 @@ def penalised(algo: str | None) -> bool:
     return getattr(VARIANTS.get(algo), "penalised", False)
 
 
+def rollouts_of(rec: dict) -> int:
+    """A record's rollouts per epoch: its ``rollouts`` field, or, recorded before summaries named
+    it, its command's ``--rollouts`` flag, else the default."""
+    if rec.get("rollouts") is not None:
+        return int(rec["rollouts"])
+    argv = (rec.get("command") or "").split()
+    return int(argv[argv.index("--rollouts") + 1]) if "--rollouts" in argv else DEFAULT_ROLLOUTS
+
+
 def few_rollouts(r: dict) -> bool:
     """Whether a finished row of a policy-training algorithm ran fewer rollouts per epoch
     than the default (marked ``FEW_ROLLOUTS_MARK``)."""
@@ -315,9 +324,7 @@ def row(summary: dict) -> dict:
     r = {k: summary.get(k) for k in ROW_KEYS}
     if r["penalty_scale"] is None and penalised(summary.get("algo")):
         r["penalty_scale"] = "none"  # recorded before --penalty-scale existed: the raw penalty
-    if r["rollouts"] is None:  # recorded before summaries named it: the command's flag, else the default
-        argv = (summary.get("command") or "").split()
-        r["rollouts"] = int(argv[argv.index("--rollouts") + 1]) if "--rollouts" in argv else DEFAULT_ROLLOUTS
+    r["rollouts"] = rollouts_of(summary)
     main = summary.get("results", {}).get(summary.get("algo"), {})
     if main.get("returns") and summary.get("env") in D4RL_REF:  # records before d4rl_scores: the same formula
         d4 = main.get("d4rl_scores") or normalise(np.asarray(main["returns"]), D4RL_REF[summary["env"]]).tolist()
@@ -553,6 +560,47 @@ def before_after_penalty_fix(names) -> tuple[list[dict], list[str]]:
         md.append(f"| {r['cell']} | {b['score']} | {b['u_over_ref_txt']} | {b['penalty']} | {b['fits']} | {after} | "
                   f"{diff} |")
     return rows, md
+
+
+DIAGNOSE_FOLDER = "diagnose"
+"""``results/diagnose/<cell>/``: ``python -m mboil_jax.diagnose --run-dir`` on a reported cell's
+run (seed index 0; ``gpu_run_all.sh`` RUN_DIAGNOSE): diagnose.json, uncertainty.json,
+discriminator.json"""
+
+
+def diagnose_facts(name: str) -> str | None:
+    """What the cell's diagnose reports measured, in words (None where it has none): T_l's
+    one-step and open-loop error along the trained policy's model rollouts; Spearman rho of U
+    against the true one-step error and that error on the trained policy's, BC's and held-out
+    expert transitions; the discriminator's AUC of held-out expert states against the trained
+    policy's and how an episode's mean reward ranks true returns."""
+    d = os.path.join(RESULTS, DIAGNOSE_FOLDER, name)
+    roll, unc, disc = (load_record(os.path.join(d, f)) for f in ("diagnose.json", "uncertainty.json",
+                                                                 "discriminator.json"))
+    parts = []
+    if roll:
+        one, loop = roll["one_step_error"], roll["open_loop_error"]
+        parts.append(f"T_l's one-step error along the policy's {len(one)}-step rollouts {one[0]:.3f} -> {one[-1]:.3f}, "
+                     f"open-loop {loop[-1]:.3f} at the last step")
+    if unc:
+        pol = unc.get("policies", {})
+        trained = next((k for k in pol if k not in ("bc", "random")), None)
+        err = lambda k: pol[k]["error"]["mean"]  # noqa: E731
+        words = [f"Spearman(U, true error) {unc['acceptance']['spearman']:.2f}"]
+        if trained:
+            words.append(f"true one-step error on {trained} / bc transitions {err(trained):.3f} / {err('bc'):.3f}")
+        if "expert_heldout" in unc.get("sets", {}):
+            words.append(f"on held-out expert transitions {unc['sets']['expert_heldout']['error']['mean']:.3f}")
+        parts.append(", ".join(words))
+    if disc:
+        groups = disc.get("groups", {})
+        trained = next((k for k in groups if k not in ("bc", "random") and "+" not in k
+                        and not k.startswith("expert")), None)
+        words = [f"episode reward ranks returns with Spearman {disc['spearman_episode_reward_return']:.2f}"]
+        if trained:
+            words.insert(0, f"discriminator AUC held-out expert vs {trained} states {groups[trained]['auc_expert_vs_group']:.2f}")
+        parts.append(", ".join(words))
+    return "; ".join(parts) or None
 
 
 ABLATION_FOLDER = "cells_ablation"

@@ -20,8 +20,11 @@
 # current ones included, as ablations with TRAIN_ARGS (records in results/cells_ablation/
 # <cell>--TAG.json, copied to OUT_DIR/results/cells_ablation; run_all.py --ablation); RUN_DATA
 # replaces the datasets stage 1 builds (default "expert" and the behaviour datasets; e.g.
-# "expert_det w" for an ablation with --expert-demos deterministic); CACHE_IN (gpu_pipeline.sh)
-# brings fitted models and datasets.
+# "expert_det w" for an ablation with --expert-demos deterministic); RUN_DIAGNOSE (trajectory
+# counts, e.g. "3 10") then runs `python -m mboil_jax.diagnose --run-dir` on each finished cell of
+# those counts (seed index 0; the tasks side by side, DIAG_S seconds kept for it, default 300)
+# into OUT_DIR/results/diagnose/<cell>/; CACHE_IN (gpu_pipeline.sh) brings fitted models and
+# datasets.
 #   bash experiments/gpu_run_all.sh OUT_DIR BUDGET_S
 set -u
 . "$(dirname "$0")/gpu_pipeline.sh" gpu_run_all.sh "$@"
@@ -48,7 +51,8 @@ sync_records() {  # the records written since the run started, the stale index a
 ( while :; do sync_records; sleep 30; done ) &
 SYNC=$!
 
-run_s=$(( $(left) - PACK ))
+DIAG=0; [ -n "${RUN_DIAGNOSE:-}" ] && DIAG=${DIAG_S:-300}
+run_s=$(( $(left) - PACK - DIAG ))
 if [ "$run_s" -le 0 ]; then
   stage "2: skipped (budget left $(left) s, ${PACK} s kept for packing)"
 else
@@ -67,5 +71,21 @@ dirs=$(for f in $(ls "$R"/cells/*.json 2>/dev/null); do
 if [ -n "$dirs" ]; then
   # shellcheck disable=SC2086
   JAX_PLATFORMS=cpu python3 experiments/export_policies.py "$R/policies" $dirs >> "$LOG/run_all.log" 2>&1
+fi
+if [ -n "${RUN_DIAGNOSE:-}" ]; then
+  diag_s=$(( $(left) - PACK ))
+  stage "3: diagnose (trajectory counts $RUN_DIAGNOSE, ${diag_s} s)"
+  for e in $ENVS; do
+    ( for f in "$R"/cells/"$e"-*.json; do
+        [ -f "$f" ] || continue; c=$(basename "$f" .json); n=$(echo "$c" | sed -n 's/.*-e\([0-9]*\)-.*/\1/p')
+        case " $RUN_DIAGNOSE " in *" $n "*) ;; *) continue;; esac
+        [ -f "runs/run_all/$c/summary.json" ] || continue
+        [ "$(( $(left) - PACK ))" -gt 30 ] || break
+        timeout "$(( $(left) - PACK ))" python3 -m mboil_jax.diagnose --run-dir "runs/run_all/$c" \
+          --out-dir "$R/diagnose/$c" >> "$LOG/diagnose_$e.log" 2>&1
+        stage "3: diagnose $c: exit $?"
+      done ) &
+  done
+  wait
 fi
 stage "3: $(ls "$R"/cells/*.json "$R"/cells_ablation/*.json 2>/dev/null | wc -l) records: done"

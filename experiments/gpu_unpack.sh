@@ -3,7 +3,8 @@
 # results/cells/ (a record already there is first moved, with `git mv`, to results/cells_stale/ if
 # the run set it aside as stale, else to results/cells_collapsed_u/, unless that folder holds one
 # of the same name already; a record byte-equal to the committed one is skipped), the exported
-# policies into results/policies/, new ablation records into results/cells_ablation/; the other results stay unpacked in runs/unpacked/results for
+# policies into results/policies/, new ablation records into results/cells_ablation/, the cells' diagnose reports (json) into
+# results/diagnose/<cell>/; the other results stay unpacked in runs/unpacked/results for
 # the scripts that read them (e.g. finetune_expert.json for protocol.py). Then rebuild the
 # tables: `python experiments/table1.py --plan-only`, `python experiments/protocol.py`.
 #   bash experiments/gpu_unpack.sh DEST
@@ -34,6 +35,10 @@ for f in "$G"/results/cells_ablation/*.json; do  # ablation records (run_all.py 
   if [ -f "$here" ] && cmp -s "$f" "$here"; then continue; fi
   [ -f "$here" ] && { echo "gpu_unpack: $here exists and differs; kept it, the new one is in $f" >&2; continue; }
   mkdir -p experiments/results/cells_ablation; cp "$f" "$here"; echo "ablation $(basename "$f")"
+done
+for d in "$G"/results/diagnose/*/; do  # diagnose reports of the cells (gpu_run_all.sh RUN_DIAGNOSE), json only
+  [ -d "$d" ] || continue; c=$(basename "$d"); mkdir -p "experiments/results/diagnose/$c"
+  cp "$d"/*.json "experiments/results/diagnose/$c/" 2>/dev/null && echo "diagnose $c"
 done
 if [ -n "$STALE_NAMES" ]; then
   python3 - "$G/results/cells_stale/reasons.json" experiments/results/cells_stale/reasons.json <<'PY'

@@ -52,7 +52,7 @@ import table3
 from mboil_jax.method.variants import VARIANTS
 from mboil_jax.run.config import PRESETS
 from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, constant_penalty,
-                    deterministic_demos, group_key, penalised, recorded, run_batch, run_cell, trains_policy,
+                    deterministic_demos, group_key, penalised, recorded, rollouts_of, run_batch, run_cell, trains_policy,
                     tuned_penalty)
 
 TABLES = {"table1": table1, "table2": table2, "table3": table3, "horizon": horizon}
@@ -74,8 +74,7 @@ def capped_fits(rec: dict) -> bool:
 
 STALE_CHECKS = {
     "fewer epochs than the paper preset": lambda r: trains_policy(r.get("algo")) and (r.get("epochs") or 0) < PAPER_EPOCHS,
-    "fewer rollouts than the default": lambda r: trains_policy(r.get("algo"))
-    and (r.get("rollouts") or DEFAULT_ROLLOUTS) < DEFAULT_ROLLOUTS,
+    "fewer rollouts than the default": lambda r: trains_policy(r.get("algo")) and rollouts_of(r) < DEFAULT_ROLLOUTS,
     "raw penalty": lambda r: penalised(r.get("algo")) and r.get("penalty_scale") in (None, "none"),
     "deterministic demonstrations": deterministic_demos,
     "model fit capped (no early stopping)": capped_fits,
@@ -130,7 +129,7 @@ def estimate(cell: Cell, refs: list[dict]) -> dict | None:
     epochs_ratio = rollouts_ratio = 1.0
     if trains_policy(cell.algo):
         epochs_ratio = PAPER_EPOCHS / max(ref.get("epochs") or PAPER_EPOCHS, 1)
-        rollouts_ratio = DEFAULT_ROLLOUTS / max(ref.get("rollouts") or DEFAULT_ROLLOUTS, 1)
+        rollouts_ratio = DEFAULT_ROLLOUTS / max(rollouts_of(ref), 1)
     scaled = (train - evals) * epochs_ratio * rollouts_ratio + evals * epochs_ratio
     return {"s": round(wall - train + scaled, 1),
             "from": f"{ref['env']}-{ref['algo']}-{ref['behaviour']}-e{ref['expert_trajs']} ({ref['device']})"}

@@ -55,6 +55,7 @@ def main():
             md.append(f"| {env} | {n} | " + " | ".join(row_cells) + " |")
     md += headline(rows)
     md += orderings(rows, ref)
+    md += disagreements(rows, ref)
     md += superseded_cells("cells_raw_penalty", "raw penalty lambda * U, lambda 1.0")
     every_cell = cells(seeds=args.seeds, bc_seeds=args.bc_seeds)
     md += before_after_penalty_fix({c.name for c in every_cell})[1]
@@ -84,6 +85,77 @@ def orderings(rows: list[dict], ref: dict) -> list[str]:
     return out
 
 
+BELOW_PAPER = 0.1
+"""a cell is listed as below (above) the paper when its mean is this far or more below (above)
+the paper's mean and outside the paper's reported spread (mean -+ std)"""
+
+
+def disagreements(rows: list[dict], ref: dict) -> list[str]:
+    """Per task, the cells where ours and the paper part: the mean outside the paper's spread by
+    ``BELOW_PAPER`` or more, or an ordering (``orderings``) that disagrees or ties where the paper
+    orders; for each, what its record says (seeds, epochs, demonstrations, U / U_ref, fits, the BC
+    beside it) and what its diagnose reports measured (``common.diagnose_facts``), or that it has
+    none. The reasons are argued in experiments/README.md."""
+    import numpy as np
+
+    from common import deterministic_demos, diagnose_facts, fit_summary, ordering_row, recorded, seed_bootstrap, u_over_ref
+    from run_all import stale_reasons
+
+    by = {(r["env"], r["expert_trajs"], r["column"]): r for r in rows}
+    out = ["", "## Where we disagree with the paper", "",
+           f"Per task: cells whose mean lies {BELOW_PAPER} or more outside the paper's mean ± std, and orderings that "
+           "disagree or tie where the paper orders; each with what its record and (where run: `gpu_run_all.sh` "
+           "RUN_DIAGNOSE) its diagnose reports say. The reasons are argued in experiments/README.md, 'Where our "
+           "numbers agree or disagree with the paper'.", ""]
+    for env in ENVS:
+        items = []
+        for n in TRAJS:
+            p = ref[env][str(n)]
+            for col in COLUMNS:
+                r = by.get((env, n, col))
+                if not r or r.get("mean") is None:
+                    continue
+                pm, ps = p[col]
+                if r["mean"] <= pm - max(ps, 0.0) - BELOW_PAPER or r["mean"] >= pm + max(ps, 0.0) + BELOW_PAPER:
+                    side = "below" if r["mean"] < pm else "above"
+                    items.append((col, n, f"{r['mean']:.2f} ± {r['std']:.2f}, {side} the paper's {pm:.2f} ± {ps:.2f}"))
+            for a, b in (("alg2_w", "bc"), ("advil", "alg2_w"), ("alg2_w", "alg2_n")):
+                row = ordering_row("", by.get((env, n, a)), by.get((env, n, b)), p[a][0], p[b][0])
+                if row.endswith("disagrees") or ("tie (interval covers 0)" in row and "paper equal" not in row):
+                    items.append((a, n, f"{a.replace('_', ' ')} vs {b.replace('_', ' ')}: {row}"))
+        if not items:
+            out += [f"* **{env}**: no cell outside the paper's spread, no ordering that disagrees.", ""]
+            continue
+        out.append(f"* **{env}**")
+        for col, n, what in items:
+            algo, beh = COLUMNS[col]
+            r = by[(env, n, col)]
+            rec = recorded(Cell(env, algo, beh, n, tuple(r["seeds"]))) if r.get("seeds") else None
+            facts = []
+            if rec:
+                demos = "deterministic" if deterministic_demos(rec) else "sampled"
+                epochs = f"{rec.get('epochs')} epochs, " if VARIANTS[algo].trains_policy else ""
+                facts.append(f"{len(rec.get('scores') or [])} seeds, {epochs}{demos} demonstrations, {rec.get('device')}")
+                stale = stale_reasons(rec, Cell(env, algo, beh, n, tuple(r["seeds"])))
+                if stale:
+                    facts.append("stale under today's protocol (" + ", ".join(stale) + ")")
+                ratio = u_over_ref(rec)
+                if ratio:
+                    facts.append(f"lambda {rec.get('penalty_coef')}, U / U_ref {min(ratio):.2f}-{max(ratio):.2f}")
+                if VARIANTS[algo].trains_policy:
+                    facts.append("fits " + fit_summary(rec))
+                    beside = rec.get("results", {}).get("bc", {}).get("scores")
+                    if beside:
+                        g = np.asarray(rec["scores"]) - np.asarray(beside)
+                        _, lo, hi = seed_bootstrap(g)
+                        facts.append(f"gain over the BC beside it {g.mean():+.2f} [{lo:+.2f}, {hi:+.2f}]")
+            diag = diagnose_facts(f"{env}-{algo}-{beh}-e{n}-behaviour-h10")
+            facts.append("diagnose: " + (diag or "not run for this cell"))
+            out.append(f"  * {col.replace('_', ' ')}, {n} trajectories: {what}. " + "; ".join(facts) + ".")
+        out.append("")
+    return out
+
+
 GOAL_GAIN_AT_1 = 0.3
 """the issue's goal: alg2 w beats bc by at least this much normalised score at 1 trajectory"""
 
@@ -104,7 +176,7 @@ def headline(rows: list[dict]) -> list[str]:
            "|---|---|---|---|---|---|"]
     by = {(r["env"], r["expert_trajs"], r["column"]): r for r in rows}
     for env in ["hopper", "halfcheetah", "walker2d"]:
-        for n in (1, 3, 10):
+        for n in TRAJS:
             a, b = by.get((env, n, "alg2_w")), by.get((env, n, "bc"))
             if not a or a["mean"] is None or not b or b["mean"] is None:
                 out.append(f"| {env} | {n} | not run | not run | | |")

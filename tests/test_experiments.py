@@ -236,6 +236,9 @@ def test_run_all_finds_each_stale_reason_and_only_those():
     assert run_all.stale_reasons(_record()) == []
     assert run_all.stale_reasons(_record(epochs=1000)) == ["fewer epochs than the paper preset"]
     assert run_all.stale_reasons(_record(rollouts=1000)) == ["fewer rollouts than the default"]
+    # recorded before summaries named the count: the command's flag says it
+    assert run_all.stale_reasons(_record(rollouts=None, command="batch.py --env hopper --rollouts 1000")) == [
+        "fewer rollouts than the default"]
     assert run_all.stale_reasons(_record(penalty_scale="none")) == ["raw penalty"]
     assert run_all.stale_reasons(_record(expert="hopper_expert_det_50_seed0_x.npz")) == ["deterministic demonstrations"]
     assert run_all.stale_reasons(_record(expert="hopper_expert_50_seed0_x.npz")) == ["deterministic demonstrations"]
