@@ -827,3 +827,58 @@ def test_protocol_rollout_rows_pair_advil_runs_differing_only_in_rollouts(tmp_pa
     assert rows[0]["before"] == "--rollouts 1000" and "200 epochs" in rows[0]["setting"]
     pending = [x for x in protocol.PENDING if x["change"] == protocol.ROLLOUT_CHANGE]
     assert pending and pending[0]["done_by_rows"] == protocol.ROLLOUT_CHANGE
+
+
+def test_diagnose_facts_reads_the_three_reports(tmp_path, monkeypatch):
+    """common.diagnose_facts: None without reports; with them, the rollout errors, U's rank
+    correlation and the per-policy true errors, the discriminator's AUC against the trained
+    policy and its episode ranking, each from its own file."""
+    import json
+
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    name = "hopper-alg2-w-e3-behaviour-h10"
+    assert common.diagnose_facts(name) is None
+    d = tmp_path / common.DIAGNOSE_FOLDER / name
+    d.mkdir(parents=True)
+    (d / "diagnose.json").write_text(json.dumps({"one_step_error": [0.1, 0.2, 0.4], "open_loop_error": [0.1, 0.3, 0.9]}))
+    err = lambda m: {"error": {"mean": m}}  # noqa: E731
+    (d / "uncertainty.json").write_text(json.dumps({
+        "acceptance": {"spearman": 0.81}, "policies": {"bc": err(0.3), "alg2": err(0.25), "random": err(0.5)},
+        "sets": {"expert_heldout": err(0.2)}}))
+    (d / "discriminator.json").write_text(json.dumps({
+        "spearman_episode_reward_return": 0.9, "groups": {"bc": {"auc_expert_vs_group": 0.7},
+                                                         "alg2": {"auc_expert_vs_group": 0.66},
+                                                         "alg2 + noise 0.3": {"auc_expert_vs_group": 0.74}}}))
+    facts = common.diagnose_facts(name)
+    assert "3-step rollouts 0.100 -> 0.400, open-loop 0.900" in facts
+    assert "Spearman(U, true error) 0.81" in facts and "alg2 / bc transitions 0.250 / 0.300" in facts
+    assert "held-out expert transitions 0.200" in facts
+    assert "expert vs alg2 states 0.66" in facts and "Spearman 0.90" in facts
+    (d / "diagnose.json").unlink(), (d / "discriminator.json").unlink()
+    assert common.diagnose_facts(name).startswith("Spearman(U, true error) 0.81")
+
+
+def test_disagreements_lists_cells_outside_the_paper_spread_and_disagreeing_orderings(tmp_path, monkeypatch):
+    """table1.disagreements: a cell 0.1 or more below the paper's mean - std is listed, one
+    within the spread is not, an ordering opposite to the paper's is listed, and a task with
+    neither says so."""
+    import table1
+
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    monkeypatch.setattr(common, "CELLS", str(tmp_path / "cells"))
+    ref = {env: {str(n): {c: [0.5, 0.1] for c in table1.COLUMNS} for n in table1.TRAJS} for env in table1.ENVS}
+    ref["hopper"]["3"]["alg2_w"], ref["hopper"]["3"]["bc"] = [0.8, 0.1], [0.2, 0.1]
+
+    def row(env, n, col, scores):
+        return {"env": env, "expert_trajs": n, "column": col, "scores": scores, "seeds": list(range(len(scores))),
+                "mean": sum(scores) / len(scores), "std": 0.0}
+    rows = [row("hopper", 3, "alg2_w", [0.3, 0.3, 0.3]), row("hopper", 3, "bc", [0.6] * 20),
+            row("hopper", 1, "alg2_w", [0.45, 0.45, 0.45]), row("walker2d", 1, "bc", [0.5] * 20)]
+    md = "\n".join(table1.disagreements(rows, ref))
+    hopper = md.split("* **hopper**")[1].split("* **halfcheetah**")[0]
+    assert "alg2 w, 3 trajectories: 0.30 ± 0.00, below the paper's 0.80 ± 0.10" in hopper
+    assert "bc, 3 trajectories: 0.60" in hopper  # 0.6 >= 0.2 + 0.1 + 0.1: above the paper
+    assert "alg2 w vs bc: paper yes, ours no" in hopper and "disagrees" in hopper
+    assert "1 trajectories" not in hopper  # 0.45 lies within the paper's 0.5 ± 0.1
+    assert "**walker2d**: no cell outside the paper's spread" in md
+    assert "diagnose: not run for this cell" in hopper
