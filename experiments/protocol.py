@@ -243,6 +243,63 @@ def fit_score_rows(tunes: list[dict] | None) -> list[dict]:
     return rows
 
 
+DEMO_CHANGE = "demonstrations (alg2 score)"
+DEMO_SHORT = "demonstrations (alg2 score, quick preset)"
+DEMO_DIR = "alg2_demos"
+"""experiments/results/alg2_demos/*.json: tune_alg2.py records of the alg2 score on deterministic
+and on sampled demonstrations, every other setting equal"""
+
+
+def renormalise(score: float, own: dict, to: dict) -> float:
+    """A score normalised by ``own`` references ({"expert", "random"}) on the scale of ``to``."""
+    ret = score * (own["expert"] - own["random"]) + own["random"]
+    return (ret - to["random"]) / (to["expert"] - to["random"])
+
+
+def demo_rows(tunes: list[dict] | None) -> list[dict]:
+    """The alg2 score on tuning seeds with the deterministic mean-action demonstrations vs the
+    sampled ones (the default), every other setting equal. Each arm's scores are normalised by
+    its own demonstrations' dataset mean return; the row puts the sampled arm on the
+    deterministic arm's scale (``renormalise``), so the paired differences are of returns, and
+    gives both arms' BC. The paper preset at 1000 epochs or more is ``DEMO_CHANGE``; any other
+    ``DEMO_SHORT``."""
+    rows = []
+    other = lambda r: {k: v for k, v in r["config"].items() if k not in ("expert_demos", "out", "data_dir")}  # noqa: E731
+    for after in tunes or []:
+        ca = after["config"]
+        if ca["env"] not in ENVS or ca["expert_demos"] != "sampled":
+            continue
+        before = next((r for r in tunes if r["config"]["expert_demos"] == "deterministic" and other(r) == other(after)), None)
+        if before is None:
+            continue
+        ref_b, ref_a = before["reference_returns"], after["reference_returns"]
+        grid = lambda rec: {(r["policy_std"], r["penalty_coef"], r["bc_coef"], r["seed"]): r["final_score"]  # noqa: E731
+                            for r in rec["runs"]}
+        gb, ga = grid(before), grid(after)
+        paper = ca["preset"] == "paper" and ca["epochs"] >= 1000
+        for std, lam, bcw in sorted({k[:3] for k in ga} & {k[:3] for k in gb}):
+            seeds = [x for x in ca["seeds"] if (std, lam, bcw, x) in ga and (std, lam, bcw, x) in gb]
+            b = {x: gb[(std, lam, bcw, x)] for x in seeds}
+            a = {x: renormalise(ga[(std, lam, bcw, x)], ref_a, ref_b) for x in seeds}
+            bc_b, bc_a = before["bc_scores"].get(str(std)), after["bc_scores"].get(str(std))
+            bc_a_same = [renormalise(v, ref_a, ref_b) for v in bc_a or []]
+            t = paired(b, a, seeds, bc_a_same)
+            t["bc_before"] = float(np.mean(bc_b)) if bc_b else None
+            rows.append({
+                "change": DEMO_CHANGE if paper else DEMO_SHORT, "env": ca["env"],
+                "setting": f"alg2, behaviour w, {ca['expert_trajs']} trajectories, preset {ca['preset']}, {ca['epochs']} "
+                           f"epochs, lambda {lam:g}, BC weight {bcw:g}, policy std {std:g}",
+                "before": "deterministic actions", "after": "sampled actions (the demonstrator's own; default)",
+                "metric": "normalised score at the end of training, mean over the tuning seeds, both arms on the "
+                          f"deterministic arm's references (expert {ref_b['expert']:.0f}, random {ref_b['random']:.0f})",
+                "tuning_seeds": t,
+                "note": f"sampled arm on its own references (expert {ref_a['expert']:.0f}): "
+                        f"{np.mean([ga[(std, lam, bcw, x)] for x in seeds]):.3f}; BC beside the arms "
+                        f"{fmt(t['bc_before'])} → {fmt(t['bc'])}",
+                "runs": [prov(before, before.get("file", DEMO_DIR)), prov(after, after.get("file", DEMO_DIR))]})
+    return rows
+
+
 ROLLOUT_CHANGE = "adversarial IL rollouts"
 ROLLOUT_SHORT = "adversarial IL rollouts (shortened epochs)"
 ROLLOUTS_FILE = "advil_rollouts.json"
@@ -313,6 +370,14 @@ PENDING = [
                 "experiments/tune_alg2.py --env ENV --preset paper --epochs 1000 --penalty-coefs LAMBDA on tuning seeds "
                 "10-12, with and without --model-max-epochs 30 --model-finetune-epochs 3, "
                 "--out experiments/results/fit_score/ENV_{capped,early}.json)", "done_by_rows": SCORE_CHANGE},
+    {"change": DEMO_CHANGE, "before": "deterministic actions (--expert-demos deterministic)",
+     "after": "sampled actions (the default)",
+     "command": "bash experiments/gpu_run_all.sh OUT_DIR BUDGET_S with RUN_ALGOS=alg2 RUN_BEHAVIOURS=w "
+                "RUN_ABLATION=det-demos TRAIN_ARGS='--expert-demos deterministic' RUN_DATA='expert_det w' (Table 1's "
+                "alg2 w cells, reported seeds, as ablations: results/table1.md, 'Ablations'); on tuning seeds: python "
+                "experiments/tune_alg2.py --env ENV --preset paper --epochs 2000 --penalty-coefs LAMBDA --expert-demos D "
+                "--out experiments/results/alg2_demos/ENV_D.json for D in deterministic sampled",
+     "done_by_rows": DEMO_CHANGE},
     {"change": "adversarial IL rollouts", "before": "--rollouts 1000", "after": "5000 rollouts per epoch (the default)",
      "command": "python -m mboil_jax.train --env ENV --algo advil --preset paper --epochs 1000 --seeds 10 11 12 --rollouts R "
                 "--run-dir RUNS/ENV_rR "
@@ -338,9 +403,12 @@ def markdown(rows: list[dict], pending: list[dict], p: dict) -> str:
         if "d4rl" in t:
             tune += f" (D4RL {fmt(t['d4rl'])})"
         if "paired_diff" in t:
-            tune += f" (per seed {', '.join(f'{d:+.3f}' for d in t['paired_diff'])}; BC {fmt(t.get('bc'))})"
+            bc = f"{fmt(t['bc_before'])} → {fmt(t.get('bc'))}" if "bc_before" in t else fmt(t.get("bc"))
+            tune += f" (per seed {', '.join(f'{d:+.3f}' for d in t['paired_diff'])}; BC {bc})"
         if "behaviour_before" in t:
             tune += f"; behaviour held-out {fmt(t['behaviour_before'])} → {fmt(t['behaviour_after'])}"
+        if t and r.get("note"):
+            tune += f"; {r['note']}"
         if "before" in a:
             every = f"{fmt(a['before'])} → {fmt(a['after'])} ({a['seeds']} seeds)"
             if "d4rl" in a:
@@ -368,7 +436,7 @@ def main() -> None:
     t0 = time.time()
     ft = load("finetune_expert.json")
     rows = (bc_rows(load("bc_demos.json")) + finetune_rows(ft) + fit_rows(ft) + fit_score_rows(load_dir(FIT_SCORE_DIR))
-            + rollout_rows(load(ROLLOUTS_FILE)) + length_rows(load("training_length.json")))
+            + demo_rows(load_dir(DEMO_DIR)) + rollout_rows(load(ROLLOUTS_FILE)) + length_rows(load("training_length.json")))
     # a pending entry with ``done_by_rows`` leaves the list once its rows cover every task
     pending = [x for x in PENDING if {r["env"] for r in rows if r["change"] == x.get("done_by_rows")} < set(ENVS)]
     from mboil_jax.util.io import atomic_write_json, atomic_write_text

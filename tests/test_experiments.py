@@ -785,6 +785,38 @@ def test_protocol_fit_score_rows_pair_capped_and_early_stopped_tunes():
     assert "0.600 → 0.700 (per seed +0.100, +0.000, +0.200; BC 0.300)" in md
 
 
+def test_protocol_demo_rows_pair_the_two_demonstration_kinds_on_one_scale():
+    """protocol.demo_rows: a deterministic / sampled pair of tune_alg2 records with every other
+    setting equal gives one row per grid point; the sampled arm's scores are put on the
+    deterministic arm's references (its returns re-normalised), the BC of both arms is given,
+    and a record with another setting is not paired."""
+    import protocol
+
+    def tune(demos, scores, expert, epochs=200, preset="quick"):
+        cfg = {"env": "hopper", "expert_trajs": 3, "expert_demos": demos, "seeds": [10, 11], "preset": preset,
+               "epochs": epochs, "out": f"/x/{demos}.json"}
+        runs = [{"policy_std": 0.3, "penalty_coef": 0.0, "bc_coef": 2.0, "seed": s, "final_score": v}
+                for s, v in zip(cfg["seeds"], scores)]
+        return {"config": cfg, "runs": runs, "bc_scores": {"0.3": [0.1, 0.3]}, "reference_returns":
+                {"expert": expert, "random": 0.0}, "command": "c", "commit": "k", "device": "d", "wall_s": 1.0}
+
+    # sampled arm's reference 3000 against the deterministic 4000: its 0.8 is a return of 2400, 0.6 here
+    tunes = [tune("deterministic", [0.5, 0.7], 4000.0), tune("sampled", [0.8, 0.4], 3000.0),
+             tune("sampled", [0.9, 0.9], 3000.0, epochs=300)]
+    (row,) = protocol.demo_rows(tunes)
+    t = row["tuning_seeds"]
+    assert row["change"] == protocol.DEMO_SHORT and row["before"] == "deterministic actions"
+    assert t["before"] == pytest.approx(0.6) and t["paired_diff"] == [0.1, -0.4]
+    assert t["after"] == pytest.approx((0.6 + 0.3) / 2)
+    assert t["bc_before"] == pytest.approx(0.2) and t["bc"] == pytest.approx(0.15)
+    assert "own references (expert 3000): 0.600" in row["note"]
+    tunes = [tune("deterministic", [0.5, 0.7], 4000.0, epochs=2000, preset="paper"),
+             tune("sampled", [0.8, 0.4], 3000.0, epochs=2000, preset="paper")]
+    assert protocol.demo_rows(tunes)[0]["change"] == protocol.DEMO_CHANGE
+    md = protocol.markdown(protocol.demo_rows(tunes), [], {"command": "c", "commit": "k", "device": "d", "wall_s": 1.0})
+    assert "BC 0.200 → 0.150" in md and "own references" in md
+
+
 def test_protocol_rollout_rows_pair_advil_runs_differing_only_in_rollouts(tmp_path, monkeypatch):
     """summarise_runs.py keeps each run's config.json; protocol.rollout_rows pairs a 1000- and a
     5000-rollout advil run whose configs differ in nothing else (per-seed paired differences,
