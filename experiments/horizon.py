@@ -1,6 +1,8 @@
 """Rollout-length and penalty study: Algorithm 2 (behaviour w, 3 expert trajectories) with
-H in {1, 5, 10, 15, 25}, and lambda in {0, default, 4 x default} at H = 10, reporting the
-mean U along the training rollouts (last chunk) beside the score.
+H in {1, 5, 10, 15, 25} at the task's tuned lambda (``results/penalty_selection.json``, as every
+table's cells; H = 10 is then Table 1's 3-trajectory cell itself), and the other lambdas of
+{0, 0.05, 0.2} at H = 10, reporting the mean U along the training rollouts (last chunk) beside
+the score.
 
     python experiments/horizon.py [--envs hopper] [--horizons 1 5 10] [--preset paper]
 
@@ -13,28 +15,56 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from common import Cell, cell_result, execute, fmt_row, parser, write_results, stale_cells
+from common import Cell, cell_result, execute, fmt_row, parser, write_results, stale_cells, tuned_penalty
 
 from mboil_jax.run.config import DEFAULT_PENALTY_COEF
 
 HORIZONS = [1, 5, 10, 15, 25]
 ENVS = ["hopper", "halfcheetah", "walker2d"]
+PENALTY_GRID = (0.0, 0.05, 0.2)
+"""the lambdas (times U / U_ref) of the penalty study at H = 10, less the task's tuned one"""
+TUNED = None
+"""a plan entry's lambda when the cell sets none: it runs with its task's tuned lambda"""
 
 
-def plan(penalty: str = "aleatoric") -> list[tuple[str, int, float]]:
-    """(study, H, lambda) of every cell: the horizons at the default lambda, then lambda 0
-    and 4 x default at H = 10."""
-    lam = DEFAULT_PENALTY_COEF[(penalty, "data")]
-    return [("horizon", h, lam) for h in HORIZONS] + [("penalty", 10, c) for c in (0.0, 4 * lam)]
+def tuned_lambda(env: str, penalty: str = "aleatoric") -> float | None:
+    """The task's tuned lambda (``common.tuned_penalty``), None where it has none recorded."""
+    t = tuned_penalty(env, penalty)
+    return None if t is None else t["penalty_coef"]
 
 
-def cell_of(env: str, h: int, c: float, seeds: int = 3, penalty: str = "aleatoric") -> Cell:
+def plan(env: str, penalty: str = "aleatoric") -> list[tuple[str, int, float | None]]:
+    """(study, H, lambda) of the task's cells: the horizons at its tuned lambda (``TUNED``: the
+    cell sets no lambda), then the other lambdas of ``PENALTY_GRID`` at H = 10. A task without a
+    tuned lambda runs the horizons at the default one."""
+    tuned = tuned_lambda(env, penalty)
+    if tuned is None:
+        default = DEFAULT_PENALTY_COEF[(penalty, "data")]
+        return [("horizon", h, default) for h in HORIZONS] + [("penalty", 10, c) for c in PENALTY_GRID if c != default]
+    return [("horizon", h, TUNED) for h in HORIZONS] + [("penalty", 10, c) for c in PENALTY_GRID
+                                                        if abs(c - tuned) > 1e-12]
+
+
+def cell_of(env: str, h: int, c: float | None, seeds: int = 3, penalty: str = "aleatoric") -> Cell:
+    """The study's cell; with ``c`` TUNED and the default estimator it is the same cell as
+    Table 1's at 3 trajectories when H = 10 (the runners give it the tuned lambda)."""
+    if c is TUNED:
+        return Cell(env, "alg2", "w", 3, tuple(range(seeds)), horizon=h,
+                    extra=() if penalty == "aleatoric" else ("--penalty", penalty))
     return Cell(env, "alg2", "w", 3, tuple(range(seeds)), horizon=h, extra=("--penalty", penalty, "--penalty-coef", str(c)))
+
+
+def legacy_cells(envs=ENVS, seeds: int = 3, penalty: str = "aleatoric") -> list[Cell]:
+    """The cells of the study as it was before it took the tuned lambda: every H at the default
+    lambda and 0 / 4 x default at H = 10, each naming its lambda (their records are superseded)."""
+    lam = DEFAULT_PENALTY_COEF[(penalty, "data")]
+    return [Cell(e, "alg2", "w", 3, tuple(range(seeds)), horizon=h, extra=("--penalty", penalty, "--penalty-coef", str(c)))
+            for e in envs for h, c in [(h, lam) for h in HORIZONS] + [(10, 0.0), (10, 4 * lam)]]
 
 
 def cells(envs=ENVS, horizons=HORIZONS, seeds: int = 3, penalty: str = "aleatoric") -> list[Cell]:
     """Every selected cell of the horizon and penalty study."""
-    return [cell_of(e, h, c, seeds, penalty) for e in envs for study, h, c in plan(penalty)
+    return [cell_of(e, h, c, seeds, penalty) for e in envs for study, h, c in plan(e, penalty)
             if study == "penalty" or h in horizons]
 
 
@@ -43,12 +73,11 @@ def main():
     ap.add_argument("--horizons", nargs="*", type=int, default=HORIZONS)
     ap.add_argument("--penalty", default="aleatoric")
     args = ap.parse_args()
-    lam = DEFAULT_PENALTY_COEF[(args.penalty, "data")]
     rows, partial = [], False
     md = [f"| env | study | H | lambda ({args.penalty}) | score (ours) | mean U along rollouts |", "|---|---|---|---|---|---|"]
     execute(cells(args.envs, args.horizons, args.seeds, args.penalty), args)
     for env in ENVS:
-        for study, h, c in plan(args.penalty):
+        for study, h, c in plan(env, args.penalty):
             cell = cell_of(env, h, c, args.seeds, args.penalty)
             r, ok = cell_result(cell, args, env in args.envs and (study == "penalty" or h in args.horizons))
             r["study"] = study
@@ -56,14 +85,15 @@ def main():
             rows.append(r)
             u = r.get("uncertainty_mean")
             u_txt = "not run" if u is None else f"{np.mean(u):.3f}"
-            md.append(f"| {env} | {study} | {h} | {c:g} | {fmt_row(r)} | {u_txt} |")
-    md += stale_cells(cells(seeds=args.seeds, penalty=args.penalty))
-    # H = 10 at the default lambda is one cell of both studies: listed once, under 'horizon'
+            lam = f"{c:g}" if c is not TUNED else f"{tuned_lambda(env, args.penalty):g} (tuned)"
+            md.append(f"| {env} | {study} | {h} | {lam} | {fmt_row(r)} | {u_txt} |")
+    md += stale_cells(cells(seeds=args.seeds, penalty=args.penalty) + legacy_cells(seeds=args.seeds, penalty=args.penalty))
+    # H = 10 at the tuned lambda is one cell of both studies (and Table 1's): listed once, under 'horizon'
     write_results("horizon", rows, "\n".join(md) + "\n", partial)
-    _plot(rows, lam)
+    _plot(rows)
 
 
-def _plot(rows, lam):
+def _plot(rows):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -77,16 +107,15 @@ def _plot(rows, lam):
     fig, (ax_h, ax_l) = plt.subplots(1, 2, figsize=(10, 3.5))
     for i, env in enumerate(ENVS):
         hs = sorted((r["horizon"], r["mean"], r["std"]) for r in done if r["env"] == env and r["study"] == "horizon")
-        # the lambda axis: the penalty cells plus the H = 10 cell at the default lambda
-        ls = sorted([(r["penalty_coef"], r["mean"], r["std"]) for r in done if r["env"] == env and r["study"] == "penalty"]
-                    + [(lam, r["mean"], r["std"]) for r in done if r["env"] == env and r["study"] == "horizon"
-                       and r["horizon"] == 10])
+        # the lambda axis: the penalty cells plus the H = 10 cell at the tuned lambda (its record's)
+        ls = sorted((r["penalty_coef"], r["mean"], r["std"]) for r in done if r["env"] == env and r.get("penalty_coef")
+                    is not None and (r["study"] == "penalty" or r["horizon"] == 10))
         for ax, pts in ((ax_h, hs), (ax_l, ls)):
             if pts:
                 x, m, sd = zip(*pts)
                 ax.errorbar(x, m, yerr=sd, marker="o", capsize=3, label=env, color=f"C{i}")
     ax_h.set_xlabel("rollout length H")
-    ax_h.set_title("score vs H (lambda default)")
+    ax_h.set_title("score vs H (each task's tuned lambda)")
     ax_l.set_xlabel("lambda (U / U_ref)")
     ax_l.set_title("score vs lambda (H = 10)")
     for ax in (ax_h, ax_l):

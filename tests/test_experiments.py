@@ -443,10 +443,13 @@ def test_run_all_plan_covers_every_table_cell_once_and_reads_records(monkeypatch
     names = [e["cell"].name for e in entries]
     assert len(names) == len(set(names))
     by = {e["cell"].name: e for e in entries}
-    assert by[current.name]["status"] == "current" and set(by[current.name]["tables"]) == {"table1", "table2", "table3"}
+    assert by[current.name]["status"] == "current" and set(by[current.name]["tables"]) == {"table1", "table2", "table3",
+                                                                                          "horizon"}
     # Table 1 (16) + Table 2 (3 new: its behaviour starts are Table 1's cell) + Table 3 (1 new: alg2_expert)
-    # + the horizon study (7: its cells name their penalty flags, so H = 10 is not Table 1's cell)
-    assert len(entries) == 16 + 3 + 1 + 7
+    # + the horizon study (6: H = 1 / 5 / 15 / 25 at the tuned lambda, H = 10 being Table 1's cell,
+    # and the two other lambdas of 0 / 0.05 / 0.2 at H = 10)
+    assert len(entries) == 16 + 3 + 1 + 6
+    assert set(by[current.name]["tables"]) >= {"horizon"}
     missing = by[table1.cell_of("hopper", 10, "alg2_w").name]
     assert missing["status"] == "missing" and missing["estimate"]["s"] == 50.0 + 150.0
 
@@ -914,3 +917,20 @@ def test_disagreements_lists_cells_outside_the_paper_spread_and_disagreeing_orde
     assert "1 trajectories" not in hopper  # 0.45 lies within the paper's 0.5 ± 0.1
     assert "**walker2d**: no cell outside the paper's spread" in md
     assert "diagnose: not run for this cell" in hopper
+
+
+def test_horizon_study_runs_the_tuned_lambda_and_shares_table1_s_cell(monkeypatch):
+    """horizon.plan: the horizons at the task's tuned lambda (the cells set none, so H = 10 is
+    Table 1's 3-trajectory cell), the penalty study at the grid's other lambdas; a task without
+    a tuned lambda names the default in every cell."""
+    import horizon
+    import table1
+
+    monkeypatch.setattr(horizon, "tuned_penalty", lambda env, est="aleatoric": {"penalty_coef": 0.2} if env == "a" else None)
+    assert horizon.plan("a") == [("horizon", h, None) for h in horizon.HORIZONS] + [("penalty", 10, 0.0),
+                                                                                    ("penalty", 10, 0.05)]
+    assert horizon.cell_of("hopper", 10, None).name == table1.cell_of("hopper", 3, "alg2_w").name
+    assert "--penalty-coef" not in horizon.cell_of("hopper", 5, None).extra
+    assert horizon.cell_of("hopper", 10, 0.05).extra == ("--penalty", "aleatoric", "--penalty-coef", "0.05")
+    plan_b = horizon.plan("b")  # no tuned lambda: the default, named
+    assert all(c == 0.05 for s, h, c in plan_b if s == "horizon") and ("penalty", 10, 0.05) not in plan_b
