@@ -294,8 +294,7 @@ def demo_rows(tunes: list[dict] | None) -> list[dict]:
                           f"deterministic arm's references (expert {ref_b['expert']:.0f}, random {ref_b['random']:.0f})",
                 "tuning_seeds": t,
                 "note": f"sampled arm on its own references (expert {ref_a['expert']:.0f}): "
-                        f"{np.mean([ga[(std, lam, bcw, x)] for x in seeds]):.3f}; BC beside the arms "
-                        f"{fmt(t['bc_before'])} → {fmt(t['bc'])}",
+                        f"{np.mean([ga[(std, lam, bcw, x)] for x in seeds]):.3f}",
                 "runs": [prov(before, before.get("file", DEMO_DIR)), prov(after, after.get("file", DEMO_DIR))]})
     return rows
 

@@ -817,7 +817,7 @@ def test_protocol_demo_rows_pair_the_two_demonstration_kinds_on_one_scale():
              tune("sampled", [0.8, 0.4], 3000.0, epochs=2000, preset="paper")]
     assert protocol.demo_rows(tunes)[0]["change"] == protocol.DEMO_CHANGE
     md = protocol.markdown(protocol.demo_rows(tunes), [], {"command": "c", "commit": "k", "device": "d", "wall_s": 1.0})
-    assert "BC 0.200 → 0.150" in md and "own references" in md
+    assert "BC 0.200 → 0.150)" in md and "own references" in md
 
 
 def test_protocol_rollout_rows_pair_advil_runs_differing_only_in_rollouts(tmp_path, monkeypatch):
