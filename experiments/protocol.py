@@ -267,7 +267,7 @@ def demo_rows(tunes: list[dict] | None) -> list[dict]:
     other = lambda r: {k: v for k, v in r["config"].items() if k not in ("expert_demos", "out", "data_dir")}  # noqa: E731
     for after in tunes or []:
         ca = after["config"]
-        if ca["env"] not in ENVS or ca["expert_demos"] != "sampled":
+        if ca["expert_demos"] != "sampled":  # any task: halfcheetah is where Table 1's cells moved most
             continue
         before = next((r for r in tunes if r["config"]["expert_demos"] == "deterministic" and other(r) == other(after)), None)
         if before is None:
@@ -391,7 +391,7 @@ def fmt(v) -> str:
 
 def markdown(rows: list[dict], pending: list[dict], p: dict) -> str:
     lines = ["# Protocol changes: before and after", "",
-             "One row per change, on hopper and walker2d. Scores are normalised by the demonstrations' dataset "
+             "One row per change, on hopper and walker2d (and halfcheetah where a row says so). Scores are normalised by the demonstrations' dataset "
              "mean return unless the row says otherwise; 'tuning seeds' are seeds 10-12 (disjoint from the "
              "reported 0-4); the fine-tune rows give the one-step model error instead of a score.", "",
              "| change | env | setting | before | after | tuning seeds: before → after | all seeds: before → after | source |",
