@@ -156,9 +156,11 @@ def test_generator_1_rebuilds_the_recorded_cells_demonstrations_under_their_kern
 
     if not build_host()["avx512"]:
         pytest.skip("OpenBLAS's SkylakeX kernels need AVX-512")
-    cell = os.path.join(os.path.dirname(__file__), "..", "experiments", "results", "cells",
-                        "hopper-alg2-w-e3-behaviour-h10.json")
-    recorded = json.load(open(cell))["expert_sha256"]
+    # the cell's record on deterministic demonstrations: current, or replaced since (cells_stale/)
+    results = os.path.join(os.path.dirname(__file__), "..", "experiments", "results")
+    records = [json.load(open(p)) for p in (os.path.join(results, d, "hopper-alg2-w-e3-behaviour-h10.json")
+                                            for d in ("cells", "cells_stale")) if os.path.exists(p)]
+    (recorded,) = [r["expert_sha256"] for r in records if "expert-sampled" not in os.path.basename(r["expert_data"])][:1]
     build = "from mboil_jax.data.generate import generate; ds = generate('hopper', 'expert_det', progress=False, generator=1)"
     assert _checksum_in_subprocess(build, OPENBLAS_CORETYPE="SkylakeX") == recorded
 
