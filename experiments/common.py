@@ -513,13 +513,15 @@ def pairs_with(a: dict, b: dict) -> bool:
     return a.get("seeds") == b.get("seeds") and a.get("expert_sha256") == b.get("expert_sha256")
 
 
-def paired_record(name: str, like: dict) -> dict | None:
+def paired_record(name: str, like: dict) -> tuple[dict | None, bool]:
     """The cell's record that pairs with ``like`` (``pairs_with``): its current one in
     ``results/cells/`` or, once that was itself replaced, the one in ``results/cells_stale/``;
-    the current one where neither pairs; None where the cell has neither."""
-    found = [r for r in (load_record(os.path.join(CELLS, f"{name}.json")),
-                         load_record(os.path.join(RESULTS, STALE_FOLDER, f"{name}.json"))) if r is not None]
-    return next((r for r in found if pairs_with(r, like)), found[0] if found else None)
+    the current one where neither pairs; None where the cell has neither. With it, whether
+    the record returned is the current one."""
+    found = [(r, current) for r, current in ((load_record(os.path.join(CELLS, f"{name}.json")), True),
+                                             (load_record(os.path.join(RESULTS, STALE_FOLDER, f"{name}.json")), False))
+             if r is not None]
+    return next((f for f in found if pairs_with(f[0], like)), found[0] if found else (None, False))
 
 
 def before_after_penalty_fix(names) -> tuple[list[dict], list[str]]:
@@ -533,14 +535,17 @@ def before_after_penalty_fix(names) -> tuple[list[dict], list[str]]:
     rows = []
     for name in sorted(names):
         old = load_record(os.path.join(RESULTS, COLLAPSED_U_FOLDER, f"{name}.json"))
-        new = load_record(os.path.join(CELLS, f"{name}.json")) if old is None else paired_record(name, old)
+        if old is None:
+            new, new_is_current = load_record(os.path.join(CELLS, f"{name}.json")), True
+        else:
+            new, new_is_current = paired_record(name, old)
         if old is None:
             if new is None or not constant_penalty(new):
                 continue
             old, new = new, None
         rows.append({"cell": name, "before": _side(old), "after": None if new is None else _side(new),
                      "after_minus_before": None if new is None else _difference(old, new),
-                     "after_is_current": new is not None and new == load_record(os.path.join(CELLS, f"{name}.json"))})
+                     "after_is_current": new is not None and new_is_current})
     if not rows:
         return rows, []
     md = ["", "Before and after the uncertainty fix (fixed log-variance bounds, records run before it in "
@@ -642,7 +647,7 @@ def ablations() -> tuple[list[dict], list[str]]:
     for path in sorted(glob.glob(os.path.join(RESULTS, ABLATION_FOLDER, "*--*.json"))):
         name, tag = os.path.basename(path)[:-5].split("--", 1)
         abl = load_record(path)
-        cur = paired_record(name, abl)
+        cur, _ = paired_record(name, abl)
         old = load_record(os.path.join(RESULTS, COLLAPSED_U_FOLDER, f"{name}.json"))
         if cur is None:
             raise SystemExit(f"{path}: ablates cell {name}, which has no record in {CELLS} or "

@@ -200,6 +200,11 @@ FIT_SCORE_DIR = "fit_score"
 early-stopped model fits"""
 
 
+def tune_grid(rec: dict) -> dict:
+    """A tune_alg2.py record's final scores by (policy std, lambda, BC weight, seed)."""
+    return {(r["policy_std"], r["penalty_coef"], r["bc_coef"], r["seed"]): r["final_score"] for r in rec["runs"]}
+
+
 def fit_score_rows(tunes: list[dict] | None) -> list[dict]:
     """The alg2 score on tuning seeds with a capped model fit vs the preset's early-stopping rule.
 
@@ -224,9 +229,7 @@ def fit_score_rows(tunes: list[dict] | None) -> list[dict]:
         extra = "" if ca.get("model_steps_per_epoch") is None else f", model --model-steps-per-epoch {ca['model_steps_per_epoch']}"
         fits = after.get("model_fits") or []
         after_text = rule_text("the preset's", (fits[0].get("shared_fit") if fits else None) or {}, fits)
-        grid = lambda rec: {(r["policy_std"], r["penalty_coef"], r["bc_coef"], r["seed"]): r["final_score"]  # noqa: E731
-                            for r in rec["runs"]}
-        gb, ga = grid(before), grid(after)
+        gb, ga = tune_grid(before), tune_grid(after)
         for std, lam, bcw in sorted({k[:3] for k in ga} & {k[:3] for k in gb}):
             seeds = [s for s in ca["seeds"] if (std, lam, bcw, s) in ga and (std, lam, bcw, s) in gb]
             b = {s: gb[(std, lam, bcw, s)] for s in seeds}
@@ -273,9 +276,7 @@ def demo_rows(tunes: list[dict] | None) -> list[dict]:
         if before is None:
             continue
         ref_b, ref_a = before["reference_returns"], after["reference_returns"]
-        grid = lambda rec: {(r["policy_std"], r["penalty_coef"], r["bc_coef"], r["seed"]): r["final_score"]  # noqa: E731
-                            for r in rec["runs"]}
-        gb, ga = grid(before), grid(after)
+        gb, ga = tune_grid(before), tune_grid(after)
         paper = ca["preset"] == "paper" and ca["epochs"] >= 1000
         for std, lam, bcw in sorted({k[:3] for k in ga} & {k[:3] for k in gb}):
             seeds = [x for x in ca["seeds"] if (std, lam, bcw, x) in ga and (std, lam, bcw, x) in gb]

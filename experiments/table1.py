@@ -54,8 +54,9 @@ def main():
                 row_cells.append(ours_vs_paper(r, ref[env][str(n)][col]))
             md.append(f"| {env} | {n} | " + " | ".join(row_cells) + " |")
     md += headline(rows)
-    md += orderings(rows, ref)
-    md += disagreements(rows, ref)
+    checks = ordering_checks(rows, ref)
+    md += orderings(rows, ref, checks)
+    md += disagreements(rows, ref, checks)
     md += superseded_cells("cells_raw_penalty", "raw penalty lambda * U, lambda 1.0")
     every_cell = cells(seeds=args.seeds, bc_seeds=args.bc_seeds)
     md += before_after_penalty_fix({c.name for c in every_cell})[1]
@@ -65,11 +66,27 @@ def main():
     _plot(rows, ref)
 
 
-def orderings(rows: list[dict], ref: dict) -> list[str]:
-    """Per task and trajectory count, the paper's three orderings (alg2 w > bc, advil >= alg2 w,
-    alg2 w >= alg2 n) against ours: 'yes' / 'no' where the 95% seed-bootstrap interval of the
-    difference excludes 0, 'tie' where it covers 0."""
-    from common import DETERMINISTIC_DEMOS_MARK, demos_differ, ordering_row
+ORDERINGS = (("alg2_w", "bc"), ("advil", "alg2_w"), ("alg2_w", "alg2_n"))
+"""the paper's three orderings (first column above the second): alg2 w > bc, advil >= alg2 w,
+alg2 w >= alg2 n"""
+
+
+def ordering_checks(rows: list[dict], ref: dict) -> dict[tuple, str]:
+    """``common.ordering_row`` of each of ``ORDERINGS`` per task and trajectory count, keyed
+    (env, n, first, second): the paper's order against ours from the 95% seed-bootstrap interval
+    of the difference ('tie' where it covers 0)."""
+    from common import ordering_row
+
+    by = {(r["env"], r["expert_trajs"], r["column"]): r for r in rows}
+    return {(env, n, a, b): ordering_row("", by.get((env, n, a)), by.get((env, n, b)), ref[env][str(n)][a][0],
+                                         ref[env][str(n)][b][0])
+            for env in ENVS for n in TRAJS for a, b in ORDERINGS}
+
+
+def orderings(rows: list[dict], ref: dict, checks: dict[tuple, str]) -> list[str]:
+    """Per task and trajectory count, the paper's three orderings against ours (``checks``, from
+    ``ordering_checks``), marked where the two rows' demonstrations differ."""
+    from common import DETERMINISTIC_DEMOS_MARK, demos_differ
 
     by = {(r["env"], r["expert_trajs"], r["column"]): r for r in rows}
     out = ["", "Does ours reproduce the paper's ordering? (difference of means, 95% seed-bootstrap interval; "
@@ -77,11 +94,10 @@ def orderings(rows: list[dict], ref: dict) -> list[str]:
            "|---|---|---|---|---|"]
     for env in ENVS:
         for n in TRAJS:
-            p = ref[env][str(n)]
-            checks = [ordering_row("", by.get((env, n, a)), by.get((env, n, b)), p[a][0], p[b][0])
-                      + (f" {DETERMINISTIC_DEMOS_MARK}" if demos_differ(by.get((env, n, a)), by.get((env, n, b))) else "")
-                      for a, b in (("alg2_w", "bc"), ("advil", "alg2_w"), ("alg2_w", "alg2_n"))]
-            out.append(f"| {env} | {n} | " + " | ".join(checks) + " |")
+            cells = [checks[(env, n, a, b)]
+                     + (f" {DETERMINISTIC_DEMOS_MARK}" if demos_differ(by.get((env, n, a)), by.get((env, n, b))) else "")
+                     for a, b in ORDERINGS]
+            out.append(f"| {env} | {n} | " + " | ".join(cells) + " |")
     return out
 
 
@@ -90,7 +106,7 @@ BELOW_PAPER = 0.1
 the paper's mean and outside the paper's reported spread (mean -+ std)"""
 
 
-def disagreements(rows: list[dict], ref: dict) -> list[str]:
+def disagreements(rows: list[dict], ref: dict, checks: dict[tuple, str] | None = None) -> list[str]:
     """Per task, the cells where ours and the paper part: the mean outside the paper's spread by
     ``BELOW_PAPER`` or more, or an ordering (``orderings``) that disagrees or ties where the paper
     orders; for each, what its record says (seeds, epochs, demonstrations, U / U_ref, fits, the BC
@@ -98,9 +114,10 @@ def disagreements(rows: list[dict], ref: dict) -> list[str]:
     none. The reasons are argued in experiments/README.md."""
     import numpy as np
 
-    from common import deterministic_demos, diagnose_facts, fit_summary, ordering_row, recorded, seed_bootstrap, u_over_ref
+    from common import deterministic_demos, diagnose_facts, fit_summary, recorded, seed_bootstrap, u_over_ref
     from run_all import stale_reasons
 
+    checks = ordering_checks(rows, ref) if checks is None else checks
     by = {(r["env"], r["expert_trajs"], r["column"]): r for r in rows}
     out = ["", "## Where we disagree with the paper", "",
            f"Per task: cells whose mean lies {BELOW_PAPER} or more outside the paper's mean ± std, and orderings that "
@@ -119,8 +136,8 @@ def disagreements(rows: list[dict], ref: dict) -> list[str]:
                 if r["mean"] <= pm - max(ps, 0.0) - BELOW_PAPER or r["mean"] >= pm + max(ps, 0.0) + BELOW_PAPER:
                     side = "below" if r["mean"] < pm else "above"
                     items.append((col, n, f"{r['mean']:.2f} ± {r['std']:.2f}, {side} the paper's {pm:.2f} ± {ps:.2f}"))
-            for a, b in (("alg2_w", "bc"), ("advil", "alg2_w"), ("alg2_w", "alg2_n")):
-                row = ordering_row("", by.get((env, n, a)), by.get((env, n, b)), p[a][0], p[b][0])
+            for a, b in ORDERINGS:
+                row = checks[(env, n, a, b)]
                 if row.endswith("disagrees") or ("tie (interval covers 0)" in row and "paper equal" not in row):
                     items.append((a, n, f"{a.replace('_', ' ')} vs {b.replace('_', ' ')}: {row}"))
         if not items:
