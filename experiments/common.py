@@ -225,14 +225,31 @@ def train_args(args) -> list[str]:
     return shlex.split(args.train_args or "")
 
 
+def training_dir(cells: list[Cell], runs_root: str) -> str:
+    """Where a group's training checkpoints live: the cell's run directory, or for cells run as
+    one ``mboil_jax.batch`` (``group_key``) its ``--batch-dir``."""
+    c0 = cells[0]
+    if len(cells) == 1:
+        return os.path.join(runs_root, c0.name)
+    name = c0.name.replace(f"-e{c0.expert_trajs}-", "-batch-" + "-".join(f"e{c.expert_trajs}" for c in cells) + "-")
+    return os.path.join(runs_root, name)
+
+
+def epochs_checkpointed(run_dir: str) -> int:
+    """The epoch of the newest complete training checkpoint in ``run_dir`` (0 where there is none;
+    orbax's half-written ``*.orbax-checkpoint-tmp-*`` folders do not count)."""
+    ck = os.path.join(run_dir, "checkpoints")
+    steps = [int(d) for d in os.listdir(ck) if d.isdigit()] if os.path.isdir(ck) else []
+    return max(steps, default=0)
+
+
 def run_batch(cells: list[Cell], runs_root: str, preset: str, extra: list[str] = (),
               deadline: float | None = None, tag: str = "") -> None:
     """One ``mboil_jax.batch`` invocation for cells that differ only in expert_trajs
     (resumed if its batch directory exists; stopped at ``deadline``, see ``run_process``);
     records every finished cell (at ``record_path(cell, tag)``)."""
     c0 = cells[0]
-    name = c0.name.replace(f"-e{c0.expert_trajs}-", "-batch-" + "-".join(f"e{c.expert_trajs}" for c in cells) + "-")
-    batch_dir = os.path.join(runs_root, name)
+    batch_dir = training_dir(cells, runs_root)
     args = c0.argv(runs_root, preset)
     i = args.index("--expert-trajs")
     args[i:i + 2] = ["--expert-trajs", *(str(c.expert_trajs) for c in cells)]

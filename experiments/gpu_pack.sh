@@ -2,7 +2,9 @@
 # Packs what an unattended pipeline (gpu_penalty_fix.sh, gpu_fit_protocol.sh, gpu_peers.sh)
 # has written so far into DEST, every 20 s, for SECONDS_LEFT seconds or until its stages.txt
 # says "done": results.tgz (WORK_DIR/results without the policies, and WORK_DIR/logs) and
-# policies_<env>.tar (the exported policies of that task's cells, so each archive stays small).
+# policies_<env>.tar (the exported policies of that task's cells, so each archive stays small) and,
+# where gpu_run_all.sh stopped groups before they finished, resume_run_all.tgz.partNN (their
+# directories, in parts).
 # Each archive is written beside and renamed, so one cut off mid-copy leaves the last complete
 # one. `experiments/gpu_unpack.sh DEST` puts them into the repository.
 #   bash experiments/gpu_pack.sh WORK_DIR DEST SECONDS_LEFT
@@ -13,6 +15,14 @@ mkdir -p "$D"
 pack() {
   [ -d "$W/results" ] || return 0
   tar czf "$D/.results.tmp" --exclude=results/policies -C "$W" results logs 2>/dev/null && mv -f "$D/.results.tmp" "$D/results.tgz"
+  if [ -f "$W/resume/run_all.tgz" ]; then
+    # in parts of PART_SIZE (split -b; default 15m) so that each file stays small; gpu_unpack.sh joins them
+    sha=$(sha256sum < "$W/resume/run_all.tgz" | cut -c1-16)
+    if [ ! -f "$D/resume_run_all.tgz.part00" ] || [ "$(cat "$W/resume/packed.sha" 2>/dev/null)" != "$sha" ]; then
+      rm -f "$D"/resume_run_all.tgz.part*
+      split -b "${PART_SIZE:-15m}" -d "$W/resume/run_all.tgz" "$D/resume_run_all.tgz.part" && echo "$sha" > "$W/resume/packed.sha"
+    fi
+  fi
   for e in hopper walker2d halfcheetah; do
     fs=$(cd "$W/results/policies" 2>/dev/null && ls "$e"-* 2>/dev/null)
     [ -n "$fs" ] && tar cf "$D/.pol.tmp" -C "$W/results/policies" $fs && mv -f "$D/.pol.tmp" "$D/policies_$e.tar"

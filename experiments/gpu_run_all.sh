@@ -24,13 +24,18 @@
 # counts, e.g. "3 10") then runs `python -m mboil_jax.diagnose --run-dir` on each finished cell of
 # those counts (seed index 0; the tasks side by side, DIAG_S seconds kept for it, default 300)
 # into OUT_DIR/results/diagnose/<cell>/; CACHE_IN (gpu_pipeline.sh) brings fitted models and
-# datasets.
+# datasets. PARTIAL=1 starts groups the budget does not cover too (run_all.py --partial: a cell
+# longer than one budget, e.g. Adversarial IL at the paper's settings, runs in pieces); the groups
+# stopped at the budget's end are packed, newest checkpoint only, into OUT_DIR/resume/run_all.tgz
+# (experiments/resume_pack.py; gpu_pack.sh brings it as resume_run_all.tgz, gpu_unpack.sh keeps it
+# as runs/resume/run_all.tgz), and RESUME_IN=<that file, relative to the repository> unpacks it
+# under runs/run_all before stage 2, so the next run continues them from their checkpoints.
 #   bash experiments/gpu_run_all.sh OUT_DIR BUDGET_S
 set -u
 . "$(dirname "$0")/gpu_pipeline.sh" gpu_run_all.sh "$@"
 ENVS="${RUN_ENVS:-hopper halfcheetah walker2d}"
 TABLES="${RUN_TABLES:-table1}"
-PACK=${PACK_S:-60}
+PACK=${PACK_S:-60}; [ -n "${PARTIAL:-}" ] && PACK=${PACK_S:-150}  # a stopped group finishes its chunk first
 
 stage "1: datasets (budget ${BUDGET} s)"
 for e in $ENVS; do
@@ -38,6 +43,12 @@ for e in $ENVS; do
 done
 wait
 stage "1: datasets built"
+
+if [ -n "${RESUME_IN:-}" ]; then
+  [ -f "$RESUME_IN" ] || { stage "resume: RESUME_IN=$RESUME_IN does not exist"; exit 2; }
+  mkdir -p runs/run_all && tar xzf "$RESUME_IN" -C runs/run_all || { stage "resume: $RESUME_IN is not a readable archive"; exit 2; }
+  stage "resume: $(tar tzf "$RESUME_IN" | cut -d/ -f1 | sort -u | tr '\n' ' ')from $RESUME_IN"
+fi
 
 mkdir -p "$R/cells_stale" "$R/cells_ablation"
 touch "$DIR/.run_start"
@@ -60,9 +71,12 @@ else
   # shellcheck disable=SC2086  # the lists are word lists
   python3 experiments/run_all.py --run --budget-s "$run_s" --tables $TABLES --envs $ENVS \
     ${RUN_ALGOS:+--algos $RUN_ALGOS} ${RUN_BEHAVIOURS:+--behaviours $RUN_BEHAVIOURS} --concurrency "${CONCURRENCY:-3}" \
-    ${RUN_ABLATION:+--ablation $RUN_ABLATION} \
+    ${RUN_ABLATION:+--ablation $RUN_ABLATION} ${PARTIAL:+--partial} \
     ${TRAIN_ARGS:+--train-args "$TRAIN_ARGS"} > "$LOG/run_all.log" 2>&1
   stage "2: run_all: exit $?"
+  rr=runs/run_all; [ -n "${RUN_ABLATION:-}" ] && rr=runs/run_all-$RUN_ABLATION
+  packed=$(python3 experiments/resume_pack.py experiments/results/run_all.json "$rr" "$DIR/resume/run_all.tgz" 2>&1)
+  stage "2: stopped groups packed for a later run: $packed"
 fi
 kill "$SYNC" 2>/dev/null
 sync_records

@@ -49,4 +49,10 @@ known = json.load(open(path)) if os.path.exists(path) else {}
 atomic_write_json(path, {**known, **new})
 PY
 fi
+if ls "$F"/resume_run_all.tgz.part* >/dev/null 2>&1; then  # groups stopped before they finished (PARTIAL=1)
+  mkdir -p runs/resume && cat "$F"/resume_run_all.tgz.part* > runs/resume/.run_all.tmp \
+    && tar tzf runs/resume/.run_all.tmp > /dev/null && mv -f runs/resume/.run_all.tmp runs/resume/run_all.tgz \
+    || { echo "gpu_unpack: the parts $F/resume_run_all.tgz.part* do not join into a readable archive" >&2; exit 2; }
+  echo "resume: runs/resume/run_all.tgz ($(du -h runs/resume/run_all.tgz | cut -f1)); the next gpu_run_all.sh run continues them with RESUME_IN=runs/resume/run_all.tgz"
+fi
 if [ -d "$G/policies" ]; then cp "$G"/policies/*.npz experiments/results/policies/ && ls "$G/policies"; fi

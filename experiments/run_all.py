@@ -25,7 +25,10 @@ gives them, by the epochs ratio only) and with the fit part kept; cells with no 
 them (cells that differ only in the trajectory count are one ``mboil_jax.batch``), up to
 ``--concurrency`` groups at once as separate processes sharing the GPU, starts a group only
 while the budget left covers its estimate, and stops (SIGINT, then the checkpoint at the
-last finished chunk is what a later ``--run`` resumes from) at the budget's end. Every
+last finished chunk is what a later ``--run`` resumes from) at the budget's end; with
+``--partial`` it starts the groups the budget does not cover too (a cell longer than any one
+budget then runs in pieces: ``groups_stopped`` in run_all.json names the directories a later
+run needs, and a group's estimate counts only its epochs not yet checkpointed). Every
 invocation writes ``results/run_all.{json,md}``: the plan with estimated and measured
 seconds per cell, and rebuilds every table from the records (``--plan-only`` of each
 script). With ``--ablation TAG`` the selected cells run, current ones included, with the
@@ -52,8 +55,8 @@ import table3
 from mboil_jax.method.variants import VARIANTS
 from mboil_jax.run.config import PRESETS
 from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, constant_penalty,
-                    deterministic_demos, group_key, penalised, recorded, rollouts_of, run_batch, run_cell, trains_policy,
-                    tuned_penalty)
+                    deterministic_demos, epochs_checkpointed, group_key, penalised, recorded, rollouts_of, run_batch,
+                    run_cell, trains_policy, training_dir, tuned_penalty)
 
 TABLES = {"table1": table1, "table2": table2, "table3": table3, "horizon": horizon}
 STALE = os.path.join(RESULTS, STALE_FOLDER)
@@ -222,14 +225,14 @@ def run(entries: list[dict], args) -> dict:
         groups.setdefault(group_key(e["cell"]), []).append(e)
     # a batch's estimate: its most expensive cell plus the others' training parts would be
     # closer; the sum is the conservative figure the budget check uses
-    jobs = sorted(groups.values(), key=lambda g: -sum((e["estimate"] or {}).get("s") or 0 for e in g))
+    jobs = sorted(groups.values(), key=lambda g: -remaining_estimate(g, args.runs_root))
     train_args = shlex.split(args.train_args or "")
     started, skipped = [], []
     with concurrent.futures.ThreadPoolExecutor(max_workers=args.concurrency) as pool:
         futures = {}
         for g in jobs:
-            est = sum((e["estimate"] or {}).get("s") or 0 for e in g)
-            if time.time() + est / args.concurrency > deadline:
+            est = remaining_estimate(g, args.runs_root)
+            if time.time() + est / args.concurrency > deadline and not getattr(args, "partial", False):
                 skipped.append([e["cell"].name for e in g])
                 continue
             cells = [e["cell"] for e in g]
@@ -240,8 +243,33 @@ def run(entries: list[dict], args) -> dict:
             started.append([c.name for c in cells])
         for f in concurrent.futures.as_completed(futures):
             print(f"group {[c.name for c in futures[f]]}: exit {f.result()}", flush=True)
+    stopped = [stopped_group(cells, args.runs_root, tag) for cells in futures.values()]
     return {"run_wall_s": round(time.time() - t0, 1), "budget_s": args.budget_s, "groups_started": started,
-            "groups_skipped_for_budget": skipped, "train_args": args.train_args, "ablation": tag or None}
+            "groups_skipped_for_budget": skipped, "groups_stopped": [g for g in stopped if g],
+            "train_args": args.train_args, "ablation": tag or None}
+
+
+def remaining_estimate(group: list[dict], runs_root: str) -> float:
+    """The group's estimated GPU seconds (the sum over its cells) times the share of its epochs
+    not yet checkpointed in ``runs_root`` (a group stopped earlier resumes from there)."""
+    est = sum((e["estimate"] or {}).get("s") or 0 for e in group)
+    cells = [e["cell"] for e in group]
+    if not trains_policy(cells[0].algo):
+        return est
+    done = epochs_checkpointed(training_dir(cells, runs_root))
+    return est * max(0.0, 1.0 - done / PAPER_EPOCHS)
+
+
+def stopped_group(cells: list[Cell], runs_root: str, tag: str = "") -> dict | None:
+    """A started group that has not recorded all its cells: ``{"cells", "dirs", "epochs_checkpointed"}``
+    (``dirs``: its training directory and its cells' run directories, what a later ``--run``
+    on another machine needs under the same ``--runs-root`` to resume); None if it finished."""
+    if all(recorded(c, tag) is not None for c in cells):
+        return None
+    train_dir = training_dir(cells, runs_root)
+    dirs = sorted({train_dir, *(os.path.join(runs_root, c.name) for c in cells)})
+    return {"cells": [c.name for c in cells], "dirs": [d for d in dirs if os.path.isdir(d)],
+            "epochs_checkpointed": epochs_checkpointed(train_dir)}
 
 
 def rebuild_tables(tables) -> None:
@@ -263,6 +291,10 @@ def main(argv=None):
                     help="with --run: only the cells on these behaviour datasets (alg2 w without alg2 n, say)")
     ap.add_argument("--budget-s", type=float, default=3000.0)
     ap.add_argument("--concurrency", type=int, default=3, help="groups running at once (processes on one GPU)")
+    ap.add_argument("--partial", action="store_true",
+                    help="with --run: start groups whose estimate the budget does not cover too; they stop at "
+                         "the budget's end at their last checkpoint (run_all.json's groups_stopped names their "
+                         "directories) and a later --run with those directories resumes them")
     ap.add_argument("--runs-root", default=None, help="run directories (default runs/run_all, or "
                     "runs/run_all-TAG with --ablation)")
     ap.add_argument("--train-args", default="", help="extra flags for every cell's command (recorded in it)")

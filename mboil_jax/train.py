@@ -183,7 +183,9 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
             "start_states": c.start_states, "horizon": c.horizon, "penalty": c.penalty,
             "penalty_coef": c.penalty_coef, "penalty_scale": c.penalty_scale, "epochs": c.epochs,
             "rollouts": c.rollouts, "model_step": c.model_step, "model_terminate": c.model_terminate,
-            "wall_s": round(wall, 1), "wall_phases_s": wall_phases(t_start, clock, results.get(c.algo, {})), "device": device_name(),
+            "wall_s": round(wall + (results.get(c.algo, {}).get("earlier_processes_wall_s") or 0.0), 1),
+            "wall_phases_s": wall_phases(t_start, clock, results.get(c.algo, {})), "device": device_name(),
+            **resumed_record(results.get(c.algo, {})),
             "reference_returns": ref_record,
             **data_record,
             "command": " ".join(sys.argv), "commit": commit,
@@ -204,6 +206,22 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
         print_table(summary)
         summaries.append(summary)
     return summaries
+
+
+def resumed_record(main: dict) -> dict:
+    """For a run trained by more than one process (``--resume``): ``{"resumed": {segments,
+    devices, note}}`` (``wall_s`` then sums every process's; ``device`` is the last one's); {}
+    for a run trained in one go."""
+    segs = main.get("train_segments") or []
+    if len(segs) < 2:
+        return {}
+    unrecorded = sum(s["process_wall_s"] is None for s in segs)
+    return {"resumed": {"segments": len(segs), "devices": sorted({s["device"] for s in segs}),
+                        "note": "trained by several processes (train_segments in the results): wall_s sums their "
+                                "wall times (earlier ones from model preparation to their last checkpoint), "
+                                "device is the last one's" + (
+                                    f"; {unrecorded} earlier process(es) without a recorded wall time add nothing"
+                                    if unrecorded else "")}}
 
 
 def wall_phases(t_start: float, clock: dict, main: dict) -> dict:

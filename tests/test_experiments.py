@@ -934,3 +934,71 @@ def test_horizon_study_runs_the_tuned_lambda_and_shares_table1_s_cell(monkeypatc
     assert horizon.cell_of("hopper", 10, 0.05).extra == ("--penalty", "aleatoric", "--penalty-coef", "0.05")
     plan_b = horizon.plan("b")  # no tuned lambda: the default, named
     assert all(c == 0.05 for s, h, c in plan_b if s == "horizon") and ("penalty", 10, 0.05) not in plan_b
+
+
+def test_run_all_partial_starts_long_groups_and_packs_what_a_later_run_resumes(monkeypatch, tmp_path):
+    """``--run --partial``: a group whose estimate outlasts the budget starts anyway; a group
+    with a checkpoint counts only its epochs left; a stopped group's directories (its batch
+    directory and its cells') are listed, and resume_pack.py archives them with the newest
+    checkpoint only and without a finished BC's training state, to unpack under the same root."""
+    import argparse
+    import json
+    import tarfile
+
+    import resume_pack
+    import run_all
+    import table1
+
+    cells_dir = tmp_path / "cells"
+    cells_dir.mkdir()
+    for mod in (common, run_all):
+        monkeypatch.setattr(mod, "CELLS", str(cells_dir))
+    monkeypatch.setattr(run_all, "STALE", str(tmp_path / "stale"))
+    runs = tmp_path / "runs"
+    cells = [table1.cell_of("hopper", n, "advil") for n in (1, 3, 10, 30)]
+    batch = common.training_dir(cells, str(runs))
+    assert batch == str(runs / "hopper-advil-w-batch-e1-e3-e10-e30-behaviour-h10")
+    assert common.training_dir(cells[:1], str(runs)) == str(runs / cells[0].name)
+    for step in ("500", "550", "600.orbax-checkpoint-tmp-1"):
+        os.makedirs(os.path.join(batch, "checkpoints", step, "default"))
+        open(os.path.join(batch, "checkpoints", step, "default", "w"), "w").write(step)
+    os.makedirs(os.path.join(batch, "bc_training", "checkpoints", "7"))
+    os.makedirs(os.path.join(batch, "bc_policy"))
+    open(os.path.join(batch, "bc.trained.json"), "w").write("{}")
+    for c in cells:
+        os.makedirs(runs / c.name)
+        (runs / c.name / "config.json").write_text("{}")
+    assert common.epochs_checkpointed(batch) == 550 and common.epochs_checkpointed(str(tmp_path)) == 0
+    entries = [e for e in run_all.plan(["table1"], ["hopper"]) if e["cell"].algo == "advil"]
+    group = [dict(e, estimate={"s": 1000.0}) for e in entries]
+    assert run_all.remaining_estimate(group, str(runs)) == pytest.approx(4000.0 * (1 - 550 / common.PAPER_EPOCHS))
+    started = []
+    monkeypatch.setattr(run_all, "run_group", lambda cells, *a: started.append([c.name for c in cells]) or 1)
+    args = argparse.Namespace(budget_s=10.0, concurrency=1, train_args="", runs_root=str(runs), algos=["advil"])
+    out = run_all.run(group, args)
+    assert started == [] and out["groups_skipped_for_budget"] and out["groups_stopped"] == []
+    out = run_all.run(group, argparse.Namespace(**vars(args), partial=True))
+    assert started == [[c.name for c in cells]]
+    (stopped,) = out["groups_stopped"]
+    assert stopped["epochs_checkpointed"] == 550 and stopped["cells"] == started[0]
+    assert sorted(stopped["dirs"]) == sorted([batch, *(str(runs / c.name) for c in cells)])
+    plan = tmp_path / "run_all.json"
+    plan.write_text(json.dumps({"summary": out}))
+    archive = tmp_path / "out" / "run_all.tgz"
+    assert resume_pack.main([str(plan), str(runs), str(archive)]) == 0
+    names = tarfile.open(archive).getnames()
+    name = os.path.basename(batch)
+    assert f"{name}/checkpoints/550/default/w" in names and f"{name}/bc_policy" in names
+    assert not [n for n in names if "/500" in n or "tmp" in n or "bc_training" in n]
+    assert all(f"{c.name}/config.json" in names for c in cells)
+    # unpacked under a fresh root, the next run finds the checkpoint and resumes
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    tarfile.open(archive).extractall(fresh)
+    assert common.epochs_checkpointed(str(fresh / name)) == 550
+    # nothing stopped: nothing written
+    plan.write_text(json.dumps({"summary": {"groups_stopped": []}}))
+    assert resume_pack.pack(str(plan), str(runs), str(tmp_path / "none.tgz")) == [] and not (tmp_path / "none.tgz").exists()
+    plan.write_text(json.dumps({"summary": {"groups_stopped": [{"dirs": [str(tmp_path)]}]}}))
+    with pytest.raises(ValueError, match="outside"):
+        resume_pack.pack(str(plan), str(runs), str(tmp_path / "x.tgz"))

@@ -52,11 +52,22 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
     (work / "results" / "cells_ablation" / "walker2d-alg2-w-e3-behaviour-h10--det.json").write_text('{"abl": 1}')
     (work / "results" / "policies" / "walker2d-alg2-w-e3-behaviour-h10.npz").write_bytes(b"policy")
     (work / "logs" / "stages.txt").write_text("0 s: start\n12 s: done\n")
+    # a group stopped before it finished (gpu_run_all.sh PARTIAL=1): its archive comes in parts
+    import io
+    import tarfile
+
+    (work / "resume").mkdir()
+    with tarfile.open(work / "resume" / "run_all.tgz", "w:gz") as tar:
+        blob = os.urandom(50_000)
+        info = tarfile.TarInfo("hopper-advil-w-batch-e1-behaviour-h10/checkpoints/50/default/w")
+        info.size = len(blob)
+        tar.addfile(info, io.BytesIO(blob))
     dest = tmp_path / "dest"
     r = subprocess.run(["bash", os.path.join(ROOT, "experiments", "gpu_pack.sh"), str(work), str(dest), "30"],
-                       capture_output=True, text=True, timeout=60)
+                       capture_output=True, text=True, timeout=60, env={**os.environ, "PART_SIZE": "20k"})
     assert r.returncode == 0, r.stderr
-    assert sorted(os.listdir(dest)) == ["policies_walker2d.tar", "results.tgz"]  # no temporaries left
+    parts = [f"resume_run_all.tgz.part0{i}" for i in range(3)]
+    assert sorted(os.listdir(dest)) == sorted(["policies_walker2d.tar", *parts, "results.tgz"])  # no temporaries left
 
     repo = tmp_path / "repo"
     (repo / "experiments" / "results" / "cells").mkdir(parents=True)
@@ -76,6 +87,8 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
     assert aside.read_text() == '{"old": 1}'
     assert (repo / "experiments" / "results" / "policies" / "walker2d-alg2-w-e3-behaviour-h10.npz").read_bytes() == b"policy"
     assert (repo / "runs" / "unpacked" / "results" / "finetune_expert.json").exists()
+    joined = repo / "runs" / "resume" / "run_all.tgz"
+    assert joined.read_bytes() == (work / "resume" / "run_all.tgz").read_bytes() and "RESUME_IN=" in r.stdout
     abl = repo / "experiments" / "results" / "cells_ablation" / "walker2d-alg2-w-e3-behaviour-h10--det.json"
     assert abl.read_text() == '{"abl": 1}'
     abl.write_text('{"abl": "kept"}')  # an ablation record already there is never overwritten

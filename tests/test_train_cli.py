@@ -176,6 +176,13 @@ def test_sigkill_then_resume_matches_uninterrupted_run(assets, uninterrupted, tm
     sb = json.load(open(os.path.join(run_b, "summary.json")))
     assert sa["scores"] == sb["scores"]
     assert "at epoch 1000" not in p.stdout
+    # which process trained which epochs: contiguous from 0 to the last, the resumed one on this machine
+    segs = sb["results"]["alg2"]["train_segments"]
+    assert len(segs) == 2 and segs[0]["epochs"][0] == 0 and segs[-1]["epochs"][1] == 6, segs
+    assert segs[0]["epochs"][1] == segs[1]["epochs"][0] >= 2 and segs[1]["device"] == sb["device"]
+    assert sb["resumed"]["segments"] == 2 and sb["wall_s"] >= sb["results"]["alg2"]["train_loop_wall_s"]
+    assert json.load(open(os.path.join(run_b, "train_segments.json"))) == segs
+    assert "resumed" not in sa and [g["epochs"] for g in sa["results"]["alg2"]["train_segments"]] == [[0, 6]]
     for x, y in zip(_final_params(run_a), _final_params(run_b)):
         np.testing.assert_array_equal(x, y)
     # determinism: the same config and seeds give identical per-epoch metrics

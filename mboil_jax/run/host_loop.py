@@ -59,6 +59,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
             with open(evals_path) as f:
                 evals = [e for e in json.load(f) if e["epoch"] <= epoch]
         say(f"resumed from {ckpt.dir} at epoch {epoch}")
+    segments = TrainSegments(run_dir, epoch, t_prep)
     logger = RunLogger(run_dir, labels or seeds, resume_epoch=epoch)
     from tqdm import tqdm
 
@@ -95,6 +96,7 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
                                f"checkpoint at epoch {ckpt.latest_step()} is kept: fix the cause (e.g. free disk "
                                "space) and continue with --resume") from None
             atomic_write_json(evals_path, evals)
+            segments.reached(epoch, time.time() - t_loop)
             bar.update(n)
             if not cfg.progress:  # one line per chunk instead of the bar
                 print(f"{cfg.algo} {cfg.env}: epoch {epoch}/{cfg.epochs}, score {scores.mean():.3f} +- {scores.std():.3f}"
@@ -132,8 +134,47 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     return {"scores": scores.tolist(), "returns": rets.mean(1).tolist(), "eval_episodes": cfg.final_eval_episodes,
             "model_fits": fit_infos, "train_loop_wall_s": round(loop_wall, 1), "evals": evals,
             "prepare_wall_s": round(prep_wall, 1), "chunk_eval_wall_s": round(chunk_eval_wall, 1),
-            "final_eval_wall_s": round(final_eval_wall, 1),
+            "final_eval_wall_s": round(final_eval_wall, 1), "train_segments": segments.all(),
+            "earlier_processes_wall_s": segments.earlier_wall_s(),
             "uncertainty_mean": None if last_u is None else last_u.tolist(), "penalty_signal": signal}, states.policy
+
+
+class TrainSegments:
+    """Which process trained which epochs of a run, kept in ``run_dir/train_segments.json``
+    (one entry per process: ``epochs`` [first, last], ``device``, ``loop_wall_s`` and
+    ``process_wall_s``, its wall time from model preparation to its last checkpoint). A resumed
+    run keeps the earlier processes' entries up to the checkpoint it resumed from, so a run
+    continued on another machine says where its epochs ran and what they cost in all."""
+
+    FILE = "train_segments.json"
+
+    def __init__(self, run_dir: str, epoch: int, t_start: float):
+        from mboil_jax.util.provenance import device_name
+
+        self.path = os.path.join(run_dir, self.FILE)
+        earlier = []
+        if epoch > 0 and os.path.exists(self.path):
+            with open(self.path) as f:
+                earlier = [s for s in json.load(f) if s["epochs"][1] <= epoch]
+        if epoch > 0 and (not earlier or earlier[-1]["epochs"][1] != epoch):
+            # a checkpoint written before segments were recorded
+            earlier.append({"epochs": [earlier[-1]["epochs"][1] if earlier else 0, epoch], "device": "not recorded",
+                            "loop_wall_s": None, "process_wall_s": None})
+        self.earlier, self.t_start = earlier, t_start
+        self.current = {"epochs": [epoch, epoch], "device": device_name(), "loop_wall_s": 0.0, "process_wall_s": 0.0}
+
+    def reached(self, epoch: int, loop_wall_s: float) -> None:
+        """After the checkpoint at ``epoch``: this process's entry, written with the earlier ones."""
+        self.current.update(epochs=[self.current["epochs"][0], epoch], loop_wall_s=round(loop_wall_s, 1),
+                            process_wall_s=round(time.time() - self.t_start, 1))
+        atomic_write_json(self.path, self.all())
+
+    def all(self) -> list[dict]:
+        return [*self.earlier, dict(self.current)]
+
+    def earlier_wall_s(self) -> float:
+        """The earlier processes' recorded wall time in all (an entry without one adds nothing)."""
+        return round(float(sum(s["process_wall_s"] or 0.0 for s in self.earlier)), 1)
 
 
 def run_chunks(run_chunk, states, data, keys_for, epoch: int, epochs: int, chunk_epochs: int, progress_fn,
