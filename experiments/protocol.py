@@ -379,9 +379,11 @@ PENDING = [
                 "--out experiments/results/alg2_demos/ENV_D.json for D in deterministic sampled",
      "done_by_rows": DEMO_CHANGE},
     {"change": "adversarial IL rollouts", "before": "--rollouts 1000", "after": "5000 rollouts per epoch (the default)",
-     "command": "python -m mboil_jax.train --env ENV --algo advil --preset paper --epochs 1000 --seeds 10 11 12 --rollouts R "
-                "--run-dir RUNS/ENV_rR "
-                "for R in 1000 5000, then python experiments/summarise_runs.py advil_rollouts RUNS/*_r*",
+     "command": "bash experiments/gpu_advil_rollouts.sh OUT_DIR BUDGET_S (python -m mboil_jax.train --env ENV --algo advil "
+                "--preset paper --epochs 1000 --seeds 10 11 12 --rollouts R --run-dir RUNS/ENV_rR for R in 1000 5000, "
+                "then python experiments/summarise_runs.py advil_rollouts RUNS/*_r*; on the 2-core CPU one epoch at 5000 "
+                "rollouts took 133 s for the three seeds, results/logs/9abba20/advil_cpu_speed_probe.log, so 1000 epochs "
+                "need a GPU)",
      "done_by_rows": ROLLOUT_CHANGE},
 ]
 

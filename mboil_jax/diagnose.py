@@ -465,9 +465,14 @@ def plot_uncertainty(reps: list[dict], path: str) -> None:
 
 # --------------------------------------------------------------------------- entry
 def diagnose(args: DiagnoseArgs) -> dict:
+    import time
+
     from mboil_jax.util.io import atomic_write_json
+    from mboil_jax.util.provenance import record
 
     from mboil_jax.util.validation import check
+
+    t0 = time.time()
 
     check(args, DIAGNOSE_RANGES)
     if (args.run_dir is None) == (args.env is None):
@@ -482,13 +487,15 @@ def diagnose(args: DiagnoseArgs) -> dict:
     if args.run_dir:
         main_policy = [p for k, p in src.policies.items() if k != "bc"]
         roll = rollout_report(src, main_policy[0] if main_policy else src.policies["bc"], args.n, args.sample_seed)
-        roll.update(run_dir=args.run_dir, env=src.env, seed_index=args.seed_index)
+        roll.update(run_dir=args.run_dir, env=src.env, seed_index=args.seed_index,
+                    provenance=record(t0, "python -m mboil_jax.diagnose"))
         atomic_write_json(os.path.join(out_dir, "diagnose.json"), roll)
         plot_rollout(roll, title, os.path.join(out_dir, "diagnose.png"))
         result["rollout"] = roll
         disc = discriminator_check(src, args.disc_episodes, args.sample_seed)
         if disc is not None:
-            disc.update(run_dir=args.run_dir, env=src.env, seed_index=args.seed_index)
+            disc.update(run_dir=args.run_dir, env=src.env, seed_index=args.seed_index,
+                        provenance=record(t0, "python -m mboil_jax.diagnose"))
             atomic_write_json(os.path.join(out_dir, "discriminator.json"), disc)
             result["discriminator"] = {k: v for k, v in disc.items() if k != "groups"}
             result["discriminator"]["auc_expert_vs_group"] = {
@@ -500,6 +507,7 @@ def diagnose(args: DiagnoseArgs) -> dict:
                                       "model_finetune_epochs", "model_logvar_bounds", "model_logvar_min",
                                       "policy_file")}
     plot_uncertainty([rep], os.path.join(out_dir, "uncertainty.png"))
+    rep["provenance"] = record(t0, "python -m mboil_jax.diagnose")  # wall_s: the whole diagnose so far
     atomic_write_json(os.path.join(out_dir, "uncertainty.json"), rep)
     result["uncertainty"] = {k: v for k, v in rep.items() if k != "samples"}
     result["out_dir"] = out_dir

@@ -404,6 +404,10 @@ def test_diagnose_writes_json_and_png(assets, uninterrupted):
     assert set(rep["acceptance"]["checks"]) == {"spearman", "p90_p10", "random_above_behaviour", "no_dim_at_bound"}
     assert len(rep["samples"]["bc"]["u"]) == rep["policies"]["bc"]["transitions"]
     assert os.path.getsize(os.path.join(run_dir, "uncertainty.png")) > 1000
+    # each report says what produced it
+    for r in (out, disc, rep):
+        assert r["provenance"]["command"].startswith("python -m mboil_jax.diagnose --run-dir ")
+        assert r["provenance"]["device"].startswith("cpu:") and r["provenance"]["wall_s"] > 0 and r["provenance"]["commit"]
     # the record says whether U told the rollout states from the data's
     s = json.load(open(os.path.join(run_dir, "summary.json")))
     sig = s["results"]["alg2"]["penalty_signal"]
