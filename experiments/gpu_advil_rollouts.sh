@@ -15,12 +15,7 @@ ENVS="${ROLL_ENVS:-hopper walker2d}"
 PACK=${PACK_S:-60}
 EPOCHS=${ROLL_EPOCHS:-1000}
 
-stage "datasets (budget ${BUDGET} s)"
-for e in $ENVS; do
-  ( cpu_data "$e" expert; cpu_data "$e" w ) > "$LOG/data_$e.log" 2>&1 &
-done
-wait
-stage "datasets built"
+task_datasets "$ENVS" expert w
 run_s=$(( $(left) - PACK ))
 for e in $ENVS; do
   for r in 1000 5000; do

@@ -21,12 +21,7 @@ ENVS="${DIAG_ENVS:-hopper halfcheetah walker2d}"
 PACK=${PACK_S:-30}
 CELLS="${DIAG_CELLS:-$(for e in $ENVS; do for n in 1 3 10 30; do echo "$e-alg2-w-e$n-behaviour-h10"; done; done)}"
 
-stage "datasets (budget ${BUDGET} s)"
-for e in $ENVS; do
-  ( cpu_data "$e" expert; cpu_data "$e" w; cpu_data "$e" w --size 56000 --seed 1 ) > "$LOG/data_$e.log" 2>&1 &
-done
-wait
-stage "datasets built"
+task_datasets "$ENVS" expert w "w --size 56000 --seed 1"
 for e in $ENVS; do
   ( for c in $CELLS; do
       case "$c" in "$e"-*) ;; *) continue;; esac

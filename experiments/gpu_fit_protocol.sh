@@ -19,11 +19,7 @@
 set -u
 . "$(dirname "$0")/gpu_pipeline.sh" gpu_fit_protocol.sh "$@"
 ENVS="${FIT_ENVS:-hopper walker2d}"; FRACS="${FIT_FRACS:-0 0.1}"
-stage "datasets (budget ${BUDGET} s)"
-for e in $ENVS; do
-  ( cpu_data "$e" expert; cpu_data "$e" w; cpu_data "$e" w --size 56000 --seed 1 ) > "$LOG/data_$e.log" 2>&1 &
-done
-wait
+task_datasets "$ENVS" expert w "w --size 56000 --seed 1"
 stage "fits (budget left $(left) s)"
 for e in $ENVS; do
   for s in capped early; do

@@ -30,6 +30,19 @@ export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
 # whatever the process's settings) and the MuJoCo stepping threads, so that several builds share the cores
 cpu_data() { OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 JAX_PLATFORMS=cpu \
              python3 -m mboil_jax.data make --env "$1" --kind "$2" "${@:3}"; }
+# task_datasets "ENVS" SPEC...: every task's datasets with cpu_data, the tasks in parallel (a SPEC is
+# cpu_data's arguments after the task, e.g. "w --size 56000 --seed 1"; "none" is skipped), each
+# task's output in LOG/data_ENV.log, between two stage lines
+task_datasets() {
+  local envs=$1 e spec; shift
+  stage "datasets (budget ${BUDGET} s)"
+  for e in $envs; do
+    # shellcheck disable=SC2086  # a SPEC is a word list
+    ( for spec in "$@"; do [ "$spec" = none ] || cpu_data "$e" $spec; done ) > "$LOG/data_$e.log" 2>&1 &
+  done
+  wait
+  stage "datasets built"
+}
 # the dataset generator's bits on this host against the 2-core CPU's (tests/test_data.py pins
 # them): one line in stages.txt, built beside the pipeline's first stage
 ( sha=$(cpu_data hopper expert_det --data-dir "$DIR/generator_check" 2>/dev/null | sed -n 's/.*"sha256": "\([0-9a-f]*\)".*/\1/p')

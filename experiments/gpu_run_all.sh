@@ -37,12 +37,8 @@ ENVS="${RUN_ENVS:-hopper halfcheetah walker2d}"
 TABLES="${RUN_TABLES:-table1}"
 PACK=${PACK_S:-60}; [ -n "${PARTIAL:-}" ] && PACK=${PACK_S:-150}  # a stopped group finishes its chunk first
 
-stage "1: datasets (budget ${BUDGET} s)"
-for e in $ENVS; do
-  ( for k in ${RUN_DATA:-expert ${RUN_BEHAVIOURS:-w n}}; do [ "$k" = none ] || cpu_data "$e" "$k"; done ) > "$LOG/data_$e.log" 2>&1 &
-done
-wait
-stage "1: datasets built"
+# shellcheck disable=SC2086  # the kinds are a word list
+task_datasets "$ENVS" ${RUN_DATA:-expert ${RUN_BEHAVIOURS:-w n}}
 
 if [ -n "${RESUME_IN:-}" ]; then
   [ -f "$RESUME_IN" ] || { stage "resume: RESUME_IN=$RESUME_IN does not exist"; exit 2; }
