@@ -20,9 +20,18 @@ def evaluate_seeds(env_name: str, act_fn, params, num_seeds: int, episodes: int,
     Every seed (lane) plays the same ``episodes`` start states, drawn from the task's
     reset distribution with ``seed``: seeds are compared on common episodes, and a lane's
     score does not depend on how many lanes are evaluated beside it.
+
+    The episodes run on the host (C MuJoCo), and so does the policy: ``params`` are copied to
+    the host's CPU device first, so the 1000 per-step policy calls neither wait behind work
+    queued on an accelerator (the training's next chunk, ``host_loop.run_chunks``) nor pay a
+    transfer each; on a CPU-only machine the copy is a no-op.
     """
+    import jax
+
     from mboil_jax.envs import make_cpu
     from mboil_jax.envs.episodes import run_episodes
+
+    params = jax.device_put(params, jax.devices("cpu")[0])
 
     env = make_cpu(env_name, num_envs=num_seeds * episodes)
     try:

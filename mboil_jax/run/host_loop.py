@@ -65,8 +65,9 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
 
     bar = tqdm(total=cfg.epochs, initial=epoch, desc=f"{cfg.algo} {cfg.env}", disable=not cfg.progress, file=sys.stdout)
     t_loop = time.time()
-    # Ctrl-C stops after the chunk in progress, once its checkpoint is written (a second
-    # Ctrl-C interrupts at once): an interrupt never lands inside a checkpoint save.
+    # Ctrl-C stops once the last finished chunk's evaluation and checkpoint are written (the
+    # chunk in flight, run_chunks, is dropped; a second Ctrl-C interrupts at once): an interrupt
+    # never lands inside a checkpoint save.
     stop = {"requested": False}
     chunk_eval_wall = 0.0
 
@@ -184,26 +185,42 @@ def run_chunks(run_chunk, states, data, keys_for, epoch: int, epochs: int, chunk
     metrics)`` after each (as Brax's ``progress_fn``; ``metrics`` as numpy ``[S, n]``). A chunk
     whose metrics, policy or discriminator parameters are not finite raises
     ``FloatingPointError`` (naming the epoch, then ``fault_note()``) before anything of it is
-    kept; ``should_stop()`` true after a chunk raises ``KeyboardInterrupt``. Returns
-    ``(states, epoch)``."""
+    kept; ``should_stop()`` true after a chunk's ``progress_fn`` raises ``KeyboardInterrupt``.
+    Returns ``(states, epoch)``.
+
+    Pipelined: the next chunk is dispatched (JAX runs it asynchronously) before
+    ``progress_fn`` of the one just checked, so the host's work after a chunk (true-env
+    evaluation, logs, checkpoint) overlaps the accelerator's next chunk. The chunks computed
+    are the same as one after the other; a stop or fault leaves the last checked chunk's
+    ``progress_fn`` done and drops the chunk in flight."""
     import jax
 
-    while epoch < epochs:
-        n = min(chunk_epochs, epochs - epoch)
-        new_states, metrics = run_chunk(states, data, keys_for(epoch, n))
-        metrics = jax.tree_util.tree_map(np.asarray, metrics)
+    def checked(new_states, metrics, start, n):
+        metrics = jax.tree_util.tree_map(np.asarray, metrics)  # waits for the chunk
         bad = [k for k, v in metrics.items() if not np.all(np.isfinite(v))]
         bad_params = [name for name, tree in (("policy parameters", new_states.policy),
                                               ("discriminator parameters", new_states.disc))
                       if not all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(tree))]
         if bad or bad_params:
-            e_bad = epoch + int(np.argmax(~np.isfinite(metrics[bad[0]]).any(0))) if bad else epoch + n - 1
+            e_bad = start + int(np.argmax(~np.isfinite(metrics[bad[0]]).any(0))) if bad else start + n - 1
             raise FloatingPointError(f"non-finite {bad + bad_params} at epoch {e_bad}{fault_note()}")
-        states = new_states
+        return metrics
+
+    done = None  # (epoch, n, states, metrics) of the last checked chunk, its progress_fn not yet called
+    while epoch < epochs:
+        n = min(chunk_epochs, epochs - epoch)
+        in_flight = run_chunk(states, data, keys_for(epoch, n))
+        if done is not None:
+            progress_fn(*done)
+            done = None
+            if should_stop():
+                raise KeyboardInterrupt
+        metrics = checked(*in_flight, epoch, n)
+        states = in_flight[0]
         epoch += n
-        progress_fn(epoch, n, states, metrics)
-        if should_stop() and epoch < epochs:
-            raise KeyboardInterrupt
+        done = (epoch, n, states, metrics)
+    if done is not None:
+        progress_fn(*done)
     return states, epoch
 
 
