@@ -611,8 +611,11 @@ def diagnose_facts(name: str) -> str | None:
         words = [f"Spearman(U, true error) {unc['acceptance']['spearman']:.2f}"]
         if trained:
             words.append(f"true one-step error on {trained} / bc transitions {err(trained):.3f} / {err('bc'):.3f}")
-        if "expert_heldout" in unc.get("sets", {}):
-            words.append(f"on held-out expert transitions {unc['sets']['expert_heldout']['error']['mean']:.3f}")
+        sets = unc.get("sets", {})
+        if "expert_heldout" in sets:
+            words.append(f"on held-out expert transitions {sets['expert_heldout']['error']['mean']:.3f}"
+                         + (f" (held-out behaviour transitions {sets['behaviour_heldout']['error']['mean']:.3f})"
+                            if "behaviour_heldout" in sets else ""))
         parts.append(", ".join(words))
     if disc:
         groups = disc.get("groups", {})

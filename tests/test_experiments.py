@@ -879,7 +879,7 @@ def test_diagnose_facts_reads_the_three_reports(tmp_path, monkeypatch):
     err = lambda m: {"error": {"mean": m}}  # noqa: E731
     (d / "uncertainty.json").write_text(json.dumps({
         "acceptance": {"spearman": 0.81}, "policies": {"bc": err(0.3), "alg2": err(0.25), "random": err(0.5)},
-        "sets": {"expert_heldout": err(0.2)}}))
+        "sets": {"expert_heldout": err(0.2), "behaviour_heldout": err(0.05)}}))
     (d / "discriminator.json").write_text(json.dumps({
         "spearman_episode_reward_return": 0.9, "groups": {"bc": {"auc_expert_vs_group": 0.7},
                                                          "alg2": {"auc_expert_vs_group": 0.66},
@@ -887,7 +887,7 @@ def test_diagnose_facts_reads_the_three_reports(tmp_path, monkeypatch):
     facts = common.diagnose_facts(name)
     assert "3-step rollouts 0.100 -> 0.400, open-loop 0.900" in facts
     assert "Spearman(U, true error) 0.81" in facts and "alg2 / bc transitions 0.250 / 0.300" in facts
-    assert "held-out expert transitions 0.200" in facts
+    assert "held-out expert transitions 0.200 (held-out behaviour transitions 0.050)" in facts
     assert "expert vs alg2 states 0.66" in facts and "Spearman 0.90" in facts
     (d / "diagnose.json").unlink(), (d / "discriminator.json").unlink()
     assert common.diagnose_facts(name).startswith("Spearman(U, true error) 0.81")
