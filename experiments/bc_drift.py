@@ -17,7 +17,8 @@ demonstrations. Measured per sample:
 
     python experiments/bc_drift.py [--envs halfcheetah hopper walker2d] [--trajs 10] [--seeds 5]
 
-Writes experiments/results/bc_drift.{json,md} (rows merged by (env, trajectories)).
+Writes experiments/results/bc_drift.{json,md} (rows merged by (env, trajectories, demonstrations));
+``--expert-demos deterministic`` measures BC on the mean-action demonstrations instead.
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ def first_sustained(flags: np.ndarray, run: int) -> int:
     return -1
 
 
-def measure(env: str, n: int, seeds: list[int], bc_steps: int, episodes: int, data_dir) -> dict:
+def measure(env: str, n: int, seeds: list[int], bc_steps: int, episodes: int, data_dir, demos: str = "sampled") -> dict:
     import jax
 
     from bc_demos import trainer_bc
@@ -71,7 +72,7 @@ def measure(env: str, n: int, seeds: list[int], bc_steps: int, episodes: int, da
     from mboil_jax.util.provenance import record
 
     t0 = time.time()
-    expert, path = ensure_dataset(env, "expert", None, 0, data_dir, progress=False)
+    expert, path = ensure_dataset(env, DEMO_KINDS[demos], None, 0, data_dir, progress=False)
     pol = load_policy_file(env, load_manifest(env)["expert"]["file"])
     subsets, params, act_fn = trainer_bc(expert, n, seeds, bc_steps)
     S = len(seeds)
@@ -146,7 +147,7 @@ def measure(env: str, n: int, seeds: list[int], bc_steps: int, episodes: int, da
         return {"n": int(x.size), "p10": float(np.percentile(x, 10)), "p50": float(np.percentile(x, 50)),
                 "p90": float(np.percentile(x, 90))} if x.size else {"n": 0}
 
-    return {"env": env, "expert_trajs": n, "seeds": seeds, "episodes": episodes, "bc_steps": bc_steps,
+    return {"env": env, "expert_trajs": n, "expert_demos": demos, "seeds": seeds, "episodes": episodes, "bc_steps": bc_steps,
             "score": normalise(returns.mean(1), (ref[0], data_expert)).tolist(),
             "episode_lengths_median": float(np.median(ep.lengths)),
             "action_error": {"demonstrations": q(np.concatenate(rows_fit)), "held_out_expert": q(np.concatenate(rows_held)),
@@ -162,21 +163,31 @@ def measure(env: str, n: int, seeds: list[int], bc_steps: int, episodes: int, da
             **record(t0, "python experiments/bc_drift.py")}
 
 
+DEMO_KINDS = {"sampled": "expert", "deterministic": "expert_det"}
+"""--expert-demos -> the dataset kind (as train's)"""
+
+
+def row_key(r: dict) -> tuple:
+    """Rows are merged by task, trajectory count and demonstrations (a row without the field
+    predates the option: sampled)."""
+    return r["env"], r["expert_trajs"], r.get("expert_demos", "sampled")
+
+
 def write(rows: list[dict], out_dir: str) -> None:
     from mboil_jax.util.io import atomic_write_json, atomic_write_text
 
-    rows = sorted(rows, key=lambda r: (r["env"], r["expert_trajs"]))
+    rows = sorted(rows, key=row_key)
     atomic_write_json(os.path.join(out_dir, "bc_drift.json"), rows)
     md = ["# Where BC's episodes go wrong", "",
-          "BC on the default (sampled) expert demonstrations; per sample, the BC action's error against the "
+          "BC on the expert demonstrations of each row (sampled: the default); per sample, the BC action's error against the "
           "expert's clean action at the same state (median [p10, p90]), and along BC's own true-env episodes the "
           "distance to the nearest demonstration state (per-dimension std units). 'Left' : the episode stayed "
           f"beyond the 99th percentile of held-out expert states' distance for {LEAVE_RUN} steps; 'flipped': "
           "|torso pitch| > pi/2. Score: normalised by the demonstrations' dataset mean return.", "",
-          "| env | trajs | score | action error: demos | held-out expert | BC steps " +
+          "| env | trajs | demonstrations | score | action error: demos | held-out expert | BC steps " +
           " | ".join(f"{lo}-{hi}" for lo, hi in WINDOWS) + " | distance: held-out expert | BC steps " +
           " | ".join(f"{lo}-{hi}" for lo, hi in WINDOWS) + " | left (median step) | flipped (median step) |",
-          "|" + "---|" * (8 + 2 * len(WINDOWS))]
+          "|" + "---|" * (9 + 2 * len(WINDOWS))]
 
     def f(s):
         return "-" if not s.get("n") else f"{s['p50']:.3f} [{s['p10']:.3f}, {s['p90']:.3f}]"
@@ -184,13 +195,13 @@ def write(rows: list[dict], out_dir: str) -> None:
     for r in rows:
         ae, di = r["action_error"], r["distance"]
         left, fl = r["left_support"], r["flipped"]
-        md.append(f"| {r['env']} | {r['expert_trajs']} | {np.mean(r['score']):.3f} ± {np.std(r['score']):.3f} | "
+        md.append(f"| {r['env']} | {r['expert_trajs']} | {r.get('expert_demos', 'sampled')} | {np.mean(r['score']):.3f} ± {np.std(r['score']):.3f} | "
                   f"{f(ae['demonstrations'])} | {f(ae['held_out_expert'])} | " +
                   " | ".join(f(ae[f'bc_steps_{lo}-{hi}']) for lo, hi in WINDOWS) + f" | {f(di['held_out_expert'])} | " +
                   " | ".join(f(di[f'bc_steps_{lo}-{hi}']) for lo, hi in WINDOWS) +
                   f" | {left['fraction']:.2f} ({left['step_p50']}) | {fl['fraction']:.2f} ({fl['step_p50']}) |")
     md += ["", "Runs:", ""]
-    md += [f"* {r['env']} e{r['expert_trajs']}: {r['device']}, commit {str(r['commit'])[:12]}, {r['wall_s']} s, "
+    md += [f"* {r['env']} e{r['expert_trajs']} ({r.get('expert_demos', 'sampled')}): {r['device']}, commit {str(r['commit'])[:12]}, {r['wall_s']} s, "
            f"seeds {r['seeds'][0]}-{r['seeds'][-1]}, {r['episodes']} episodes each, BC {r['bc_steps']} steps, "
            f"expert data {r['expert_sha256'][:10]}, `{r['command']}`" for r in rows]
     atomic_write_text(os.path.join(out_dir, "bc_drift.md"), "\n".join(md) + "\n")
@@ -203,6 +214,8 @@ def main():
     ap.add_argument("--seeds", type=int, default=4, help="seeds 0 .. N-1 (with 10 trajectories, 4 leave 10 of the 50 expert episodes held out)")
     ap.add_argument("--bc-steps", type=int, default=20000, help="the trainer's default --bc-steps")
     ap.add_argument("--episodes", type=int, default=10, help="BC episodes per seed")
+    ap.add_argument("--expert-demos", choices=sorted(DEMO_KINDS), default="sampled",
+                    help="the expert dataset BC learns from (as train's --expert-demos)")
     ap.add_argument("--data-dir", default=None)
     ap.add_argument("--out-dir", default=RESULTS)
     args = ap.parse_args()
@@ -210,8 +223,8 @@ def main():
     rows = json.load(open(path)) if os.path.exists(path) else []
     for env in args.envs:
         for n in args.trajs:
-            r = measure(env, n, list(range(args.seeds)), args.bc_steps, args.episodes, args.data_dir)
-            rows = [x for x in rows if (x["env"], x["expert_trajs"]) != (env, n)] + [r]
+            r = measure(env, n, list(range(args.seeds)), args.bc_steps, args.episodes, args.data_dir, args.expert_demos)
+            rows = [x for x in rows if row_key(x) != row_key(r)] + [r]
             write(rows, args.out_dir)
             ae = r["action_error"]
             print(f"{env} e{n}: score {np.mean(r['score']):.3f}; action error demos {ae['demonstrations']['p50']:.3f}, "
