@@ -104,12 +104,18 @@ def stale_reasons(rec: dict, cell: Cell | None = None) -> list[str]:
 
 # ------------------------------------------------------------------ estimates
 def gpu_records() -> list[dict]:
+    """The GPU cell records with a wall time: the current ones (``CELLS``), then those set aside
+    as stale (``STALE``: their settings are old, their measured time is not; ``estimate`` scales
+    it and prefers a current record)."""
     out = []
-    for name in sorted(os.listdir(CELLS)) if os.path.isdir(CELLS) else []:
-        with open(os.path.join(CELLS, name)) as f:
-            rec = json.load(f)
-        if str(rec.get("device", "")).startswith("gpu") and rec.get("wall_s"):
-            out.append(rec)
+    for folder, stale in ((CELLS, False), (STALE, True)):
+        for name in sorted(os.listdir(folder)) if os.path.isdir(folder) else []:
+            if not name.endswith(".json") or name == "reasons.json":
+                continue
+            with open(os.path.join(folder, name)) as f:
+                rec = json.load(f)
+            if str(rec.get("device", "")).startswith("gpu") and rec.get("wall_s"):
+                out.append({**rec, "_stale": stale})
     return out
 
 
@@ -121,7 +127,7 @@ def estimate(cell: Cell, refs: list[dict]) -> dict | None:
     if not similar:
         return None
     ref = max(similar, key=lambda r: (r.get("start_states") == cell.start_states, r.get("behaviour") == cell.behaviour,
-                                      r.get("expert_trajs") == cell.expert_trajs))
+                                      r.get("expert_trajs") == cell.expert_trajs, not r.get("_stale")))
     n_cells = len((ref.get("batch") or {}).get("cells") or [None])
     main = ref.get("results", {}).get(ref.get("algo"), {})
     wall = ref["wall_s"] / n_cells
@@ -204,7 +210,12 @@ def set_aside(cell: Cell, reasons: list[str]) -> None:
 def run_group(group: list[Cell], runs_root: str, train_args: list[str], deadline: float, tag: str = "") -> int:
     """Runs one group as the table scripts do (one train or batch process, ``common``),
     stopped at ``deadline``; records the cells that finished (as ablations ``tag``, if given).
-    Returns 0 if all did."""
+    Returns 0 if all did. A group whose turn comes (``--concurrency``) with less than a minute
+    of the budget left is not started."""
+    if deadline - time.time() < 60:
+        print(f"group {[c.name for c in group]}: not started, {deadline - time.time():.0f} s of the budget left",
+              flush=True)
+        return 1
     if len(group) == 1:
         run_cell(group[0], runs_root, "paper", train_args=train_args, deadline=deadline, tag=tag)
     else:

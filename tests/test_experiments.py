@@ -437,8 +437,15 @@ def test_run_all_plan_covers_every_table_cell_once_and_reads_records(monkeypatch
     cells_dir.mkdir()
     monkeypatch.setattr(common, "CELLS", str(cells_dir))
     monkeypatch.setattr(run_all, "CELLS", str(cells_dir))
+    stale_dir = tmp_path / "stale"
+    stale_dir.mkdir()
+    monkeypatch.setattr(run_all, "STALE", str(stale_dir))
     current = table1.cell_of("hopper", 3, "alg2_w")
     (cells_dir / f"{current.name}.json").write_text(json.dumps(_record()))
+    # a record set aside as stale still gives its cell's algorithm an estimate (its time is measured)
+    advil = table1.cell_of("hopper", 3, "advil")
+    (stale_dir / f"{advil.name}.json").write_text(json.dumps(_record(algo="advil")))
+    (stale_dir / "reasons.json").write_text(json.dumps({advil.name: ["fewer epochs than the paper preset"]}))
     entries = run_all.plan(list(run_all.TABLES), ["hopper"])
     names = [e["cell"].name for e in entries]
     assert len(names) == len(set(names))
@@ -452,6 +459,7 @@ def test_run_all_plan_covers_every_table_cell_once_and_reads_records(monkeypatch
     assert set(by[current.name]["tables"]) >= {"horizon"}
     missing = by[table1.cell_of("hopper", 10, "alg2_w").name]
     assert missing["status"] == "missing" and missing["estimate"]["s"] == 50.0 + 150.0
+    assert by[advil.name]["status"] == "missing" and by[advil.name]["estimate"]["from"].startswith("hopper-advil-")
 
 
 def test_run_all_algos_filter_runs_and_sets_aside_only_those_cells(monkeypatch, tmp_path):
@@ -1002,3 +1010,16 @@ def test_run_all_partial_starts_long_groups_and_packs_what_a_later_run_resumes(m
     plan.write_text(json.dumps({"summary": {"groups_stopped": [{"dirs": [str(tmp_path)]}]}}))
     with pytest.raises(ValueError, match="outside"):
         resume_pack.pack(str(plan), str(runs), str(tmp_path / "x.tgz"))
+
+
+def test_run_all_does_not_start_a_group_whose_turn_comes_after_the_budget(launched, tmp_path):
+    import time
+
+    import run_all
+    import table1
+
+    cells = [table1.cell_of("hopper", n, "advil") for n in (1, 3)]
+    assert run_all.run_group(cells, str(tmp_path / "runs"), [], deadline=time.time() + 30) == 1
+    assert launched == []
+    run_all.run_group(cells, str(tmp_path / "runs"), [], deadline=time.time() + 600)
+    assert len(launched) == 1 and launched[0][launched[0].index("-m") + 1] == "mboil_jax.batch"
