@@ -552,14 +552,12 @@ def before_after_penalty_fix(names) -> tuple[list[dict], list[str]]:
     rows = []
     for name in sorted(names):
         old = load_record(os.path.join(RESULTS, COLLAPSED_U_FOLDER, f"{name}.json"))
-        if old is None:
-            new, new_is_current = load_record(os.path.join(CELLS, f"{name}.json")), True
-        else:
+        if old is not None:
             new, new_is_current = paired_record(name, old)
-        if old is None:
-            if new is None or not constant_penalty(new):
+        else:  # a current record with the collapsed penalty: a "before" still to be re-run
+            old, new, new_is_current = load_record(os.path.join(CELLS, f"{name}.json")), None, False
+            if old is None or not constant_penalty(old):
                 continue
-            old, new = new, None
         rows.append({"cell": name, "before": _side(old), "after": None if new is None else _side(new),
                      "after_minus_before": None if new is None else _difference(old, new),
                      "after_is_current": new is not None and new_is_current})

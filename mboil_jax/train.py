@@ -169,6 +169,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
 
         batch_models = restore_tree(os.path.join(work_dir, "models"))["models"]
     summaries = []
+    method = results.get(base.algo, {})  # the method's result (every cell of a batch shares the algorithm)
     for ci, (c, rd) in enumerate(zip(cfgs, run_dirs)):
         idx = [j for j, (i, _) in enumerate(lanes) if i == ci]
         res = {k: slice_lanes(v, idx, S) for k, v in results.items()}
@@ -183,9 +184,9 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
             "start_states": c.start_states, "horizon": c.horizon, "penalty": c.penalty,
             "penalty_coef": c.penalty_coef, "penalty_scale": c.penalty_scale, "epochs": c.epochs,
             "rollouts": c.rollouts, "model_step": c.model_step, "model_terminate": c.model_terminate,
-            "wall_s": round(wall + (results.get(c.algo, {}).get("earlier_processes_wall_s") or 0.0), 1),
-            "wall_phases_s": wall_phases(t_start, clock, results.get(c.algo, {})), "device": device_name(),
-            **resumed_record(results.get(c.algo, {})),
+            "wall_s": round(wall + (method.get("earlier_processes_wall_s") or 0.0), 1),
+            "wall_phases_s": wall_phases(t_start, clock, method), "device": device_name(),
+            **resumed_record(method),
             "reference_returns": ref_record,
             **data_record,
             "command": " ".join(sys.argv), "commit": commit,
