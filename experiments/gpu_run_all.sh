@@ -15,7 +15,8 @@
 # `experiments/gpu_pack.sh OUT_DIR DEST SECONDS` packs what is there, as often as it is called;
 # `experiments/gpu_unpack.sh DEST` puts it into the repository. RUN_TABLES (default table1),
 # RUN_ENVS (default all three tasks), RUN_ALGOS (default every algorithm), RUN_BEHAVIOURS (default
-# every behaviour dataset) and TRAIN_ARGS (extra
+# every behaviour dataset), RUN_CELLS (shell patterns of cell names, e.g. "*-alg2-w-e3-initial-h10")
+# and TRAIN_ARGS (extra
 # flags for every cell, recorded in its command) select the cells; RUN_ABLATION=TAG runs them,
 # current ones included, as ablations with TRAIN_ARGS (records in results/cells_ablation/
 # <cell>--TAG.json, copied to OUT_DIR/results/cells_ablation; run_all.py --ablation); RUN_DATA
@@ -63,13 +64,15 @@ run_s=$(( $(left) - PACK - DIAG ))
 if [ "$run_s" -le 0 ]; then
   stage "2: skipped (budget left $(left) s, ${PACK} s kept for packing)"
 else
-  stage "2: run_all --run, ${run_s} s: tables $TABLES, tasks $ENVS${RUN_ALGOS:+, algorithms $RUN_ALGOS}${RUN_BEHAVIOURS:+, behaviour $RUN_BEHAVIOURS}${RUN_ABLATION:+, ablation $RUN_ABLATION: $TRAIN_ARGS}"
+  stage "2: run_all --run, ${run_s} s: tables $TABLES, tasks $ENVS${RUN_ALGOS:+, algorithms $RUN_ALGOS}${RUN_BEHAVIOURS:+, behaviour $RUN_BEHAVIOURS}${RUN_CELLS:+, cells $RUN_CELLS}${RUN_ABLATION:+, ablation $RUN_ABLATION: $TRAIN_ARGS}"
+  set -f  # RUN_CELLS's patterns reach run_all.py as they are
   # shellcheck disable=SC2086  # the lists are word lists
   python3 experiments/run_all.py --run --budget-s "$run_s" --tables $TABLES --envs $ENVS \
-    ${RUN_ALGOS:+--algos $RUN_ALGOS} ${RUN_BEHAVIOURS:+--behaviours $RUN_BEHAVIOURS} --concurrency "${CONCURRENCY:-3}" \
+    ${RUN_ALGOS:+--algos $RUN_ALGOS} ${RUN_BEHAVIOURS:+--behaviours $RUN_BEHAVIOURS} ${RUN_CELLS:+--cells $RUN_CELLS} --concurrency "${CONCURRENCY:-3}" \
     ${RUN_ABLATION:+--ablation $RUN_ABLATION} ${PARTIAL:+--partial} \
     ${TRAIN_ARGS:+--train-args "$TRAIN_ARGS"} > "$LOG/run_all.log" 2>&1
-  stage "2: run_all: exit $?"
+  rc=$?; set +f
+  stage "2: run_all: exit $rc"
   rr=runs/run_all; [ -n "${RUN_ABLATION:-}" ] && rr=runs/run_all-$RUN_ABLATION
   packed=$(python3 experiments/resume_pack.py experiments/results/run_all.json "$rr" "$DIR/resume/run_all.tgz" 2>&1)
   stage "2: stopped groups packed for a later run: $packed"

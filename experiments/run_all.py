@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import fnmatch
 import json
 import os
 import shlex
@@ -230,7 +231,8 @@ def run(entries: list[dict], args) -> dict:
     # an ablation runs every selected cell (its record goes beside the cell's, not over it)
     todo = [e for e in entries if (e["status"] != "current" if not tag else recorded(e["cell"], tag) is None)
             and (not args.algos or e["cell"].algo in args.algos)
-            and (not getattr(args, "behaviours", None) or e["cell"].behaviour in args.behaviours)]
+            and (not getattr(args, "behaviours", None) or e["cell"].behaviour in args.behaviours)
+            and (not getattr(args, "cells", None) or any(fnmatch.fnmatchcase(e["cell"].name, p) for p in args.cells))]
     groups: dict[tuple, list[dict]] = {}
     for e in todo:
         groups.setdefault(group_key(e["cell"]), []).append(e)
@@ -300,6 +302,9 @@ def main(argv=None):
                     help="with --run: only these algorithms' cells (e.g. bc, which needs no GPU, on a CPU)")
     ap.add_argument("--behaviours", nargs="*", default=None, choices=["w", "n", "none"],
                     help="with --run: only the cells on these behaviour datasets (alg2 w without alg2 n, say)")
+    ap.add_argument("--cells", nargs="*", default=None, metavar="PATTERN",
+                    help="with --run: only the cells whose names match one of these shell patterns "
+                         "(e.g. 'hopper-alg2-w-e3-*-h10')")
     ap.add_argument("--budget-s", type=float, default=3000.0)
     ap.add_argument("--concurrency", type=int, default=3, help="groups running at once (processes on one GPU)")
     ap.add_argument("--partial", action="store_true",

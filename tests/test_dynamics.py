@@ -242,7 +242,7 @@ def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, 
     monkeypatch.setattr(model_cache.PartialFit, "EVERY_S", 0.0)  # a snapshot after every epoch, cleared at the end
     model, info = lane_models.fit_or_load_model(dyn, ds, 0, str(tmp_path / "a"), False, log=lambda m: None)
     saved = sorted(p.name for p in (tmp_path / "a").iterdir())
-    assert saved == [f"model_{info['tag']}", f"model_{info['tag']}.json"]
+    assert saved == [f"model_{info['tag']}", f"model_{info['tag']}.json", f"model_{info['tag']}.lock"]
     logs = []
     again, info2 = lane_models.fit_or_load_model(dyn, ds, 0, str(tmp_path / "a"), False, log=logs.append)
     assert logs and logs[0].startswith("loaded cached") and info2["tag"] == info["tag"]
@@ -258,10 +258,83 @@ def test_model_cache_save_is_atomic_and_tolerates_a_concurrent_writer(tmp_path, 
     monkeypatch.setattr(checkpoint, "save_tree", save_while_another_run_saves_first)
     logs = []
     _, info3 = lane_models.fit_or_load_model(dyn, ds, 0, str(tmp_path / "b"), False, log=logs.append)
-    left = sorted(p.name for p in (tmp_path / "b").iterdir())
+    left = sorted(p.name for p in (tmp_path / "b").iterdir() if not p.name.endswith(".lock"))
     assert left == [f"model_{info3['tag']}"]  # theirs kept, no .tmp-*, no info file of ours over theirs
     assert os.listdir(tmp_path / "b" / left[0]) == ["theirs"]
     assert any("saved by another run" in m for m in logs)
+
+
+def test_runs_sharing_a_cache_fit_a_model_once(tmp_path):
+    """Two runs (threads here; processes hold the same ``flock``) that need the same fit, and
+    two that need the same fine-tune lanes, at once: one fits, the other waits for it and
+    loads its model (equal parameters), saying it waited. A fit that fails releases the lock:
+    the run waiting on it fits the model itself."""
+    import threading
+    import time
+
+    from mboil_jax.data.schema import Dataset
+    from mboil_jax.run import model_cache
+
+    def rows(n, seed):
+        data, _ = linear_system(n, seed)
+        return Dataset(observations=data.obs, actions=data.actions, next_observations=data.next_obs,
+                       rewards=np.zeros(n, np.float32), terminals=np.zeros(n, bool), timeouts=np.zeros(n, bool),
+                       episode=np.zeros(n, np.int32))
+
+    ds = rows(600, 7)
+    cfg = DynamicsConfig(num_members=2, num_elites=1, hidden=(8,), weight_decay=(0.0, 0.0), max_epochs=2,
+                         patience=100)
+    dyn = Dynamics(OBS, ACT, cfg)
+    calls, fails = [], []
+    real_fit, real_lanes = dyn.fit, dyn.fit_lanes
+
+    def slow(real):
+        def fit(*a, **kw):
+            calls.append(real.__name__)
+            time.sleep(1.0)  # the other run reaches the lock meanwhile
+            if fails:
+                fails.pop()
+                raise RuntimeError("this fit failed")
+            return real(*a, **kw)
+        return fit
+
+    dyn.fit, dyn.fit_lanes = slow(real_fit), slow(real_lanes)
+
+    def together(fn):
+        out, logs, errors = [None, None], [[], []], []
+        def run(i):  # noqa: E306
+            try:
+                out[i] = fn(logs[i].append)
+            except RuntimeError as e:
+                errors.append(e)
+        threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
+        for t in threads:
+            t.start()
+            time.sleep(0.3)
+        for t in threads:
+            t.join()
+        return out, logs, errors
+
+    cache = str(tmp_path / "cache")
+    out, logs, errors = together(lambda log: model_cache.fit_or_load(dyn, ds, 0, cache, False, log=log))
+    assert calls == ["fit"] and not errors
+    assert any("waiting for it" in m for m in logs[1]) and any(m.startswith("loaded cached") for m in logs[1])
+    for a, b in zip(jax.tree_util.tree_leaves(out[0][0]), jax.tree_util.tree_leaves(out[1][0])):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    base, info = out[0]
+
+    calls.clear()
+    subsets = [rows(50, 8), rows(50, 9)]
+    lanes = lambda log: model_cache.finetune_or_load_lanes(dyn, ds, subsets, 0, cache, base, info["tag"], 1,  # noqa: E731
+                                                            False, log=log)
+    out, logs, errors = together(lanes)
+    assert calls == ["fit_lanes"] and not errors and any("waiting for it" in m for m in logs[1])
+    assert [o[1]["tag"] for o in out[0]] == [o[1]["tag"] for o in out[1]]
+
+    calls.clear()
+    fails.append(True)  # the first run's fit of a new model fails; the waiting run fits it
+    out, logs, errors = together(lambda log: model_cache.fit_or_load(dyn, ds, 1, cache, False, log=log))
+    assert calls == ["fit", "fit"] and len(errors) == 1 and out[1] is not None and out[0] is None
 
 
 class Killed(Exception):

@@ -494,6 +494,11 @@ def test_run_all_algos_filter_runs_and_sets_aside_only_those_cells(monkeypatch, 
     started.clear()
     run_all.run(run_all.plan(["table1"], ["hopper"]), argparse.Namespace(**{**vars(args), "algos": None, "budget_s": 0}))
     assert started == [] and (cells_dir / f"{alg2.name}.json").exists()
+    # cells by name: only the matching group starts
+    started.clear()
+    run_all.run(run_all.plan(["table1"], ["hopper"]),
+                argparse.Namespace(**{**vars(args), "algos": None, "cells": ["hopper-alg2-n-*"]}))
+    assert started == [["alg2"] * 4] and (cells_dir / f"{alg2.name}.json").exists()
     args.algos = None
     started.clear()
     run_all.run(run_all.plan(["table1"], ["hopper"]), args)

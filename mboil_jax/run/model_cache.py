@@ -13,11 +13,16 @@ sharing the cache (concurrent processes on one machine) never read a half-writte
 * ``finetune_or_load_lanes(dyn, shared, subsets, seed, cache_dir, base, base_tag, ...)``: the
   fine-tunes of ``base`` on ``shared + subset`` for several subsets, the missing ones fitted
   as lanes of one computation (``Dynamics.fit_lanes``).
+
+Runs on one machine that need the same fit at once fit it once: the first holds
+``<name>.lock`` (``fit_lock``) while it fits, the others wait for it and load its model.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import fcntl
 import hashlib
 import json
 import os
@@ -101,6 +106,25 @@ def save(cache_dir: str, tag: str, model, info: dict, log=print) -> None:
         atomic_write_json(path + ".json", info)  # written last: a model without its info is refitted
 
 
+@contextlib.contextmanager
+def fit_lock(cache_dir: str, name: str, log=print):
+    """Holds ``cache_dir/<name>.lock`` (an exclusive ``flock``, released when the process ends,
+    however it ends) for the block; a run that finds it held says so and waits."""
+    os.makedirs(cache_dir, exist_ok=True)
+    with open(os.path.join(cache_dir, f"{name}.lock"), "a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            t = time.time()
+            log(f"another run is fitting {name} in {cache_dir}; waiting for it")
+            fcntl.flock(f, fcntl.LOCK_EX)
+            log(f"waited {time.time() - t:.0f} s for {name}")
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 class PartialFit(FitSnapshots):
     """A fit's progress on disk: the ``FitCarry`` in an orbax folder at ``path`` and its
     epochs' history and ``segments`` in ``path.json`` (written last, removed first: a folder
@@ -175,14 +199,21 @@ def fit_or_load(dyn, data_ds, key_seed: int, cache_dir: str, progress: bool, log
     """Fits T_l on ``data_ds`` (from ``init`` for a fine-tune; its last ``own_rows`` rows the
     run's own, ``Dynamics.fit``) or loads the cached fit; the info dict carries the model's
     ``tag``."""
-    import jax
-
-    from mboil_jax.method.dynamics import Transitions
-
     tag = model_tag(dyn, data_ds, key_seed, init_tag if init is not None else None, max_epochs, own_rows)
     hit = load(dyn, cache_dir, tag, log)
     if hit is not None:
         return hit
+    with fit_lock(cache_dir, f"model_{tag}", log):  # another run may have fitted it while this one waited
+        return load(dyn, cache_dir, tag, log) or fit_and_save(dyn, data_ds, key_seed, cache_dir, tag, progress, log,
+                                                            init, max_epochs, own_rows)
+
+
+def fit_and_save(dyn, data_ds, key_seed, cache_dir, tag, progress, log, init, max_epochs, own_rows):
+    """``fit_or_load``'s fit (not cached under ``tag``): fitted, saved, returned with its tag."""
+    import jax
+
+    from mboil_jax.method.dynamics import Transitions
+
     t = time.time()
     trans = Transitions(data_ds.observations, data_ds.actions, data_ds.next_observations)
     partial = PartialFit(os.path.join(cache_dir, f"model_{tag}.partial"), log=log)
@@ -202,29 +233,46 @@ def finetune_or_load_lanes(dyn, shared_ds, subsets, key_seed: int, cache_dir: st
     ``subsets`` (cached under the same tags as ``fit_or_load`` gives them); the ones not
     cached are fitted together by ``Dynamics.fit_lanes`` (their ``fit_wall_s`` is the
     lanes' common wall time, ``lanes`` how many shared it)."""
-    import jax
-
     from mboil_jax.data.schema import concat
-    from mboil_jax.method.dynamics import Transitions
 
     fit_sets = [concat([shared_ds, s]) for s in subsets]
     tags = [model_tag(dyn, ds, key_seed, base_tag, max_epochs, len(s.observations)) for ds, s in zip(fit_sets, subsets)]
     out = [load(dyn, cache_dir, t, log) for t in tags]
     missing = [i for i, o in enumerate(out) if o is None]
-    if missing:
-        t = time.time()
-        shared = Transitions(shared_ds.observations, shared_ds.actions, shared_ds.next_observations)
-        owns = [Transitions(subsets[i].observations, subsets[i].actions, subsets[i].next_observations) for i in missing]
-        lanes_tag = hashlib.sha256("|".join(tags[i] for i in missing).encode()).hexdigest()[:20]
-        partial = PartialFit(os.path.join(cache_dir, f"lanes_{lanes_tag}.partial"), log=log)
-        fitted = dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(key_seed)] * len(missing), base,
-                               max_epochs=max_epochs, progress=progress, snapshots=partial)
-        wall, segments = round(time.time() - t, 1), partial.segments()
-        for i, (model, info) in zip(missing, fitted):
-            info["fit_wall_s"] = wall
-            info["fit_segments"] = segments  # of the lanes' common loop
-            info["data_sha256"] = fit_sets[i].checksum()
-            save(cache_dir, tags[i], model, info, log)
-            out[i] = (model, dict(info, tag=tags[i]))
-        partial.clear()
+    if not missing:
+        return out
+    with fit_lock(cache_dir, f"lanes_{lanes_tag(tags, missing)}", log):
+        for i in missing:  # another run may have fitted them while this one waited
+            out[i] = load(dyn, cache_dir, tags[i], log)
+        missing = [i for i, o in enumerate(out) if o is None]
+        if missing:
+            fit_lanes_and_save(dyn, shared_ds, subsets, fit_sets, tags, missing, out, key_seed, cache_dir, base,
+                               max_epochs, progress, log)
     return out
+
+
+def lanes_tag(tags: list[str], which: list[int]) -> str:
+    return hashlib.sha256("|".join(tags[i] for i in which).encode()).hexdigest()[:20]
+
+
+def fit_lanes_and_save(dyn, shared_ds, subsets, fit_sets, tags, missing, out, key_seed, cache_dir, base, max_epochs,
+                       progress, log) -> None:
+    """``finetune_or_load_lanes``'s fit of the ``missing`` fine-tunes, saved and put into ``out``."""
+    import jax
+
+    from mboil_jax.method.dynamics import Transitions
+
+    t = time.time()
+    shared = Transitions(shared_ds.observations, shared_ds.actions, shared_ds.next_observations)
+    owns = [Transitions(subsets[i].observations, subsets[i].actions, subsets[i].next_observations) for i in missing]
+    partial = PartialFit(os.path.join(cache_dir, f"lanes_{lanes_tag(tags, missing)}.partial"), log=log)
+    fitted = dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(key_seed)] * len(missing), base,
+                           max_epochs=max_epochs, progress=progress, snapshots=partial)
+    wall, segments = round(time.time() - t, 1), partial.segments()
+    for i, (model, info) in zip(missing, fitted):
+        info["fit_wall_s"] = wall
+        info["fit_segments"] = segments  # of the lanes' common loop
+        info["data_sha256"] = fit_sets[i].checksum()
+        save(cache_dir, tags[i], model, info, log)
+        out[i] = (model, dict(info, tag=tags[i]))
+    partial.clear()
