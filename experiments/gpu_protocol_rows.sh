@@ -1,0 +1,76 @@
+#!/usr/bin/env bash
+# The protocol rows still to measure at the paper's settings (experiments/results/protocol.md,
+# "Pending") on one GPU, unattended, all side by side within BUDGET_S seconds, on ROWS_ENVS
+# (default "hopper walker2d"), `w` data, 3 expert trajectories, tuning seeds 10-12, the paper
+# preset, each task's recorded lambda (penalty_selection.json), policy std 0.3:
+#   fit    alg2's score with T_l fitted as the capped cells ran it (--model-max-epochs 30
+#          --model-finetune-epochs 3) and to the preset's early stopping (tune_alg2.py, FIT_EPOCHS
+#          epochs, default 1000) -> OUT_DIR/results/fit_score/ENV_{capped,early}.json
+#   demos  alg2's score with deterministic and with sampled demonstrations (tune_alg2.py
+#          --expert-demos, DEMO_EPOCHS epochs, default 1000) -> OUT_DIR/results/alg2_demos/ENV_D.json
+#   advil  Adversarial IL with 1000 and with 5000 rollouts per epoch (ROLL_EPOCHS epochs, default
+#          1000; trainer runs, checkpointed) -> OUT_DIR/results/advil_rollouts.{json,md}
+# ROWS (default "fit demos advil") picks the rows. The datasets come first, on the host's CPU
+# cores; then every (row, task, arm) is its own process. Runs that need the same fit (the early
+# arm and the sampled arm share the shared fit and its fine-tunes) fit it once: the model cache's
+# lock; where both rows run at the same length, the sampled arm of "demos" is the early arm of
+# "fit" (the same run: its file is copied). Every process is stopped at the budget's end less PACK_S (default 60); a tune_alg2.py arm
+# that has not finished by then leaves no file, an advil run its last checkpoint. Copy the
+# results into experiments/results/ and run `python experiments/protocol.py` for the rows.
+#   bash experiments/gpu_protocol_rows.sh OUT_DIR BUDGET_S
+set -u
+. "$(dirname "$0")/gpu_pipeline.sh" gpu_protocol_rows.sh "$@"
+ENVS="${ROWS_ENVS:-hopper walker2d}"; ROWS="${ROWS:-fit demos advil}"
+PACK=${PACK_S:-60}
+has() { case " $ROWS " in *" $1 "*) return 0;; esac; return 1; }
+data="expert w"; has demos && data="expert expert_det w"
+# shellcheck disable=SC2086  # a word list
+task_datasets "$ENVS" $data
+run_s=$(( $(left) - PACK ))
+stage "rows $ROWS on $ENVS, ${run_s} s"
+mkdir -p "$R/fit_score" "$R/alg2_demos"
+lambda() { python3 -c "import json, sys; print(json.load(open('experiments/results/penalty_selection.json'))['lambda'][sys.argv[1] + '/aleatoric/sample/quick']['choice'])" "$1"; }
+# tune ENV NAME OUT EPOCHS ARGS...: one tune_alg2.py arm, stopped at the budget's end
+tune() {
+  local e=$1 name=$2 out=$3 epochs=$4; shift 4
+  timeout -s INT -k 60 "$run_s" python3 experiments/tune_alg2.py --env "$e" --preset paper --epochs "$epochs" \
+    --eval-every 100 --penalty-coefs "$(lambda "$e")" --policy-stds 0.3 --bc-coefs 2.0 --model-finetune-lanes "$@" \
+    --out "$out" > "$LOG/${name}_$e.log" 2>&1
+  stage "$name $e: exit $?"
+}
+shared_arm=""  # the demos row's sampled arm is the fit row's early arm
+has fit && has demos && [ "${FIT_EPOCHS:-1000}" = "${DEMO_EPOCHS:-1000}" ] && shared_arm=1
+for e in $ENVS; do
+  if has fit; then
+    tune "$e" fit_capped "$R/fit_score/${e}_capped.json" "${FIT_EPOCHS:-1000}" --model-max-epochs 30 --model-finetune-epochs 3 &
+    tune "$e" fit_early "$R/fit_score/${e}_early.json" "${FIT_EPOCHS:-1000}" &
+  fi
+  if has demos; then
+    for d in deterministic sampled; do
+      [ "$d" = sampled ] && [ -n "$shared_arm" ] && continue
+      tune "$e" "demos_$d" "$R/alg2_demos/${e}_$d.json" "${DEMO_EPOCHS:-1000}" --expert-demos "$d" &
+    done
+  fi
+  if has advil; then
+    for r in 1000 5000; do
+      ( timeout -s INT -k 120 "$run_s" python3 -m mboil_jax.train --env "$e" --algo advil --behaviour w --expert-trajs 3 \
+          --preset paper --epochs "${ROLL_EPOCHS:-1000}" --seeds 10 11 12 --rollouts "$r" \
+          --run-dir "runs/advil_rollouts/${e}_r$r" --no-progress > "$LOG/advil_${e}_r$r.log" 2>&1
+        stage "advil $e, $r rollouts: exit $?" ) &
+    done
+  fi
+done
+wait
+if [ -n "$shared_arm" ]; then
+  for e in $ENVS; do
+    [ -f "$R/fit_score/${e}_early.json" ] && cp "$R/fit_score/${e}_early.json" "$R/alg2_demos/${e}_sampled.json" \
+      && stage "demos $e sampled: the fit row's early arm (the same run)"
+  done
+fi
+dirs=$(ls -d runs/advil_rollouts/*_r* 2>/dev/null | while read -r d; do [ -f "$d/summary.json" ] && echo "$d"; done)
+if [ -n "$dirs" ]; then
+  # shellcheck disable=SC2086  # a word list
+  python3 experiments/summarise_runs.py advil_rollouts $dirs > "$LOG/summarise.log" 2>&1
+  cp experiments/results/advil_rollouts.json experiments/results/advil_rollouts.md "$R/" 2>/dev/null
+fi
+stage "$(ls "$R"/fit_score/*.json "$R"/alg2_demos/*.json 2>/dev/null | wc -l) alg2 arms, $(echo "$dirs" | grep -c .) advil runs finished: done"
