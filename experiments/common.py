@@ -196,23 +196,39 @@ def parser(doc: str, runs: str, envs: list[str], seeds: int = 3, bc_seeds: bool 
     return ap
 
 
-def group_key(cell: Cell) -> tuple:
-    """Cells with equal keys differ only in expert_trajs: they run as one ``mboil_jax.batch``."""
-    return (cell.env, cell.algo, cell.behaviour, cell.seeds, cell.start_states, cell.horizon, cell.extra)
+def batch_groups(cells: list) -> list[list]:
+    """``cells`` (``Cell``s, or run_all's plan entries: dicts with a ``"cell"``) as they
+    run: the ones that differ only in expert_trajs and start_states run as one
+    ``mboil_jax.batch`` where they form a grid (every one of its modes at every one of its
+    counts: modes with the same counts join), modes outer, counts in the order given; a group of
+    one runs alone."""
+    cell = lambda x: x["cell"] if isinstance(x, dict) else x  # noqa: E731
+    by_key: dict[tuple, list] = {}
+    for x in cells:
+        c = cell(x)
+        by_key.setdefault((c.env, c.algo, c.behaviour, c.seeds, c.horizon, c.extra), []).append(x)
+    groups = []
+    for xs in by_key.values():
+        by_mode: dict[str, list] = {}
+        for x in xs:
+            by_mode.setdefault(cell(x).start_states, []).append(x)
+        by_counts: dict[tuple, list] = {}  # modes at the same counts: one grid
+        for ms in by_mode.values():
+            by_counts.setdefault(tuple(cell(x).expert_trajs for x in ms), []).append(ms)
+        for grids in by_counts.values():
+            groups.append([x for ms in grids for x in ms])
+    return groups
 
 
 def execute(cells: list[Cell], args) -> None:
     """Runs the given cells that are not finished yet (nothing with --plan-only). Cells
-    that differ only in the number of expert trajectories run together as one
-    ``python -m mboil_jax.batch`` invocation (their seeds become lanes of one vmapped
-    computation: one compile, one training loop); the others one by one."""
+    that differ only in the number of expert trajectories or the start-state mode run
+    together as one ``python -m mboil_jax.batch`` invocation (``batch_groups``: their seeds
+    become lanes of one vmapped computation: one compile, one training loop); the others one
+    by one."""
     if args.plan_only:
         return
-    groups: dict[tuple, list[Cell]] = {}
-    for c in cells:
-        if not is_done(c, args.runs_root):
-            groups.setdefault(group_key(c), []).append(c)
-    for group in groups.values():
+    for group in batch_groups([c for c in cells if not is_done(c, args.runs_root)]):
         if len(group) == 1:
             run_cell(group[0], args.runs_root, args.preset, train_args=train_args(args))
         else:
@@ -227,12 +243,19 @@ def train_args(args) -> list[str]:
 
 def training_dir(cells: list[Cell], runs_root: str) -> str:
     """Where a group's training checkpoints live: the cell's run directory, or for cells run as
-    one ``mboil_jax.batch`` (``group_key``) its ``--batch-dir``."""
+    one ``mboil_jax.batch`` (``batch_groups``) its ``--batch-dir``."""
     c0 = cells[0]
     if len(cells) == 1:
         return os.path.join(runs_root, c0.name)
-    name = c0.name.replace(f"-e{c0.expert_trajs}-", "-batch-" + "-".join(f"e{c.expert_trajs}" for c in cells) + "-")
+    counts, modes = batch_axes(cells)
+    name = c0.name.replace(f"-e{c0.expert_trajs}-{c0.start_states}-",
+                           "-batch-" + "-".join(f"e{n}" for n in counts) + "-" + "-".join(modes) + "-")
     return os.path.join(runs_root, name)
+
+
+def batch_axes(cells: list[Cell]) -> tuple[list[int], list[str]]:
+    """A batch group's expert-trajectory counts and start-state modes, in their order."""
+    return list(dict.fromkeys(c.expert_trajs for c in cells)), list(dict.fromkeys(c.start_states for c in cells))
 
 
 def epochs_checkpointed(run_dir: str) -> int:
@@ -245,14 +268,17 @@ def epochs_checkpointed(run_dir: str) -> int:
 
 def run_batch(cells: list[Cell], runs_root: str, preset: str, extra: list[str] = (),
               deadline: float | None = None, tag: str = "") -> None:
-    """One ``mboil_jax.batch`` invocation for cells that differ only in expert_trajs
-    (resumed if its batch directory exists; stopped at ``deadline``, see ``run_process``);
+    """One ``mboil_jax.batch`` invocation for cells that differ only in expert_trajs and
+    start_states, a ``batch_groups`` group (resumed if its batch directory exists; stopped at ``deadline``, see ``run_process``);
     records every finished cell (at ``record_path(cell, tag)``)."""
     c0 = cells[0]
     batch_dir = training_dir(cells, runs_root)
     args = c0.argv(runs_root, preset)
+    counts, modes = batch_axes(cells)
     i = args.index("--expert-trajs")
-    args[i:i + 2] = ["--expert-trajs", *(str(c.expert_trajs) for c in cells)]
+    args[i:i + 2] = ["--expert-trajs", *map(str, counts)]
+    i = args.index("--start-states")
+    args[i:i + 2] = ["--start-states", *modes]
     i = args.index("--run-dir")
     args[i:i + 2] = ["--run-dirs", *(os.path.join(runs_root, c.name) for c in cells), "--batch-dir", batch_dir]
     started = [os.path.join(batch_dir, "batch.json")] + [os.path.join(runs_root, c.name, "config.json") for c in cells]

@@ -56,7 +56,7 @@ import table3
 from mboil_jax.method.variants import VARIANTS
 from mboil_jax.run.config import PRESETS
 from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, constant_penalty,
-                    deterministic_demos, epochs_checkpointed, group_key, penalised, recorded, rollouts_of, run_batch,
+                    deterministic_demos, batch_groups, epochs_checkpointed, penalised, recorded, rollouts_of, run_batch,
                     run_cell, trains_policy, training_dir, tuned_penalty)
 
 TABLES = {"table1": table1, "table2": table2, "table3": table3, "horizon": horizon}
@@ -233,12 +233,10 @@ def run(entries: list[dict], args) -> dict:
             and (not args.algos or e["cell"].algo in args.algos)
             and (not getattr(args, "behaviours", None) or e["cell"].behaviour in args.behaviours)
             and (not getattr(args, "cells", None) or any(fnmatch.fnmatchcase(e["cell"].name, p) for p in args.cells))]
-    groups: dict[tuple, list[dict]] = {}
-    for e in todo:
-        groups.setdefault(group_key(e["cell"]), []).append(e)
+    groups = batch_groups(todo)
     # a batch's estimate: its most expensive cell plus the others' training parts would be
     # closer; the sum is the conservative figure the budget check uses
-    jobs = sorted(groups.values(), key=lambda g: -remaining_estimate(g, args.runs_root))
+    jobs = sorted(groups, key=lambda g: -remaining_estimate(g, args.runs_root))
     train_args = shlex.split(args.train_args or "")
     started, skipped = [], []
     with concurrent.futures.ThreadPoolExecutor(max_workers=args.concurrency) as pool:

@@ -36,13 +36,14 @@ def run(cfg: TrainConfig) -> dict:
 
 
 # identity fields that may differ between the cells of one batch
-BATCH_FREE = ("expert_trajs", "seeds")
+BATCH_FREE = ("expert_trajs", "seeds", "start_states")
 
 
 def run_batch(cfgs: list[TrainConfig], batch_dir: str | None = None) -> list[dict]:
-    """Runs several cells that differ only in ``expert_trajs`` and ``seeds`` as one
-    computation: every (cell, seed) pair is a *lane* of the same vmapped training step
-    (expert data zero-padded per lane), so the cells share one compile, one training loop
+    """Runs several cells that differ only in ``expert_trajs``, ``seeds`` and ``start_states``
+    as one computation: every (cell, seed) pair is a *lane* of the same vmapped training step
+    (expert data and start pools zero-padded per lane, each lane drawing its starts by its
+    cell's mode), so the cells share one compile, one training loop
     and one evaluation per chunk. Lane (cell, seed s) computes exactly what the cell run
     alone computes for seed s (same keys, same data). Each cell's run directory gets its
     ``config.json``, ``summary.json``, ``bc_policy``, ``final_policy`` and ``models``;
@@ -118,7 +119,10 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     lanes = [(i, s) for i, c in enumerate(cfgs) for s in c.seeds]  # (cell index, seed)
     seeds = [s for _, s in lanes]
     S = len(lanes)
-    labels = seeds if not multi else [f"e{cfgs[i].expert_trajs}s{s}" for i, s in lanes]
+    modes = [cfgs[i].start_states for i, _ in lanes]
+    mixed = len(set(modes)) > 1  # cells of several start-state modes: their lanes say which
+    labels = seeds if not multi else [f"e{cfgs[i].expert_trajs}" + (f"-{cfgs[i].start_states}-" if mixed else "")
+                                      + f"s{s}" for i, s in lanes]
     subsets = [select_trajectories(expert, cfgs[i].expert_trajs, s) for i, s in lanes]
     cfg = dataclasses.replace(base, seeds=tuple(seeds))  # the batch's lanes (seeds may repeat across cells)
     ac = ActorCritic(d, a, PolicyConfig(std_init=cfg.policy_std))
@@ -129,7 +133,8 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
         log_lines.append(msg)
         print(msg, flush=True)
 
-    cells_txt = ", ".join(f"{c.expert_trajs} expert trajectories (seeds {list(c.seeds)})" for c in cfgs)
+    cells_txt = ", ".join(f"{c.expert_trajs} expert trajectories" + (f", {c.start_states} starts" if mixed else "")
+                          + f" (seeds {list(c.seeds)})" for c in cfgs)
     say(f"[mboil_jax] {cfg.algo} on {cfg.env}: {cells_txt}, behaviour {cfg.behaviour}"
         f"{'' if behaviour is None else f' ({len(behaviour)} transitions)'}, device {device_name()}"
         + (f"; {len(cfgs)} cells batched as {S} lanes" if multi else ""))
@@ -157,7 +162,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     if v.trains_policy:
         results[cfg.algo], final_policy = run_model_based(cfg, work_dir, expert, behaviour, subsets, ac, act_fn, ref,
                                                           task, say, init_policy=bc_params if warm else None,
-                                                          labels=labels)
+                                                          labels=labels, start_modes=modes)
     if v.own_policy and not cfg.compare_bc:
         results.pop("bc", None)
 

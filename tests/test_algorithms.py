@@ -126,3 +126,65 @@ def test_reward_term_metrics_per_sample_over_valid_steps():
     assert float(flat["disc_score_mean"]) > m["disc_score_mean"] + 0.5
     zero = reward_term_metrics(jnp.asarray(score), jnp.zeros((H, N)), jnp.asarray(valid))  # lambda 0: no NaN
     assert float(zero["score_penalty_corr"]) == 0.0 and float(zero["penalty_std"]) == 0.0
+
+
+def test_each_lane_draws_its_own_start_mode_as_a_cell_of_that_mode_alone():
+    """Lanes of several start-state modes in one vmapped call (``EpochData.start_box`` /
+    ``start_shared_lo`` / ``start_shared_count``, pools from ``epoch_data.start_pools``) draw,
+    lane for lane, the start states that a one-mode batch of that lane's mode draws with the
+    static ``EpochConfig.start_states`` path and the pools a cell of that mode had before lanes
+    could mix modes; and the modes draw from where they should."""
+    from mboil_jax.method.algorithms import START_STATES
+    from mboil_jax.method.lanes import pad_stack
+    from mboil_jax.run.epoch_data import start_pools
+
+    rng = np.random.default_rng(3)
+    beh = rng.normal(size=(400, D)).astype(np.float32)
+    beh_first = np.zeros(400, bool)
+    beh_first[::40] = True  # 10 episodes
+    owns = [rng.normal(size=(n, D)).astype(np.float32) + 5.0 for n in (30, 60)]
+    own_first = [np.r_[True, np.zeros(n - 1, bool)] for n in (30, 60)]
+    own_first[1][30] = True
+    modes = list(START_STATES)  # one lane per mode: behaviour, expert, initial, arbitrary
+    lane_owns = [owns[i % 2] for i in range(len(modes))]
+    lane_first = [own_first[i % 2] for i in range(len(modes))]
+    key = jax.random.PRNGKey(0)
+
+    def data_of(pools, lanes):
+        seed, count = pad_stack(pools["own"])
+        dummy = jnp.zeros((lanes, 1))
+        return EpochData(model=None, expert_obs=dummy, expert_act=dummy, expert_next_obs=dummy,
+                         expert_count=jnp.zeros(lanes, jnp.int32), start_seed=seed, start_seed_count=count,
+                         start_shared=jnp.asarray(pools["shared"]), box_lo=jnp.stack(pools["box_lo"]),
+                         box_hi=jnp.stack(pools["box_hi"]), start_box=None, start_shared_lo=None, start_shared_count=None)
+
+    def draw(algo, data):
+        axes = EpochData(model=None, expert_obs=0, expert_act=0, expert_next_obs=0, expert_count=0, start_seed=0,
+                         start_seed_count=0, start_shared=None, box_lo=0, box_hi=0, start_box=0, start_shared_lo=0,
+                         start_shared_count=0)
+        axes = axes.replace(**{k: None for k in ("start_box", "start_shared_lo", "start_shared_count")
+                               if getattr(data, k) is None})
+        return np.asarray(jax.vmap(algo.sample_start, in_axes=(axes, None))(data, key))
+
+    mixed = start_pools(modes, beh, lane_owns, beh_first, lane_first)
+    data = data_of(mixed, len(modes)).replace(
+        start_box=jnp.asarray([m == "arbitrary" for m in modes]), start_shared_lo=jnp.asarray(mixed["shared_lo"]),
+        start_shared_count=jnp.asarray(mixed["shared_count"]))
+    algo = Algorithm2.__new__(Algorithm2)
+    algo.cfg = EpochConfig(rollouts=500)
+    lanes = draw(algo, data)
+    for j, m in enumerate(modes):
+        # a cell of mode m alone, as the trainer built it before lanes could mix modes
+        shared, own_j = (beh[beh_first], lane_owns[j][lane_first[j]]) if m == "initial" else (beh, lane_owns[j])
+        box = np.concatenate([shared, lane_owns[j]])
+        alone = {"shared": shared, "own": [own_j], "box_lo": [jnp.asarray(box.min(0))], "box_hi": [jnp.asarray(box.max(0))]}
+        static = Algorithm2.__new__(Algorithm2)
+        static.cfg = EpochConfig(rollouts=500, start_states=m)
+        np.testing.assert_array_equal(lanes[j], draw(static, data_of(alone, 1))[0], err_msg=m)
+    own = lambda j: {r.tobytes() for r in lane_owns[j]}  # noqa: E731
+    rows = lambda x: {r.tobytes() for r in x}  # noqa: E731
+    assert rows(lanes[0]) <= rows(beh) | own(0) and rows(lanes[0]) & rows(beh) and rows(lanes[0]) & own(0)
+    assert rows(lanes[1]) <= own(1)
+    assert rows(lanes[2]) <= rows(beh[beh_first]) | rows(lane_owns[2][lane_first[2]])
+    assert not rows(lanes[3]) & (rows(beh) | own(3))
+    assert np.all(lanes[3] >= np.asarray(mixed["box_lo"][3])) and np.all(lanes[3] <= np.asarray(mixed["box_hi"][3]))

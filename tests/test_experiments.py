@@ -1028,3 +1028,44 @@ def test_run_all_does_not_start_a_group_whose_turn_comes_after_the_budget(launch
     assert launched == []
     run_all.run_group(cells, str(tmp_path / "runs"), [], deadline=time.time() + 600)
     assert len(launched) == 1 and launched[0][launched[0].index("-m") + 1] == "mboil_jax.batch"
+
+
+def test_batch_groups_join_start_modes_at_the_same_counts_into_one_batch(monkeypatch, tmp_path):
+    """Table 2's start-state modes (3 trajectories each) run as one batch (modes outer, one run
+    directory per cell in that order); Table 1's behaviour cells at other counts stay their own
+    batch (its directory keeps its name); other settings never join."""
+    import table1
+    import table2
+
+    t1 = [table1.cell_of("hopper", n, "alg2_w") for n in (1, 3, 10, 30)]
+    t2 = [c for c in table2.cells(["hopper"]) if c.start_states != "behaviour"]
+    other = table2.cells(["walker2d"], ["initial"])
+    groups = common.batch_groups(t1 + t2 + other)
+    assert [[(c.env, c.start_states, c.expert_trajs) for c in g] for g in groups] == [
+        [("hopper", "behaviour", n) for n in (1, 3, 10, 30)],
+        [("hopper", m, 3) for m in ("initial", "expert", "arbitrary")],
+        [("walker2d", "initial", 3)]]
+    runs = str(tmp_path)
+    assert common.training_dir(groups[0], runs) == os.path.join(runs, "hopper-alg2-w-batch-e1-e3-e10-e30-behaviour-h10")
+    assert common.training_dir(groups[1], runs) == os.path.join(runs, "hopper-alg2-w-batch-e3-initial-expert-arbitrary-h10")
+    # a grid (two modes at two counts) is one batch; run_all's plan entries group the same way
+    grid = [dataclasses_replace(c, start_states=m) for m in ("initial", "expert") for c in t1[:2]]
+    entries = [{"cell": c, "status": "missing"} for c in grid]
+    assert [[e["cell"] for e in g] for g in common.batch_groups(entries)] == [grid]
+    seen = []
+    monkeypatch.setattr(common, "run_process", lambda cmd, deadline: seen.append(cmd) or 0)
+    monkeypatch.setattr(common, "run_cell", lambda *a, **k: None)
+    common.run_batch(groups[1], runs, "paper")
+    cmd = seen[0]
+    assert cmd[cmd.index("--expert-trajs") + 1:cmd.index("--expert-trajs") + 3] == ["3", "--seeds"]
+    i = cmd.index("--start-states")
+    assert cmd[i + 1:i + 4] == ["initial", "expert", "arbitrary"]
+    i = cmd.index("--run-dirs")
+    assert cmd[i + 1:i + 4] == [os.path.join(runs, c.name) for c in groups[1]]
+    assert cmd[i + 4:i + 6] == ["--batch-dir", common.training_dir(groups[1], runs)]
+
+
+def dataclasses_replace(cell, **kw):
+    import dataclasses
+
+    return dataclasses.replace(cell, **kw)

@@ -228,6 +228,37 @@ def test_batch_of_cells_matches_each_cell_run_alone(assets, uninterrupted, tmp_p
     assert len(rows) == 1 + 6 * 4 and rows[1].split(",")[1] == "e2s0"
 
 
+def test_batch_of_start_modes_matches_each_cell_run_alone(assets, uninterrupted, tmp_path):
+    """mboil_jax.batch with two start-state modes (expert, then behaviour; 2 trajectories,
+    seeds 0 1) as 4 lanes: the behaviour cell, in lanes 2-3, reproduces the cell run alone by
+    mboil_jax.train; the expert-start lanes train on other rollouts; each cell's summary
+    names its own mode."""
+    import jax
+
+    from mboil_jax.run.load import policy_params
+
+    run_a, _, _ = uninterrupted
+    tmp = str(tmp_path)
+    dirs = [os.path.join(tmp, "expert"), os.path.join(tmp, "behaviour")]
+    cmd = train_cmd(assets, dirs[0], "--start-states", "expert", "behaviour")
+    cmd[cmd.index("mboil_jax.train")] = "mboil_jax.batch"
+    i = cmd.index("--run-dir")
+    cmd[i:i + 2] = ["--run-dirs", *dirs, "--batch-dir", os.path.join(tmp, "batch")]
+    p = subprocess.run(cmd, env=cli_env(assets, tmp), capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "2 cells batched as 4 lanes" in p.stdout and "expert starts" in p.stdout
+    sa = json.load(open(os.path.join(run_a, "summary.json")))
+    se, sb = (json.load(open(os.path.join(d, "summary.json"))) for d in dirs)
+    assert (se["start_states"], sb["start_states"]) == ("expert", "behaviour") and sa["start_states"] == "behaviour"
+    for x, y in zip(jax.tree_util.tree_leaves(policy_params(dirs[1])), jax.tree_util.tree_leaves(policy_params(run_a))):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=2e-5)
+    np.testing.assert_allclose(sb["scores"], sa["scores"], atol=1e-3)
+    pe = jax.tree_util.tree_leaves(policy_params(dirs[0]))[0]
+    assert not np.allclose(np.asarray(pe), np.asarray(jax.tree_util.tree_leaves(policy_params(run_a))[0]), atol=1e-3)
+    rows = open(os.path.join(tmp, "batch", "metrics.csv")).read().splitlines()
+    assert rows[1].split(",")[1] == "e2-expert-s0"
+
+
 def test_existing_run_dir_needs_resume_or_overwrite(assets, uninterrupted):
     run_a, _, tmp = uninterrupted
     env = cli_env(assets, tmp)

@@ -80,6 +80,11 @@ class EpochData(struct.PyTreeNode):
     zero-padded to a common length; ``expert_count``/``start_seed_count`` give the number
     of real rows (only those are ever sampled). box_lo/box_hi ``[d]``:
     the data's bounding box ('arbitrary' starts).
+
+    Each lane's own start-state mode (the trainer's data; None: ``EpochConfig.start_states``
+    for every lane): ``start_box`` (bool) draws uniformly from the box, else from the union of
+    ``start_shared[start_shared_lo : start_shared_lo + start_shared_count]`` and the lane's
+    own pool ('expert': count 0; 'initial': the block of episode starts).
     """
 
     model: EnsembleModel
@@ -99,11 +104,14 @@ class EpochData(struct.PyTreeNode):
     over lambda is a vmap axis and compiles once."""
     bc_coef: jax.Array | None = None
     """BC weight (per seed, scalar); None: ``PPOConfig.bc_coef``"""
+    start_box: jax.Array | None = None
+    start_shared_lo: jax.Array | None = None
+    start_shared_count: jax.Array | None = None
 
 
 PER_SEED_AXES = EpochData(model=0, expert_obs=0, expert_act=0, expert_next_obs=0, expert_count=0, start_seed=0,
                           start_seed_count=0, start_shared=None, box_lo=0, box_hi=0, reward_params=0,
-                          penalty_coef=0, bc_coef=0)
+                          penalty_coef=0, bc_coef=0, start_box=0, start_shared_lo=0, start_shared_count=0)
 
 
 class Algorithm2:
@@ -132,7 +140,17 @@ class Algorithm2:
 
     # ------------------------------------------------------------------ pieces
     def sample_start(self, data: EpochData, key):
+        """``[N, d]`` start states of one lane (the same draws, mode for mode, whether the
+        mode is the lane's own (``EpochData.start_box``) or ``EpochConfig.start_states``)."""
         n = self.cfg.rollouts
+        if data.start_box is not None:
+            p, q, lo = data.start_shared_count, data.start_seed_count, data.start_shared_lo
+            i = jax.random.randint(key, (n,), 0, p + q)
+            shared = data.start_shared[lo + jnp.clip(i, 0, jnp.maximum(p - 1, 0))]
+            own = data.start_seed[jnp.clip(i - p, 0, q - 1)]
+            u = jax.random.uniform(key, data.box_lo.shape[:-1] + (n, data.box_lo.shape[-1]))
+            box = data.box_lo + u * (data.box_hi - data.box_lo)
+            return jnp.where(data.start_box, box, jnp.where((i < p)[:, None], shared, own))
         if self.cfg.start_states == "arbitrary":
             u = jax.random.uniform(key, data.box_lo.shape[:-1] + (n, data.box_lo.shape[-1]))
             return data.box_lo + u * (data.box_hi - data.box_lo)

@@ -16,9 +16,44 @@ from mboil_jax.run.inputs import episode_envs
 from mboil_jax.run.lane_models import dynamics_config, fit_lane_models
 
 
-def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=None):
+def episode_starts(ds) -> np.ndarray:
+    """``[rows]`` bool: the rows that begin an episode."""
+    return np.r_[True, ds.episode[1:] != ds.episode[:-1]]
+
+
+def start_pools(modes: list[str], shared_rows, own_rows: list, shared_first, own_first: list) -> dict:
+    """Each lane's start-state pools for its mode (``modes[i]``, one of ``START_STATES``; no
+    'behaviour' without ``shared_rows``). ``shared_rows [P, d]``: the behaviour data's start
+    rows (None without behaviour data), ``own_rows[i] [Q_i, d]``: lane i's expert subset's;
+    ``shared_first`` / ``own_first[i]``: which of them begin an episode. Returns ``shared``
+    (the rows the lanes share: the behaviour data's episode starts where a lane is 'initial',
+    then all its rows where one needs them), per lane ``shared_lo`` / ``shared_count`` (its
+    range in ``shared``; 0 rows for 'expert' and 'arbitrary'), ``own`` (its own pool: its
+    subset's episode starts for 'initial', else all its rows) and ``box_lo`` / ``box_hi``
+    (the box of the behaviour and own rows, 'arbitrary'). A batch of one mode gets the layout a
+    cell of that mode gets alone."""
+    blocks, lo = [], {}
+    if "initial" in modes:
+        first = shared_rows[shared_first] if shared_rows is not None else own_rows[0][own_first[0]][:1]
+        lo["initial"] = (0, len(first))
+        blocks.append(first)
+    if shared_rows is not None and (set(modes) - {"initial"} or not blocks):
+        lo["rows"] = (sum(len(b) for b in blocks), len(shared_rows))
+        blocks.append(shared_rows)
+    if not blocks:  # no behaviour data and no lane that reads it
+        blocks.append(own_rows[0][:1])
+    shared = np.concatenate(blocks) if len(blocks) > 1 else blocks[0]
+    box_rows = [own if shared_rows is None else np.concatenate([shared_rows, own]) for own in own_rows]
+    ranges = [lo["initial"] if m == "initial" else lo["rows"] if m == "behaviour" else (0, 0) for m in modes]
+    return {"shared": shared, "shared_lo": [r[0] for r in ranges], "shared_count": [r[1] for r in ranges],
+            "own": [own[first] if m == "initial" else own for m, own, first in zip(modes, own_rows, own_first)],
+            "box_lo": [b.min(0) for b in box_rows], "box_hi": [b.max(0) for b in box_rows]}
+
+
+def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=None, start_modes=None):
     """Fits (or loads) T_l per expert subset and builds the algorithm and its per-seed
-    ``EpochData``: returns (algo, data, fit_infos). Shared by the trainer and sweeps."""
+    ``EpochData``: returns (algo, data, fit_infos). Shared by the trainer and sweeps.
+    ``start_modes``: each lane's start-state mode (default ``cfg.start_states`` for all)."""
     import jax
     import jax.numpy as jnp
 
@@ -45,10 +80,10 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
         if cfg.penalty_scale == "data":
             say(f"penalty: U_ref (mean {cfg.penalty} U on each model's training data, state units) "
                 f"{[round(f['penalty_ref'], 4) for f in fit_infos]}; reward = score - {cfg.penalty_coef} * U / U_ref")
-    start_mode = cfg.start_states
-    if behaviour is None and start_mode == "behaviour":
+    modes = list(start_modes or [cfg.start_states] * S)
+    if behaviour is None and "behaviour" in modes:
         say("start states: no behaviour data, 'behaviour' falls back to 'expert'")
-        start_mode = "expert"
+        modes = ["expert" if m == "behaviour" else m for m in modes]
     stack = lambda xs: jnp.stack([jnp.asarray(x) for x in xs])  # noqa: E731
 
     def rows(ds):
@@ -60,33 +95,26 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
                             "datasets; these have none (e.g. Minari imports)")
         return np.concatenate([ds.qpos, ds.qvel], -1).astype(np.float32)
 
-    def initial_states(ds):
-        first = np.r_[True, ds.episode[1:] != ds.episode[:-1]]
-        return rows(ds)[first]
-
-    if start_mode == "initial":
-        shared = initial_states(behaviour) if behaviour is not None else initial_states(subsets[0])[:1]
-        own = [initial_states(s) for s in subsets]
-    else:
-        shared = rows(behaviour) if behaviour is not None else rows(subsets[0])[:1]
-        own = [rows(s) for s in subsets]
-    all_obs = [np.concatenate([shared, rows(s)]) for s in subsets]
+    pools = start_pools(modes, None if behaviour is None else rows(behaviour), [rows(s) for s in subsets],
+                        None if behaviour is None else episode_starts(behaviour), [episode_starts(s) for s in subsets])
     expert_obs, expert_count = pad_stack([s.observations for s in subsets])
-    start_seed, start_seed_count = pad_stack(own)
+    start_seed, start_seed_count = pad_stack(pools["own"])
     data = EpochData(
         model=jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models) if models else None,
         expert_obs=expert_obs,
         expert_act=pad_stack([s.actions for s in subsets])[0],
         expert_next_obs=pad_stack([s.next_observations for s in subsets])[0],
         expert_count=expert_count,
-        start_seed=start_seed, start_seed_count=start_seed_count, start_shared=jnp.asarray(shared),
-        box_lo=stack([o.min(0) for o in all_obs]), box_hi=stack([o.max(0) for o in all_obs]),
+        start_seed=start_seed, start_seed_count=start_seed_count, start_shared=jnp.asarray(pools["shared"]),
+        box_lo=stack(pools["box_lo"]), box_hi=stack(pools["box_hi"]),
+        start_box=jnp.asarray([m == "arbitrary" for m in modes]),
+        start_shared_lo=jnp.asarray(pools["shared_lo"], jnp.int32),
+        start_shared_count=jnp.asarray(pools["shared_count"], jnp.int32),
         penalty_coef=jnp.asarray([cfg.penalty_coef / (f["penalty_ref"] if cfg.penalty_scale == "data" else 1.0)
                                   if v.penalised else 0.0 for f in (fit_infos or [{}] * S)], jnp.float32),
         bc_coef=jnp.full((S,), cfg.bc_coef if v.bc_term else 0.0, jnp.float32),
     )
-    epoch_cfg = EpochConfig(horizon=cfg.horizon, rollouts=cfg.rollouts,
-                            start_states=start_mode if start_mode != "behaviour" or behaviour is not None else "expert")
+    epoch_cfg = EpochConfig(horizon=cfg.horizon, rollouts=cfg.rollouts, start_states=modes[0])  # lanes: data.start_box
     reward_model = None
     if v.reward == "reward_model":
         from mboil_jax.method.reward_model import RewardModel

@@ -18,11 +18,12 @@ from mboil_jax.util.io import atomic_write_json
 
 
 def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, task, say, init_policy=None,
-                    labels=None):
+                    labels=None, start_modes=None):
     """Algorithm 2 and its model-based variants: one code path, chosen by ``cfg.algo``.
     ``cfg.seeds`` holds one seed per lane (``subsets``); ``labels`` name the lanes in the
     logs (default: the seeds). ``init_policy``: stacked per-lane policy parameters to
-    start from (``--policy-init bc``). Returns (result dict, final stacked policy)."""
+    start from (``--policy-init bc``); ``start_modes``: each lane's start-state mode (default
+    ``cfg.start_states``). Returns (result dict, final stacked policy)."""
     import jax
     import jax.numpy as jnp
 
@@ -35,7 +36,8 @@ def run_model_based(cfg, run_dir, expert, behaviour, subsets, ac, act_fn, ref, t
     seeds = list(cfg.seeds)
     S = len(seeds)
     t_prep = time.time()
-    algo, data, fit_infos = prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir)
+    algo, data, fit_infos = prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir,
+                                                start_modes=start_modes)
     prep_wall = time.time() - t_prep
     seed_keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
     mesh = seed_mesh(S)
