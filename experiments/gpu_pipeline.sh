@@ -10,7 +10,10 @@
 # kept). Datasets built on CPUs with other BLAS kernels differ in their last bits (the H100
 # and H200 hosts' do), so a re-run meant to pair with a recorded cell brings that cell's
 # datasets; cached fits are loaded, snapshots resumed, and each record's fit_segments says
-# where which epochs ran.
+# where which epochs ran. CACHE_OUT=1 has experiments/gpu_pack.sh also bring this host's fits of
+# whole datasets (experiments/cache_pack.py: the shared fits, not the fine-tunes) as
+# cache_models.tgz.partNN; gpu_unpack.sh puts them into runs/cache_in, for CACHE_IN=runs/cache_in
+# on the next machine.
 DIR=${2:?usage: $1 OUT_DIR BUDGET_S}
 BUDGET=${3:?usage: $1 OUT_DIR BUDGET_S}
 if [ -n "${CACHE_IN:-}" ]; then
@@ -23,6 +26,7 @@ left() { echo $(( BUDGET - ($(date +%s) - T0) )); }
 stage() { echo "$(( $(date +%s) - T0 )) s: $*" | tee -a "$LOG/stages.txt"; }
 LOG=$DIR/logs; R=$DIR/results
 mkdir -p "$LOG" "$R/cells"; : > "$LOG/stages.txt"
+rm -f "$DIR/cache_out"; [ -n "${CACHE_OUT:-}" ] && echo "${MBOIL_CACHE:-$HOME/.cache/mboil_jax}" > "$DIR/cache_out"
 rm -rf "$DIR/repo"; cp -r "$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)" "$DIR/repo"; cd "$DIR/repo" || exit 2
 export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
 # cpu_data ENV KIND [ARGS...]: build (or find cached) a dataset on the host's CPU, one thread

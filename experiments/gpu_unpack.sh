@@ -55,4 +55,11 @@ if ls "$F"/resume_run_all.tgz.part* >/dev/null 2>&1; then  # groups stopped befo
     || { echo "gpu_unpack: the parts $F/resume_run_all.tgz.part* do not join into a readable archive" >&2; exit 2; }
   echo "resume: runs/resume/run_all.tgz ($(du -h runs/resume/run_all.tgz | cut -f1)); the next gpu_run_all.sh run continues them with RESUME_IN=runs/resume/run_all.tgz"
 fi
+if ls "$F"/cache_models.tgz.part* >/dev/null 2>&1; then  # fitted models (CACHE_OUT=1)
+  mkdir -p runs && cat "$F"/cache_models.tgz.part* > runs/.cache_models.tmp \
+    && tar tzf runs/.cache_models.tmp > /dev/null && mkdir -p runs/cache_in && tar xzf runs/.cache_models.tmp -C runs/cache_in \
+    || { rm -f runs/.cache_models.tmp; echo "gpu_unpack: the parts $F/cache_models.tgz.part* do not join into a readable archive" >&2; exit 2; }
+  rm -f runs/.cache_models.tmp
+  echo "models: $(ls runs/cache_in/datasets/models/*.json | wc -l) fits in runs/cache_in; the next pipeline loads them with CACHE_IN=runs/cache_in"
+fi
 if [ -d "$G/policies" ]; then cp "$G"/policies/*.npz experiments/results/policies/ && ls "$G/policies"; fi

@@ -104,3 +104,44 @@ def test_unpack_names_a_missing_archive(tmp_path):
     r = subprocess.run(["bash", os.path.join(ROOT, "experiments", "gpu_unpack.sh"), str(tmp_path)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "results.tgz does not exist" in r.stderr
+
+
+def test_fitted_models_of_whole_datasets_travel_to_the_next_machine(tmp_path):
+    """A pipeline run with CACHE_OUT=1: gpu_pack.sh brings the cache's fits of whole datasets
+    (experiments/cache_pack.py: a model whose data_sha256 is a cached dataset's) with their info
+    files, not the fine-tunes, snapshots or locks; gpu_unpack.sh lays them out in runs/cache_in
+    like the cache, for CACHE_IN on the next machine."""
+    import json
+
+    cache = tmp_path / "cache"
+    models = cache / "datasets" / "models"
+    models.mkdir(parents=True)
+    (cache / "datasets" / "hopper_w_1000000_seed0_g2.npz.json").write_text(json.dumps({"sha256": "aaa"}))
+    for tag, sha in (("shared", "aaa"), ("finetune", "bbb")):
+        (models / f"model_{tag}").mkdir()
+        (models / f"model_{tag}" / "w").write_bytes(os.urandom(1000))
+        (models / f"model_{tag}.json").write_text(json.dumps({"data_sha256": sha, "epochs": 7, "stop": "early_stopping"}))
+    (models / "model_half").mkdir()  # a save cut off before its info file
+    (models / "model_shared.lock").write_text("")
+    (models / "lanes_x.partial").mkdir()
+    work = tmp_path / "work"
+    (work / "results").mkdir(parents=True)
+    (work / "logs").mkdir()
+    (work / "logs" / "stages.txt").write_text("0 s: start\n9 s: done\n")
+    (work / "cache_out").write_text(str(cache))
+    dest = tmp_path / "dest"
+    r = subprocess.run(["bash", os.path.join(ROOT, "experiments", "gpu_pack.sh"), str(work), str(dest), "30"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert sorted(os.listdir(dest)) == ["cache_models.tgz.part00", "results.tgz"]
+    assert [json.loads(x)["tag"] for x in (work / "cache" / "packed.txt").read_text().splitlines()] == ["shared"]
+
+    repo = tmp_path / "repo"
+    (repo / "experiments" / "results" / "cells").mkdir(parents=True)
+    (repo / "experiments" / "gpu_unpack.sh").write_text(open(os.path.join(ROOT, "experiments", "gpu_unpack.sh")).read())
+    r = subprocess.run(["bash", str(repo / "experiments" / "gpu_unpack.sh"), str(dest)], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    got = repo / "runs" / "cache_in" / "datasets" / "models"
+    assert sorted(os.listdir(got)) == ["model_shared", "model_shared.json"] and "CACHE_IN=runs/cache_in" in r.stdout
+    assert (got / "model_shared" / "w").read_bytes() == (models / "model_shared" / "w").read_bytes()
