@@ -21,7 +21,8 @@ import glob
 import json
 import os
 import sys
-import tarfile
+
+from mboil_jax.util.io import atomic_write_tgz
 
 
 def whole_dataset_fits(cache_dir: str) -> list[dict]:
@@ -49,14 +50,8 @@ def pack(cache_dir: str, out: str) -> list[dict]:
     fits = whole_dataset_fits(cache_dir)
     if not fits:
         return []
-    tmp = out + ".tmp"
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    with tarfile.open(tmp, "w:gz") as tar:
-        for f in fits:
-            for suffix in ("", ".json"):
-                rel = os.path.join("datasets", "models", f"model_{f['tag']}{suffix}")
-                tar.add(os.path.join(cache_dir, rel), arcname=rel)
-    os.replace(tmp, out)
+    atomic_write_tgz(out, cache_dir, [os.path.join("datasets", "models", f"model_{f['tag']}{suffix}")
+                                      for f in fits for suffix in ("", ".json")])
     return fits
 
 

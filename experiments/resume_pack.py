@@ -16,7 +16,8 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tarfile
+
+from mboil_jax.util.io import atomic_write_tgz
 
 
 def kept(path: str) -> bool:
@@ -44,13 +45,7 @@ def pack(run_all_json: str, runs_root: str, out: str) -> list[str]:
         raise ValueError(f"{run_all_json}: groups_stopped lists directories outside {runs_root}: {outside}")
     if not dirs:
         return []
-    tmp = out + ".tmp"
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    with tarfile.open(tmp, "w:gz") as tar:
-        for d in dirs:
-            tar.add(os.path.join(root, d), arcname=d,
-                    filter=lambda ti: ti if kept(os.path.join(root, ti.name)) else None)
-    os.replace(tmp, out)
+    atomic_write_tgz(out, root, dirs, keep=lambda ti: kept(os.path.join(root, ti.name)))
     return dirs
 
 

@@ -48,3 +48,17 @@ def atomic_write_json(path: str, obj) -> None:
 
 def atomic_write_text(path: str, text: str) -> None:
     atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def atomic_write_tgz(path: str, root: str, members: list[str], keep=None) -> None:
+    """A gzipped tar at ``path`` (atomically, as ``atomic_write``) of ``root/m`` under the name
+    ``m`` for each ``m`` in ``members`` (folders with their contents); ``keep(tarinfo) -> bool``
+    leaves entries out."""
+    import tarfile
+
+    def write(f):
+        with tarfile.open(fileobj=f, mode="w:gz") as tar:
+            for m in members:
+                tar.add(os.path.join(root, m), arcname=m, filter=None if keep is None else lambda ti: ti if keep(ti) else None)
+
+    atomic_write(path, write)
