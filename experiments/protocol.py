@@ -366,20 +366,22 @@ PENDING = [
      "command": "bash experiments/gpu_fit_protocol.sh OUT_DIR BUDGET_S", "done_by_rows": FIT_CHANGE},
     {"change": "model fits to early stopping (alg2 score)", "before": "--model-max-epochs 30 --model-finetune-epochs 3",
      "after": "the paper preset's early stopping (max 200 epochs, patience 5; fine-tune 10)",
-     "command": "bash experiments/gpu_fit_protocol.sh OUT_DIR BUDGET_S (its alg2 score stage: python "
-                "experiments/tune_alg2.py --env ENV --preset paper --epochs 1000 --penalty-coefs LAMBDA on tuning seeds "
+     "command": "bash experiments/gpu_protocol_rows.sh OUT_DIR BUDGET_S with ROWS=fit, or gpu_fit_protocol.sh's alg2 "
+                "score stage (python experiments/tune_alg2.py --env ENV --preset paper --epochs 1000 --penalty-coefs LAMBDA on tuning seeds "
                 "10-12, with and without --model-max-epochs 30 --model-finetune-epochs 3, "
                 "--out experiments/results/fit_score/ENV_{capped,early}.json)", "done_by_rows": SCORE_CHANGE},
     {"change": DEMO_CHANGE, "before": "deterministic actions (--expert-demos deterministic)",
      "after": "sampled actions (the default)",
-     "command": "bash experiments/gpu_run_all.sh OUT_DIR BUDGET_S with RUN_ALGOS=alg2 RUN_BEHAVIOURS=w "
+     "command": "bash experiments/gpu_protocol_rows.sh OUT_DIR BUDGET_S with ROWS=demos (tuning seeds, 1000 epochs), "
+                "or bash experiments/gpu_run_all.sh OUT_DIR BUDGET_S with RUN_ALGOS=alg2 RUN_BEHAVIOURS=w "
                 "RUN_ABLATION=det-demos TRAIN_ARGS='--expert-demos deterministic' RUN_DATA='expert_det w' (Table 1's "
                 "alg2 w cells, reported seeds, as ablations: results/table1.md, 'Ablations'); on tuning seeds: python "
                 "experiments/tune_alg2.py --env ENV --preset paper --epochs 2000 --penalty-coefs LAMBDA --expert-demos D "
                 "--out experiments/results/alg2_demos/ENV_D.json for D in deterministic sampled",
      "done_by_rows": DEMO_CHANGE},
     {"change": "adversarial IL rollouts", "before": "--rollouts 1000", "after": "5000 rollouts per epoch (the default)",
-     "command": "bash experiments/gpu_advil_rollouts.sh OUT_DIR BUDGET_S (python -m mboil_jax.train --env ENV --algo advil "
+     "command": "bash experiments/gpu_protocol_rows.sh OUT_DIR BUDGET_S with ROWS=advil, or "
+                "bash experiments/gpu_advil_rollouts.sh OUT_DIR BUDGET_S (python -m mboil_jax.train --env ENV --algo advil "
                 "--preset paper --epochs 1000 --seeds 10 11 12 --rollouts R --run-dir RUNS/ENV_rR for R in 1000 5000, "
                 "then python experiments/summarise_runs.py advil_rollouts RUNS/*_r*; on the 2-core CPU one epoch at 5000 "
                 "rollouts took 133 s for the three seeds, results/logs/9abba20/advil_cpu_speed_probe.log, so 1000 epochs "
