@@ -463,6 +463,18 @@ def plot_uncertainty(reps: list[dict], path: str) -> None:
     _save(fig, path)
 
 
+FIT_KEYS = ("epochs", "stop", "holdout_mse_elites", "tag", "fit_segments")
+
+
+def fit_summary(info: dict) -> dict:
+    """A fit record's epochs, stop reason, holdout MSE, cache tag and ``fit_segments`` (which
+    machine ran which epochs), with its shared fit's the same way where it is a fine-tune."""
+    out = {k: info[k] for k in FIT_KEYS if k in info}
+    if info.get("shared_fit"):
+        out["shared_fit"] = {k: info["shared_fit"][k] for k in FIT_KEYS if k in info["shared_fit"]}
+    return out
+
+
 # --------------------------------------------------------------------------- entry
 def diagnose(args: DiagnoseArgs) -> dict:
     import time
@@ -506,6 +518,8 @@ def diagnose(args: DiagnoseArgs) -> dict:
         k: getattr(args, k) for k in ("env", "behaviour", "expert_trajs", "seed", "preset", "model_max_epochs",
                                       "model_finetune_epochs", "model_logvar_bounds", "model_logvar_min",
                                       "policy_file")}
+    if src.fit_info:  # the refit T_l (not the cell's own): where and how long it was fitted
+        rep["model_fit"] = fit_summary(src.fit_info)
     plot_uncertainty([rep], os.path.join(out_dir, "uncertainty.png"))
     rep["provenance"] = record(t0, "python -m mboil_jax.diagnose")  # wall_s: the whole diagnose so far
     atomic_write_json(os.path.join(out_dir, "uncertainty.json"), rep)

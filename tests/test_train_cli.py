@@ -602,3 +602,19 @@ def test_fine_tunes_as_lanes_give_the_models_of_one_by_one(assets, tmp_path):
     said.clear()
     lane_models.fit_lane_models(lanes_cfg, dyn, behaviour, subsets, say=said.append)
     assert sum(m.startswith("loaded cached dynamics model") for m in said) == 4  # the shared fit and 3 fine-tunes
+
+
+def test_diagnose_names_the_refit_it_measured():
+    """A diagnose report from a setting (``--env``) refits T_l; ``fit_summary`` keeps where and how
+    long (its own and its shared fit's epochs, stop reason, holdout MSE, tag, machines), not the
+    fit's history."""
+    from mboil_jax.diagnose import fit_summary
+
+    seg = [{"epochs": [0, 135], "device": "gpu:NVIDIA H200", "wall_s": 216.4}]
+    info = {"epochs": 10, "stop": "max_epochs", "holdout_mse_elites": 0.003, "tag": "ft", "history": [1, 2],
+            "fit_segments": [{"epochs": [0, 10], "device": "cpu:cpu", "wall_s": 300.0}],
+            "shared_fit": {"epochs": 135, "stop": "early_stopping", "tag": "114accf3", "fit_segments": seg, "history": [3]}}
+    out = fit_summary(info)
+    assert out["shared_fit"] == {"epochs": 135, "stop": "early_stopping", "tag": "114accf3", "fit_segments": seg}
+    assert "history" not in out and out["fit_segments"][0]["device"] == "cpu:cpu" and out["tag"] == "ft"
+    assert "shared_fit" not in fit_summary({"epochs": 3, "stop": "early_stopping"})
