@@ -268,9 +268,9 @@ def epochs_checkpointed(run_dir: str) -> int:
 
 def run_batch(cells: list[Cell], runs_root: str, preset: str, extra: list[str] = (),
               deadline: float | None = None, tag: str = "") -> None:
-    """One ``mboil_jax.batch`` invocation for cells that differ only in expert_trajs and
-    start_states, a ``batch_groups`` group (resumed if its batch directory exists; stopped at ``deadline``, see ``run_process``);
-    records every finished cell (at ``record_path(cell, tag)``)."""
+    """One ``mboil_jax.batch`` invocation for a ``batch_groups`` group (cells that differ only
+    in expert_trajs and start_states; resumed if its batch directory exists; stopped at
+    ``deadline``, see ``run_process``); records every finished cell (at ``record_path(cell, tag)``)."""
     c0 = cells[0]
     batch_dir = training_dir(cells, runs_root)
     args = c0.argv(runs_root, preset)

@@ -6,7 +6,8 @@
         --seeds 0 1 2 --run-dirs runs/initial runs/expert runs/arbitrary --batch-dir runs/starts
 
 Takes every flag of ``python -m mboil_jax.train``; ``--expert-trajs`` and ``--start-states``
-take several values, one cell per (mode, count) pair, modes outer (``--run-dirs`` in that order). All (cell, seed) pairs become lanes of one vmapped training step
+take several values, one cell per (mode, count) pair, modes outer (``--run-dirs`` in that
+order). All (cell, seed) pairs become lanes of one vmapped training step
 (one compile, one loop, one evaluation per chunk), and each cell's run directory gets the
 ``summary.json`` (and policies, models) that ``mboil_jax.train`` would have written for
 it alone; the batch's checkpoints and logs live in ``--batch-dir`` (``--resume`` continues
@@ -21,13 +22,16 @@ from typing import Literal
 from mboil_jax.run.config import TrainConfig
 
 
+StartMode = Literal["behaviour", "expert", "initial", "arbitrary"]
+
+
 @dataclasses.dataclass(frozen=True)
 class BatchConfig(TrainConfig):
     """Run several cells (one per --start-states and --expert-trajs pair) as lanes of one computation."""
 
     expert_trajs: tuple[int, ...] = (1, 3, 10, 30)  # type: ignore[assignment]
     """one cell per value (and start-state mode)"""
-    start_states: tuple[Literal["behaviour", "expert", "initial", "arbitrary"], ...] = ("behaviour",)  # type: ignore[assignment]
+    start_states: tuple[StartMode, ...] = ("behaviour",)  # type: ignore[assignment]
     """one cell per mode (and expert-trajectory count)"""
     run_dirs: tuple[str, ...] = ()
     """one run directory per cell (default: runs/ENV-ALGO-BEHAVIOUR-eN)"""
@@ -48,8 +52,8 @@ class BatchConfig(TrainConfig):
             raise UserError(f"--run-dirs needs one directory per (--start-states, --expert-trajs) pair, modes outer: "
                             f"got {len(self.run_dirs)} for {len(pairs)}")
         common = {f.name: getattr(self, f.name) for f in dataclasses.fields(TrainConfig)}
-        return [TrainConfig(**dict(common, start_states=m, expert_trajs=n, run_dir=self.run_dirs[i] if self.run_dirs else None))
-                for i, (m, n) in enumerate(pairs)]
+        dirs = self.run_dirs or [None] * len(pairs)
+        return [TrainConfig(**dict(common, start_states=m, expert_trajs=n, run_dir=d)) for (m, n), d in zip(pairs, dirs)]
 
     @property
     def default_batch_dir(self) -> str:

@@ -58,7 +58,8 @@ def atomic_write_tgz(path: str, root: str, members: list[str], keep=None) -> Non
 
     def write(f):
         with tarfile.open(fileobj=f, mode="w:gz") as tar:
+            only = None if keep is None else (lambda ti: ti if keep(ti) else None)
             for m in members:
-                tar.add(os.path.join(root, m), arcname=m, filter=None if keep is None else lambda ti: ti if keep(ti) else None)
+                tar.add(os.path.join(root, m), arcname=m, filter=only)
 
     atomic_write(path, write)
