@@ -145,3 +145,51 @@ def test_fitted_models_of_whole_datasets_travel_to_the_next_machine(tmp_path):
     got = repo / "runs" / "cache_in" / "datasets" / "models"
     assert sorted(os.listdir(got)) == ["model_shared", "model_shared.json"] and "CACHE_IN=runs/cache_in" in r.stdout
     assert (got / "model_shared" / "w").read_bytes() == (models / "model_shared" / "w").read_bytes()
+
+
+FAKE_PYTHON = r"""#!/bin/bash
+# records each call; writes what the real command would (an --out file, a run's summary.json)
+echo "$@" >> "$CALLS"
+case "$1 $2" in
+  "-c "*) echo 0.2; exit 0;;
+esac
+case "$*" in
+  *tune_alg2.py*) out=$(echo "$@" | sed -n 's/.*--out \([^ ]*\).*/\1/p'); echo '{}' > "$out";;
+  *mboil_jax.train*) d=$(echo "$@" | sed -n 's/.*--run-dir \([^ ]*\).*/\1/p'); mkdir -p "$d"; echo '{}' > "$d/summary.json";;
+esac
+exit 0
+"""
+
+
+@pytest.mark.parametrize("rows", ["fit demos advil", "demos"])
+def test_protocol_rows_runs_each_arm_once(rows, tmp_path):
+    """gpu_protocol_rows.sh with a stub python3: every (row, task, arm) is one process, except that
+    the demos row's sampled arm is the fit row's early arm (copied, not run again) when both rows
+    run at the same length; alone, the demos row runs both of its arms."""
+    fake = tmp_path / "bin" / "python3"
+    fake.parent.mkdir()
+    fake.write_text(FAKE_PYTHON)
+    fake.chmod(0o755)
+    calls = tmp_path / "calls.txt"
+    repo = tmp_path / "repo"
+    subprocess.run(["git", "clone", "-q", ROOT, str(repo)], check=True)
+    out = tmp_path / "out"
+    env = dict(os.environ, PATH=f"{fake.parent}:{os.environ['PATH']}", CALLS=str(calls), ROWS=rows)
+    r = subprocess.run(["bash", str(repo / "experiments" / "gpu_protocol_rows.sh"), str(out), "300"], cwd=repo,
+                       capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    tunes = [c for c in calls.read_text().splitlines() if "tune_alg2.py" in c]
+    demos = sorted(p.name for p in (out / "results" / "alg2_demos").iterdir())
+    assert demos == ["hopper_deterministic.json", "hopper_sampled.json", "walker2d_deterministic.json",
+                     "walker2d_sampled.json"]
+    if rows == "demos":
+        assert len(tunes) == 4 and sum("--expert-demos sampled" in c for c in tunes) == 2
+        return
+    assert len(tunes) == 6 and not any("--expert-demos sampled" in c for c in tunes)
+    assert sum("--model-max-epochs 30 --model-finetune-epochs 3" in c for c in tunes) == 2
+    assert sorted(p.name for p in (out / "results" / "fit_score").iterdir()) == [
+        "hopper_capped.json", "hopper_early.json", "walker2d_capped.json", "walker2d_early.json"]
+    trains = [c for c in calls.read_text().splitlines() if "mboil_jax.train" in c and "--algo advil" in c]
+    assert sorted(c.split("--rollouts ")[1].split()[0] + c.split("--env ")[1].split()[0] for c in trains) == [
+        "1000hopper", "1000walker2d", "5000hopper", "5000walker2d"]
+    assert "the fit row's early arm" in (out / "logs" / "stages.txt").read_text()
