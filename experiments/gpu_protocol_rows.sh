@@ -30,12 +30,12 @@ run_s=$(( $(left) - PACK ))
 stage "rows $ROWS on $ENVS, ${run_s} s"
 mkdir -p "$R/fit_score" "$R/alg2_demos"
 lambda() { python3 -c "import json, sys; print(json.load(open('experiments/results/penalty_selection.json'))['lambda'][sys.argv[1] + '/aleatoric/sample/quick']['choice'])" "$1"; }
-# tune ENV NAME OUT EPOCHS ARGS...: one tune_alg2.py arm, stopped at the budget's end
+# tune ENV NAME RECORD EPOCHS ARGS...: one tune_alg2.py arm, stopped at the budget's end
 tune() {
-  local e=$1 name=$2 out=$3 epochs=$4; shift 4
+  local e=$1 name=$2 record=$3 epochs=$4; shift 4
   timeout -s INT -k 60 "$run_s" python3 experiments/tune_alg2.py --env "$e" --preset paper --epochs "$epochs" \
     --eval-every 100 --penalty-coefs "$(lambda "$e")" --policy-stds 0.3 --bc-coefs 2.0 --model-finetune-lanes "$@" \
-    --out "$out" > "$LOG/${name}_$e.log" 2>&1
+    --out "$record" > "$LOG/${name}_$e.log" 2>&1
   stage "$name $e: exit $?"
 }
 shared_arm=""  # the demos row's sampled arm is the fit row's early arm

@@ -21,14 +21,14 @@ def test_script_parses(script):
 
 @pytest.mark.parametrize("script", ["gpu_penalty_fix.sh", "gpu_fit_protocol.sh", "gpu_peers.sh"])
 def test_pipeline_refuses_a_cache_in_that_is_not_a_folder(script, tmp_path):
-    out = tmp_path / "out"
+    work = tmp_path / "work"
     cache = tmp_path / "cache"
     env = dict(os.environ, CACHE_IN=str(tmp_path / "missing"), MBOIL_CACHE=str(cache))
-    r = subprocess.run(["bash", os.path.join(ROOT, "experiments", script), str(out), "100"],
+    r = subprocess.run(["bash", os.path.join(ROOT, "experiments", script), str(work), "100"],
                        capture_output=True, text=True, env=env, timeout=60)
     assert r.returncode == 2
     assert "CACHE_IN" in r.stderr and "not a folder" in r.stderr
-    assert not out.exists() and not cache.exists()  # nothing written, nothing copied
+    assert not work.exists() and not cache.exists()  # nothing written, nothing copied
 
 
 @pytest.mark.parametrize("script", ["gpu_penalty_fix.sh"])
@@ -148,13 +148,13 @@ def test_fitted_models_of_whole_datasets_travel_to_the_next_machine(tmp_path):
 
 
 FAKE_PYTHON = r"""#!/bin/bash
-# records each call; writes what the real command would (an --out file, a run's summary.json)
-echo "$@" >> "$CALLS"
+# logs its arguments; writes what the real command would (the --out record, a run's summary.json)
+echo "$@" >> "$ARGV_LOG"
 case "$1 $2" in
   "-c "*) echo 0.2; exit 0;;
 esac
 case "$*" in
-  *tune_alg2.py*) out=$(echo "$@" | sed -n 's/.*--out \([^ ]*\).*/\1/p'); echo '{}' > "$out";;
+  *tune_alg2.py*) record=$(echo "$@" | sed -n 's/.*--out \([^ ]*\).*/\1/p'); echo '{}' > "$record";;
   *mboil_jax.train*) d=$(echo "$@" | sed -n 's/.*--run-dir \([^ ]*\).*/\1/p'); mkdir -p "$d"; echo '{}' > "$d/summary.json";;
 esac
 exit 0
@@ -170,16 +170,16 @@ def test_protocol_rows_runs_each_arm_once(rows, tmp_path):
     fake.parent.mkdir()
     fake.write_text(FAKE_PYTHON)
     fake.chmod(0o755)
-    calls = tmp_path / "calls.txt"
+    argv_log = tmp_path / "argv.txt"
     repo = tmp_path / "repo"
     subprocess.run(["git", "clone", "-q", ROOT, str(repo)], check=True)
-    out = tmp_path / "out"
-    env = dict(os.environ, PATH=f"{fake.parent}:{os.environ['PATH']}", CALLS=str(calls), ROWS=rows)
-    r = subprocess.run(["bash", str(repo / "experiments" / "gpu_protocol_rows.sh"), str(out), "300"], cwd=repo,
+    work = tmp_path / "work"
+    env = dict(os.environ, PATH=f"{fake.parent}:{os.environ['PATH']}", ARGV_LOG=str(argv_log), ROWS=rows)
+    r = subprocess.run(["bash", str(repo / "experiments" / "gpu_protocol_rows.sh"), str(work), "300"], cwd=repo,
                        capture_output=True, text=True, env=env, timeout=120)
     assert r.returncode == 0, r.stderr
-    tunes = [c for c in calls.read_text().splitlines() if "tune_alg2.py" in c]
-    demos = sorted(p.name for p in (out / "results" / "alg2_demos").iterdir())
+    tunes = [c for c in argv_log.read_text().splitlines() if "tune_alg2.py" in c]
+    demos = sorted(p.name for p in (work / "results" / "alg2_demos").iterdir())
     assert demos == ["hopper_deterministic.json", "hopper_sampled.json", "walker2d_deterministic.json",
                      "walker2d_sampled.json"]
     if rows == "demos":
@@ -187,9 +187,9 @@ def test_protocol_rows_runs_each_arm_once(rows, tmp_path):
         return
     assert len(tunes) == 6 and not any("--expert-demos sampled" in c for c in tunes)
     assert sum("--model-max-epochs 30 --model-finetune-epochs 3" in c for c in tunes) == 2
-    assert sorted(p.name for p in (out / "results" / "fit_score").iterdir()) == [
+    assert sorted(p.name for p in (work / "results" / "fit_score").iterdir()) == [
         "hopper_capped.json", "hopper_early.json", "walker2d_capped.json", "walker2d_early.json"]
-    trains = [c for c in calls.read_text().splitlines() if "mboil_jax.train" in c and "--algo advil" in c]
+    trains = [c for c in argv_log.read_text().splitlines() if "mboil_jax.train" in c and "--algo advil" in c]
     assert sorted(c.split("--rollouts ")[1].split()[0] + c.split("--env ")[1].split()[0] for c in trains) == [
         "1000hopper", "1000walker2d", "5000hopper", "5000walker2d"]
-    assert "the fit row's early arm" in (out / "logs" / "stages.txt").read_text()
+    assert "the fit row's early arm" in (work / "logs" / "stages.txt").read_text()
