@@ -13,27 +13,26 @@ set -u
 W=${1:?usage: gpu_pack.sh WORK_DIR DEST SECONDS_LEFT}; D=${2:?usage: gpu_pack.sh WORK_DIR DEST SECONDS_LEFT}
 end=$(( $(date +%s) + ${3:?usage: gpu_pack.sh WORK_DIR DEST SECONDS_LEFT} ))
 mkdir -p "$D"
+# in_parts FILE NAME: FILE as DEST/NAME.partNN, in parts of PART_SIZE (split -b; default 15m) so that
+# each file stays small, again only when FILE changed; gpu_unpack.sh joins them
+in_parts() {
+  local sha; sha=$(sha256sum < "$1" | cut -c1-16)
+  [ -f "$D/$2.part00" ] && [ "$(cat "$1.packed" 2>/dev/null)" = "$sha" ] && return 0
+  rm -f "$D/$2".part*
+  split -b "${PART_SIZE:-15m}" -d "$1" "$D/$2.part" && echo "$sha" > "$1.packed"
+}
 pack() {
   [ -d "$W/results" ] || return 0
   tar czf "$D/.results.tmp" --exclude=results/policies -C "$W" results logs 2>/dev/null && mv -f "$D/.results.tmp" "$D/results.tgz"
-  if [ -f "$W/resume/run_all.tgz" ]; then
-    # in parts of PART_SIZE (split -b; default 15m) so that each file stays small; gpu_unpack.sh joins them
-    sha=$(sha256sum < "$W/resume/run_all.tgz" | cut -c1-16)
-    if [ ! -f "$D/resume_run_all.tgz.part00" ] || [ "$(cat "$W/resume/packed.sha" 2>/dev/null)" != "$sha" ]; then
-      rm -f "$D"/resume_run_all.tgz.part*
-      split -b "${PART_SIZE:-15m}" -d "$W/resume/run_all.tgz" "$D/resume_run_all.tgz.part" && echo "$sha" > "$W/resume/packed.sha"
-    fi
-  fi
-  if [ -f "$W/cache_out" ]; then
+  [ -f "$W/resume/run_all.tgz" ] && in_parts "$W/resume/run_all.tgz" resume_run_all.tgz
+  if [ -f "$W/cache_out" ]; then  # the cache's fits of whole datasets, packed again when the cache changes
     cache=$(cat "$W/cache_out"); sig=$(ls "$cache"/datasets/models/*.json 2>/dev/null | sha256sum | cut -c1-16)
-    if [ "$sig" != "$(cat "$W/cache/packed.sig" 2>/dev/null)" ]; then
-      mkdir -p "$W/cache"
-      if python3 "$(dirname "$0")/cache_pack.py" "$cache" "$W/cache/models.tgz" > "$W/cache/packed.txt" \
-          && [ -f "$W/cache/models.tgz" ]; then
-        rm -f "$D"/cache_models.tgz.part*
-        split -b "${PART_SIZE:-15m}" -d "$W/cache/models.tgz" "$D/cache_models.tgz.part" && echo "$sig" > "$W/cache/packed.sig"
-      fi
+    mkdir -p "$W/cache"
+    if [ "$sig" != "$(cat "$W/cache/listing.sig" 2>/dev/null)" ] \
+        && python3 "$(dirname "$0")/cache_pack.py" "$cache" "$W/cache/models.tgz" > "$W/cache/packed.txt"; then
+      echo "$sig" > "$W/cache/listing.sig"
     fi
+    [ -f "$W/cache/models.tgz" ] && in_parts "$W/cache/models.tgz" cache_models.tgz
   fi
   for e in hopper walker2d halfcheetah; do
     fs=$(cd "$W/results/policies" 2>/dev/null && ls "$e"-* 2>/dev/null)

@@ -49,17 +49,18 @@ known = json.load(open(path)) if os.path.exists(path) else {}
 atomic_write_json(path, {**known, **new})
 PY
 fi
-if ls "$F"/resume_run_all.tgz.part* >/dev/null 2>&1; then  # groups stopped before they finished (PARTIAL=1)
-  mkdir -p runs/resume && cat "$F"/resume_run_all.tgz.part* > runs/resume/.run_all.tmp \
-    && tar tzf runs/resume/.run_all.tmp > /dev/null && mv -f runs/resume/.run_all.tmp runs/resume/run_all.tgz \
-    || { echo "gpu_unpack: the parts $F/resume_run_all.tgz.part* do not join into a readable archive" >&2; exit 2; }
+# joined NAME PATH: DEST/NAME.partNN (gpu_pack.sh's in_parts) joined into PATH, checked as a readable
+# archive first; 1 where there are no parts
+joined() {
+  ls "$F/$1".part* >/dev/null 2>&1 || return 1
+  mkdir -p "$(dirname "$2")" && cat "$F/$1".part* > "$2.tmp" && tar tzf "$2.tmp" > /dev/null && mv -f "$2.tmp" "$2" \
+    || { rm -f "$2.tmp"; echo "gpu_unpack: the parts $F/$1.part* do not join into a readable archive" >&2; exit 2; }
+}
+if joined resume_run_all.tgz runs/resume/run_all.tgz; then  # groups stopped before they finished (PARTIAL=1)
   echo "resume: runs/resume/run_all.tgz ($(du -h runs/resume/run_all.tgz | cut -f1)); the next gpu_run_all.sh run continues them with RESUME_IN=runs/resume/run_all.tgz"
 fi
-if ls "$F"/cache_models.tgz.part* >/dev/null 2>&1; then  # fitted models (CACHE_OUT=1)
-  mkdir -p runs && cat "$F"/cache_models.tgz.part* > runs/.cache_models.tmp \
-    && tar tzf runs/.cache_models.tmp > /dev/null && mkdir -p runs/cache_in && tar xzf runs/.cache_models.tmp -C runs/cache_in \
-    || { rm -f runs/.cache_models.tmp; echo "gpu_unpack: the parts $F/cache_models.tgz.part* do not join into a readable archive" >&2; exit 2; }
-  rm -f runs/.cache_models.tmp
+if joined cache_models.tgz runs/cache_models.tgz; then  # fitted models (CACHE_OUT=1)
+  mkdir -p runs/cache_in && tar xzf runs/cache_models.tgz -C runs/cache_in && rm -f runs/cache_models.tgz
   echo "models: $(ls runs/cache_in/datasets/models/*.json | wc -l) fits in runs/cache_in; the next pipeline loads them with CACHE_IN=runs/cache_in"
 fi
 if [ -d "$G/policies" ]; then cp "$G"/policies/*.npz experiments/results/policies/ && ls "$G/policies"; fi
