@@ -34,6 +34,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from common import RESULTS  # noqa: E402
 
+from mboil_jax.run.inputs import EXPERT_KIND  # noqa: E402
+
 WINDOWS = ((0, 10), (10, 50), (50, 200), (200, 1000))
 LEAVE_RUN = 10  # consecutive steps beyond the support that count as having left it
 
@@ -72,7 +74,7 @@ def measure(env: str, n: int, seeds: list[int], bc_steps: int, episodes: int, da
     from mboil_jax.util.provenance import record
 
     t0 = time.time()
-    expert, path = ensure_dataset(env, DEMO_KINDS[demos], None, 0, data_dir, progress=False)
+    expert, path = ensure_dataset(env, EXPERT_KIND[demos], None, 0, data_dir, progress=False)
     pol = load_policy_file(env, load_manifest(env)["expert"]["file"])
     subsets, params, act_fn = trainer_bc(expert, n, seeds, bc_steps)
     S = len(seeds)
@@ -163,10 +165,6 @@ def measure(env: str, n: int, seeds: list[int], bc_steps: int, episodes: int, da
             **record(t0, "python experiments/bc_drift.py")}
 
 
-DEMO_KINDS = {"sampled": "expert", "deterministic": "expert_det"}
-"""--expert-demos -> the dataset kind (as train's)"""
-
-
 def row_key(r: dict) -> tuple:
     """Rows are merged by task, trajectory count and demonstrations (a row without the field
     predates the option: sampled)."""
@@ -214,7 +212,7 @@ def main():
     ap.add_argument("--seeds", type=int, default=4, help="seeds 0 .. N-1 (with 10 trajectories, 4 leave 10 of the 50 expert episodes held out)")
     ap.add_argument("--bc-steps", type=int, default=20000, help="the trainer's default --bc-steps")
     ap.add_argument("--episodes", type=int, default=10, help="BC episodes per seed")
-    ap.add_argument("--expert-demos", choices=sorted(DEMO_KINDS), default="sampled",
+    ap.add_argument("--expert-demos", choices=sorted(EXPERT_KIND), default="sampled",
                     help="the expert dataset BC learns from (as train's --expert-demos)")
     ap.add_argument("--data-dir", default=None)
     ap.add_argument("--out-dir", default=RESULTS)

@@ -140,27 +140,24 @@ class Algorithm2:
 
     # ------------------------------------------------------------------ pieces
     def sample_start(self, data: EpochData, key):
-        """``[N, d]`` start states of one lane (the same draws, mode for mode, whether the
-        mode is the lane's own (``EpochData.start_box``) or ``EpochConfig.start_states``)."""
+        """``[N, d]`` start states of one lane: uniform in the box for 'arbitrary', else uniform
+        over the union of the lane's range of ``start_shared`` and its own pool. The lane's mode
+        is its own (``EpochData.start_box`` and range) or, where the data gives none,
+        ``EpochConfig.start_states`` for every lane (the whole shared pool for 'behaviour' and
+        'initial', none of it for 'expert')."""
         n = self.cfg.rollouts
-        if data.start_box is not None:
-            p, q, lo = data.start_shared_count, data.start_seed_count, data.start_shared_lo
-            i = jax.random.randint(key, (n,), 0, p + q)
-            shared = data.start_shared[lo + jnp.clip(i, 0, jnp.maximum(p - 1, 0))]
-            own = data.start_seed[jnp.clip(i - p, 0, q - 1)]
-            u = jax.random.uniform(key, data.box_lo.shape[:-1] + (n, data.box_lo.shape[-1]))
-            box = data.box_lo + u * (data.box_hi - data.box_lo)
-            return jnp.where(data.start_box, box, jnp.where((i < p)[:, None], shared, own))
-        if self.cfg.start_states == "arbitrary":
-            u = jax.random.uniform(key, data.box_lo.shape[:-1] + (n, data.box_lo.shape[-1]))
-            return data.box_lo + u * (data.box_hi - data.box_lo)
-        if self.cfg.start_states == "expert":
-            return data.start_seed[jax.random.randint(key, (n,), 0, data.start_seed_count)]
-        p, q = data.start_shared.shape[0], data.start_seed_count
+        if data.start_box is None:
+            mode = self.cfg.start_states
+            lo, p, in_box = 0, data.start_shared.shape[0] if mode in ("behaviour", "initial") else 0, mode == "arbitrary"
+        else:
+            lo, p, in_box = data.start_shared_lo, data.start_shared_count, data.start_box
+        q = data.start_seed_count
         i = jax.random.randint(key, (n,), 0, p + q)
-        shared = data.start_shared[jnp.clip(i, 0, p - 1)]
+        shared = data.start_shared[lo + jnp.clip(i, 0, jnp.maximum(p - 1, 0))]
         own = data.start_seed[jnp.clip(i - p, 0, q - 1)]
-        return jnp.where((i < p)[:, None], shared, own)
+        u = jax.random.uniform(key, data.box_lo.shape[:-1] + (n, data.box_lo.shape[-1]))
+        box = data.box_lo + u * (data.box_hi - data.box_lo)
+        return jnp.where(in_box, box, jnp.where((i < p)[:, None], shared, own))
 
     def policy_apply(self, params: PolicyParams, obs, key):
         a, logp = self.ac.sample(params, obs, key)

@@ -241,38 +241,44 @@ def finetune_or_load_lanes(dyn, shared_ds, subsets, key_seed: int, cache_dir: st
     missing = [i for i, o in enumerate(out) if o is None]
     if not missing:
         return out
-    with fit_lock(cache_dir, f"lanes_{lanes_tag(tags, missing)}", log):
+    with fit_lock(cache_dir, f"lanes_{lanes_tag([tags[i] for i in missing])}", log):
         for i in missing:  # another run may have fitted them while this one waited
             out[i] = load(dyn, cache_dir, tags[i], log)
         missing = [i for i, o in enumerate(out) if o is None]
         if missing:
-            fit_lanes_and_save(dyn, shared_ds, subsets, fit_sets, tags, missing, out, key_seed, cache_dir, base,
-                               max_epochs, progress, log)
+            fitted = fit_lanes_and_save(dyn, shared_ds, [subsets[i] for i in missing], [fit_sets[i] for i in missing],
+                                        [tags[i] for i in missing], key_seed, cache_dir, base, max_epochs, progress, log)
+            for i, hit in zip(missing, fitted):
+                out[i] = hit
     return out
 
 
-def lanes_tag(tags: list[str], which: list[int]) -> str:
-    return hashlib.sha256("|".join(tags[i] for i in which).encode()).hexdigest()[:20]
+def lanes_tag(tags: list[str]) -> str:
+    """The cache name of the fine-tunes ``tags`` fitted together (their lock and snapshot)."""
+    return hashlib.sha256("|".join(tags).encode()).hexdigest()[:20]
 
 
-def fit_lanes_and_save(dyn, shared_ds, subsets, fit_sets, tags, missing, out, key_seed, cache_dir, base, max_epochs,
-                       progress, log) -> None:
-    """``finetune_or_load_lanes``'s fit of the ``missing`` fine-tunes, saved and put into ``out``."""
+def fit_lanes_and_save(dyn, shared_ds, subsets, fit_sets, tags, key_seed, cache_dir, base, max_epochs, progress,
+                       log) -> list:
+    """``finetune_or_load_lanes``'s fit of fine-tunes none of which is cached: ``(model, info)``
+    per subset, each saved under its tag."""
     import jax
 
     from mboil_jax.method.dynamics import Transitions
 
     t = time.time()
     shared = Transitions(shared_ds.observations, shared_ds.actions, shared_ds.next_observations)
-    owns = [Transitions(subsets[i].observations, subsets[i].actions, subsets[i].next_observations) for i in missing]
-    partial = PartialFit(os.path.join(cache_dir, f"lanes_{lanes_tag(tags, missing)}.partial"), log=log)
-    fitted = dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(key_seed)] * len(missing), base,
+    owns = [Transitions(s.observations, s.actions, s.next_observations) for s in subsets]
+    partial = PartialFit(os.path.join(cache_dir, f"lanes_{lanes_tag(tags)}.partial"), log=log)
+    fitted = dyn.fit_lanes(shared, owns, [jax.random.PRNGKey(key_seed)] * len(subsets), base,
                            max_epochs=max_epochs, progress=progress, snapshots=partial)
     wall, segments = round(time.time() - t, 1), partial.segments()
-    for i, (model, info) in zip(missing, fitted):
+    out = []
+    for (model, info), fit_set, tag in zip(fitted, fit_sets, tags):
         info["fit_wall_s"] = wall
         info["fit_segments"] = segments  # of the lanes' common loop
-        info["data_sha256"] = fit_sets[i].checksum()
-        save(cache_dir, tags[i], model, info, log)
-        out[i] = (model, dict(info, tag=tags[i]))
+        info["data_sha256"] = fit_set.checksum()
+        save(cache_dir, tag, model, info, log)
+        out.append((model, dict(info, tag=tag)))
     partial.clear()
+    return out
