@@ -5,6 +5,10 @@
   interrupted mid-write is never listed, and never restored.
 * ``save_tree`` / ``load_tree``: one pytree in an orbax folder (fitted dynamics models
   in the model cache); orbax finalises the folder only once it is complete.
+
+Restores place every leaf whose template carries no sharding (``jax.eval_shape`` output) on
+this process's first device, not on the device recorded at save time: a run checkpointed on
+a GPU resumes on a CPU and the other way round.
 """
 
 from __future__ import annotations
@@ -47,11 +51,27 @@ class Checkpointer:
 
     def restore(self, like, step: int | None = None):
         step = self.latest_step() if step is None else step
-        abstract = jax.tree_util.tree_map(self._ocp.utils.to_shape_dtype_struct, like)
+        abstract = restore_target(like)
         return self.mgr.restore(step, args=self._ocp.args.StandardRestore(abstract))
 
     def close(self):
         self.mgr.close()
+
+
+def restore_target(like):
+    """``like``'s leaves as ``ShapeDtypeStruct``s; a leaf with no sharding of its own gets this
+    process's first device (orbax would otherwise use the saved one, which may not exist here)."""
+    import orbax.checkpoint as ocp
+
+    here = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+
+    def one(x):
+        s = ocp.utils.to_shape_dtype_struct(x)
+        if isinstance(s, jax.ShapeDtypeStruct) and s.sharding is None:
+            s = jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=here)
+        return s
+
+    return jax.tree_util.tree_map(one, like)
 
 
 def save_tree(path: str, tree) -> None:
@@ -67,7 +87,6 @@ def load_tree(path: str, like):
     import orbax.checkpoint as ocp
 
     ck = ocp.StandardCheckpointer()
-    abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, like)
-    out = ck.restore(os.path.abspath(path), abstract)
+    out = ck.restore(os.path.abspath(path), restore_target(like))
     ck.close()
     return out
