@@ -169,11 +169,22 @@ def test_sigkill_then_resume_matches_uninterrupted_run(assets, uninterrupted, tm
     half = os.path.join(run_b, "checkpoints", "1000.orbax-checkpoint-tmp-1234567")
     os.makedirs(os.path.join(half, "default"))
     open(os.path.join(half, "default", "garbage"), "w").write("half-written")
+    # the resumed process trains with the run's own T_l (run_dir/models), fitting nothing: a
+    # refit elsewhere (another machine, any GPU) would not give the same models
+    fits_kept = json.load(open(os.path.join(run_b, "model_fits.json")))
+    models_cache = os.path.join(tmp, "cache", "datasets", "models")
+    assert os.listdir(models_cache)
+    import shutil
+
+    shutil.rmtree(models_cache)
     p = subprocess.run(train_cmd(assets, run_b, "--resume"), env=env, capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "resumed from" in p.stdout
+    assert "with the models this run trained with" in p.stdout and "fine-tuning per expert subset" not in p.stdout
+    assert not os.path.exists(models_cache)
     sa = json.load(open(os.path.join(run_a, "summary.json")))
     sb = json.load(open(os.path.join(run_b, "summary.json")))
+    assert sb["results"]["alg2"]["model_fits"] == fits_kept
     assert sa["scores"] == sb["scores"]
     assert "at epoch 1000" not in p.stdout
     # which process trained which epochs: contiguous from 0 to the last, the resumed one on this machine
@@ -549,9 +560,15 @@ def test_a_checkpoint_write_failing_part_way_keeps_the_last_one_and_resume_match
     assert last.startswith("error: run stopped: the checkpoint at epoch 4 could not be written"), last
     assert "No space left" in last and "epoch 2 is kept" in last and "--resume" in last
     assert "2" in os.listdir(os.path.join(run_b, "checkpoints")) and not os.path.exists(os.path.join(run_b, "summary.json"))
+    # a run directory from before the fit records were kept: U_ref is measured again on its models
+    fits_kept = json.load(open(os.path.join(run_b, "model_fits.json")))
+    os.unlink(os.path.join(run_b, "model_fits.json"))
     p = subprocess.run(train_cmd(assets, run_b, "--resume"), env=env, capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
-    assert "resumed from" in p.stdout
+    assert "resumed from" in p.stdout and "with the models this run trained with" in p.stdout
+    again = json.load(open(os.path.join(run_b, "summary.json")))["results"]["alg2"]["model_fits"]
+    np.testing.assert_allclose([f["penalty_ref"] for f in again], [f["penalty_ref"] for f in fits_kept], rtol=1e-6)
+    assert all("measured again" in f["source"] for f in again)
     assert json.load(open(os.path.join(run_a, "summary.json")))["scores"] == json.load(
         open(os.path.join(run_b, "summary.json")))["scores"]
     for x, y in zip(_final_params(run_a), _final_params(run_b)):

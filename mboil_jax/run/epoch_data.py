@@ -50,6 +50,48 @@ def start_pools(modes: list[str], shared_rows, own_rows: list, shared_first, own
             "box_lo": [b.min(0) for b in box_rows], "box_hi": [b.max(0) for b in box_rows]}
 
 
+MODEL_FITS = "model_fits.json"  # beside run_dir/models: the fit record of each lane's T_l
+
+
+def resumed_models(cfg, dyn, behaviour, subsets, run_dir, say):
+    """For ``--resume`` of a run with a checkpoint: the T_l it trained with (``run_dir/models``)
+    and their fit records (``run_dir/model_fits.json``), so the resumed epochs use the same
+    models wherever they run (a refit on another machine, or on a GPU at all, is not
+    bit-identical). A run directory from before the fit records were kept gets U_ref measured
+    again on the saved models. None where there is nothing to resume from."""
+    from mboil_jax.run.checkpoint import Checkpointer
+    from mboil_jax.run.load import lane, load_models
+
+    if run_dir is None or not cfg.resume or not os.path.isdir(os.path.join(run_dir, "models")):
+        return None
+    ck = Checkpointer(run_dir)
+    step = ck.latest_step()
+    ck.close()
+    if step is None:
+        return None
+    stacked = load_models(run_dir)
+    S = len(subsets)
+    if stacked.holdout_mse.shape[0] != S:
+        raise UserError(f"--resume: {run_dir}/models holds {stacked.holdout_mse.shape[0]} lanes' models, the run has {S}")
+    models = [lane(stacked, i) for i in range(S)]
+    path = os.path.join(run_dir, MODEL_FITS)
+    if os.path.exists(path):
+        import json
+
+        with open(path) as f:
+            fit_infos = json.load(f)
+    else:
+        from mboil_jax.data.schema import concat
+        from mboil_jax.run.lane_models import penalty_reference
+
+        fit_infos = [dict(penalty_reference(cfg, dyn, m, sub if behaviour is None else concat([behaviour, sub]), say),
+                          holdout_mse_elites=float(np.asarray(m.holdout_mse)[np.asarray(m.elites)].mean()),
+                          source=f"{run_dir}/models: the earlier process kept no fit record; U_ref measured again")
+                     for m, sub in zip(models, subsets)]
+    say(f"dynamics: resuming at epoch {step} with the models this run trained with ({run_dir}/models)")
+    return models, fit_infos
+
+
 def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=None, start_modes=None):
     """Fits (or loads) T_l per expert subset and builds the algorithm and its per-seed
     ``EpochData``: returns (algo, data, fit_infos). Shared by the trainer and sweeps.
@@ -67,14 +109,20 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
     v = variant(cfg.algo)
     d, a = expert.observations.shape[1], expert.actions.shape[1]
     dyn = Dynamics(d, a, dynamics_config(cfg), task=task)
-    models, fit_infos = fit_lane_models(cfg, dyn, behaviour, subsets if v.fits_model else [], say)
-    if models and run_dir is not None:
+    saved = resumed_models(cfg, dyn, behaviour, subsets, run_dir, say) if v.fits_model else None
+    if saved is not None:
+        models, fit_infos = saved
+    else:
+        models, fit_infos = fit_lane_models(cfg, dyn, behaviour, subsets if v.fits_model else [], say)
+    if models and run_dir is not None and saved is None:
         from mboil_jax.run.checkpoint import save_tree
+        from mboil_jax.util.io import atomic_write_json
 
         model_dir = os.path.join(run_dir, "models")
         if os.path.exists(model_dir):
             shutil.rmtree(model_dir)
         save_tree(model_dir, {"models": jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models)})
+        atomic_write_json(os.path.join(run_dir, MODEL_FITS), fit_infos)
     if fit_infos:
         say(f"dynamics: holdout MSE (elites, normalised) {[round(f['holdout_mse_elites'], 4) for f in fit_infos]}")
         if cfg.penalty_scale == "data":

@@ -39,6 +39,17 @@ FLAT_U = 1.2
 is (nearly) a constant"""
 
 
+def penalty_reference(cfg, dyn, model, fit_ds, say=print) -> dict:
+    """U_ref of one lane: ``{"penalty_ref", "penalty_ref_p90_p10"}``, the mean (and p90/p10) of
+    U on ``model``'s training data ``fit_ds``; warns where U is nearly constant there."""
+    ref = dyn.reference_uncertainty(model, fit_ds.observations, fit_ds.actions)
+    if ref["p90"] / ref["p10"] < FLAT_U:
+        say(f"warning: U ({cfg.penalty}) is nearly constant on the model's own training data (p10 "
+            f"{ref['p10']:.5g}, p90 {ref['p90']:.5g}): the penalty will not tell states apart; "
+            "`python -m mboil_jax.diagnose` measures whether U tracks the model's error")
+    return {"penalty_ref": ref["mean"], "penalty_ref_p90_p10": ref["p90"] / ref["p10"]}
+
+
 def fit_lane_models(cfg, dyn, behaviour, subsets, say=print):
     """T_l for each lane's expert subset (fitted, or loaded from the model cache): one list
     of ``EnsembleModel`` and one of fit records (epochs, stop reason, holdout MSE, U_ref).
@@ -85,13 +96,8 @@ def fit_lane_models(cfg, dyn, behaviour, subsets, say=print):
                                               own_rows=len(sub.observations))
         m, info = seen[key]
         if "penalty_ref" not in info:
-            ref = dyn.reference_uncertainty(m, fit_ds.observations, fit_ds.actions)
-            info = dict(info, penalty_ref=ref["mean"], penalty_ref_p90_p10=ref["p90"] / ref["p10"])
+            info = dict(info, **penalty_reference(cfg, dyn, m, fit_ds, say))
             seen[key] = (m, info)
-            if ref["p90"] / ref["p10"] < FLAT_U:
-                say(f"warning: U ({cfg.penalty}) is nearly constant on the model's own training data (p10 "
-                    f"{ref['p10']:.5g}, p90 {ref['p90']:.5g}): the penalty will not tell states apart; "
-                    "`python -m mboil_jax.diagnose` measures whether U tracks the model's error")
         models.append(m)
         rec = {k: info[k] for k in ("epochs", "stop", "holdout_mse_elites", "grad_steps", "lanes", "penalty_ref",
                                     "penalty_ref_p90_p10", "own_batch", "n_holdout_own", "fit_segments") if k in info}
