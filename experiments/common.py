@@ -614,6 +614,37 @@ run (seed index 0; ``gpu_run_all.sh`` RUN_DIAGNOSE): diagnose.json, uncertainty.
 discriminator.json"""
 
 
+def record_facts(cell: Cell) -> list[str]:
+    """What a cell's record says, in words, for the tables' "where we disagree" lines: seeds,
+    epochs, demonstrations and device; why it is stale, if it is; lambda and U / U_ref; its
+    model fits; its paired gain over the BC trained beside it (seed-bootstrap 95% interval).
+    Empty where the cell has no record."""
+    import numpy as np
+
+    from run_all import stale_reasons
+
+    rec = recorded(cell)
+    if not rec:
+        return []
+    demos = "deterministic" if deterministic_demos(rec) else "sampled"
+    epochs = f"{rec.get('epochs')} epochs, " if trains_policy(cell.algo) else ""
+    facts = [f"{len(rec.get('scores') or [])} seeds, {epochs}{demos} demonstrations, {rec.get('device')}"]
+    stale = stale_reasons(rec, cell)
+    if stale:
+        facts.append("stale under today's protocol (" + ", ".join(stale) + ")")
+    ratio = u_over_ref(rec)
+    if ratio:
+        facts.append(f"lambda {rec.get('penalty_coef')}, U / U_ref {min(ratio):.2f}-{max(ratio):.2f}")
+    if trains_policy(cell.algo):
+        facts.append("fits " + fit_summary(rec))
+        beside = rec.get("results", {}).get("bc", {}).get("scores")
+        if beside:
+            g = np.asarray(rec["scores"]) - np.asarray(beside)
+            _, lo, hi = seed_bootstrap(g)
+            facts.append(f"gain over the BC beside it {g.mean():+.2f} [{lo:+.2f}, {hi:+.2f}]")
+    return facts
+
+
 def diagnose_facts(name: str) -> str | None:
     """What the cell's diagnose reports measured, in words (None where it has none): T_l's
     one-step and open-loop error along the trained policy's model rollouts; Spearman rho of U

@@ -112,10 +112,7 @@ def disagreements(rows: list[dict], ref: dict, checks: dict[tuple, str] | None =
     orders; for each, what its record says (seeds, epochs, demonstrations, U / U_ref, fits, the BC
     beside it) and what its diagnose reports measured (``common.diagnose_facts``), or that it has
     none. The reasons are argued in experiments/README.md."""
-    import numpy as np
-
-    from common import deterministic_demos, diagnose_facts, fit_summary, recorded, seed_bootstrap, u_over_ref
-    from run_all import stale_reasons
+    from common import diagnose_facts, record_facts
 
     checks = ordering_checks(rows, ref) if checks is None else checks
     by = {(r["env"], r["expert_trajs"], r["column"]): r for r in rows}
@@ -147,25 +144,8 @@ def disagreements(rows: list[dict], ref: dict, checks: dict[tuple, str] | None =
         for col, n, what in items:
             algo, beh = COLUMNS[col]
             r = by[(env, n, col)]
-            rec = recorded(Cell(env, algo, beh, n, tuple(r["seeds"]))) if r.get("seeds") else None
-            facts = []
-            if rec:
-                demos = "deterministic" if deterministic_demos(rec) else "sampled"
-                epochs = f"{rec.get('epochs')} epochs, " if VARIANTS[algo].trains_policy else ""
-                facts.append(f"{len(rec.get('scores') or [])} seeds, {epochs}{demos} demonstrations, {rec.get('device')}")
-                stale = stale_reasons(rec, Cell(env, algo, beh, n, tuple(r["seeds"])))
-                if stale:
-                    facts.append("stale under today's protocol (" + ", ".join(stale) + ")")
-                ratio = u_over_ref(rec)
-                if ratio:
-                    facts.append(f"lambda {rec.get('penalty_coef')}, U / U_ref {min(ratio):.2f}-{max(ratio):.2f}")
-                if VARIANTS[algo].trains_policy:
-                    facts.append("fits " + fit_summary(rec))
-                    beside = rec.get("results", {}).get("bc", {}).get("scores")
-                    if beside:
-                        g = np.asarray(rec["scores"]) - np.asarray(beside)
-                        _, lo, hi = seed_bootstrap(g)
-                        facts.append(f"gain over the BC beside it {g.mean():+.2f} [{lo:+.2f}, {hi:+.2f}]")
+            cell = Cell(env, algo, beh, n, tuple(r["seeds"])) if r.get("seeds") else None
+            facts = record_facts(cell) if cell else []
             diag = diagnose_facts(f"{env}-{algo}-{beh}-e{n}-behaviour-h10")
             facts.append("diagnose: " + (diag or "not run for this cell"))
             out.append(f"  * {col.replace('_', ' ')}, {n} trajectories: {what}. " + "; ".join(facts) + ".")

@@ -46,8 +46,43 @@ def main():
         md.append(f"| {env} | " + " | ".join(
             ordering_row("", by.get((env, "behaviour")), by.get((env, s)), ref[env]["behaviour"][0],
                          ref[env][s][0]) for s in STARTS if s != "behaviour") + " |")
+    md += disagreements(by, ref, args.seeds)
     md += stale_cells(cells(seeds=args.seeds))
     write_results("table2", rows, "\n".join(md) + "\n", partial)
+
+
+def disagreements(by: dict, ref: dict, seeds: int) -> list[str]:
+    """Per task, the start modes whose mean lies ``table1.BELOW_PAPER`` or more outside the
+    paper's mean ± std and the orderings (behaviour above each other mode) that disagree or tie,
+    each with what its record (``common.record_facts``) and its diagnose reports say."""
+    from common import diagnose_facts, record_facts
+    from table1 import BELOW_PAPER
+
+    out = ["", "## Where we disagree with the paper", "",
+           f"Per task: start modes whose mean lies {BELOW_PAPER} or more outside the paper's mean ± std, and "
+           "orderings that disagree or tie; each with what its record and its diagnose reports say. The reasons "
+           "are argued in experiments/README.md, 'Where our numbers agree or disagree with the paper'.", ""]
+    for env in ENVS:
+        items = []
+        for start in STARTS:
+            r, (pm, ps) = by.get((env, start)), ref[env][start]
+            if r and r.get("mean") is not None and abs(r["mean"] - pm) >= max(ps, 0.0) + BELOW_PAPER:
+                side = "below" if r["mean"] < pm else "above"
+                items.append((start, f"{r['mean']:.2f} ± {r['std']:.2f}, {side} the paper's {pm:.2f} ± {ps:.2f}"))
+            if start != "behaviour":
+                row = ordering_row("", by.get((env, "behaviour")), r, ref[env]["behaviour"][0], pm)
+                if row.endswith("disagrees") or "tie (interval covers 0)" in row:
+                    items.append((start, f"behaviour > {start}: {row}"))
+        if not items:
+            out += [f"* **{env}**: no mode outside the paper's spread, no ordering that disagrees.", ""]
+            continue
+        out.append(f"* **{env}**")
+        for start, what in items:
+            cell = cells([env], [start], seeds)[0]
+            facts = record_facts(cell) + ["diagnose: " + (diagnose_facts(cell.name) or "not run for this cell")]
+            out.append(f"  * {start} starts: {what}. " + "; ".join(facts) + ".")
+        out.append("")
+    return out
 
 
 if __name__ == "__main__":

@@ -932,6 +932,33 @@ def test_disagreements_lists_cells_outside_the_paper_spread_and_disagreeing_orde
     assert "diagnose: not run for this cell" in hopper
 
 
+def test_table2_disagreements_list_modes_outside_the_paper_spread_and_ties(tmp_path, monkeypatch):
+    """table2.disagreements: a start mode 0.1 or more outside the paper's mean ± std is listed,
+    one within it is not, behaviour tied with another mode where the paper orders them is
+    listed, and a task with neither says so."""
+    import table2
+
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    monkeypatch.setattr(common, "CELLS", str(tmp_path / "cells"))
+    ref = {env: {s: [0.3, 0.05] for s in table2.STARTS} for env in table2.ENVS}
+    for env in table2.ENVS:
+        ref[env]["behaviour"] = [0.7, 0.1]
+
+    def row(scores):
+        return {"scores": scores, "seeds": list(range(len(scores))), "mean": sum(scores) / len(scores), "std": 0.0}
+    by = {("hopper", "behaviour"): row([0.7, 0.72, 0.68]), ("hopper", "initial"): row([0.05, 0.05, 0.05]),
+          ("hopper", "expert"): row([0.69, 0.71, 0.70]), ("hopper", "arbitrary"): row([0.18, 0.18, 0.18]),
+          ("walker2d", "behaviour"): row([0.7, 0.7, 0.7]), ("walker2d", "initial"): row([0.31, 0.29, 0.3])}
+    md = "\n".join(table2.disagreements(by, ref, 3))
+    hopper = md.split("* **hopper**")[1].split("* **halfcheetah**")[0]
+    assert "initial starts: 0.05 ± 0.00, below the paper's 0.30 ± 0.05" in hopper
+    assert "expert starts: 0.70 ± 0.00, above the paper's 0.30 ± 0.05" in hopper
+    assert "behaviour > expert: paper yes, ours tie" in hopper
+    assert "arbitrary starts" not in hopper  # 0.18 lies within 0.3 - 0.05 - 0.1
+    assert "behaviour starts" not in hopper and "diagnose: not run for this cell" in hopper
+    assert "**walker2d**: no mode outside the paper's spread" in md
+
+
 def test_horizon_study_runs_the_tuned_lambda_and_shares_table1_s_cell(monkeypatch):
     """horizon.plan: the horizons at the task's tuned lambda (the cells set none, so H = 10 is
     Table 1's 3-trajectory cell), the penalty study at the grid's other lambdas; a task without
