@@ -51,6 +51,27 @@ def main():
     write_results("table2", rows, "\n".join(md) + "\n", partial)
 
 
+def coverage_facts(env: str, start: str) -> str | None:
+    """What ``start_coverage.py`` measured for the task's ``start`` mode, in words (None where
+    results/start_coverage.json has no row for the task)."""
+    import json
+    import os
+
+    from common import RESULTS
+
+    path = os.path.join(RESULTS, "start_coverage.json")
+    rows = json.load(open(path)) if os.path.exists(path) else []
+    r = next((x for x in rows if x["env"] == env), None)
+    if r is None or start not in r["modes"]:
+        return None
+    m, b = r["modes"][start], r["modes"]["behaviour"]
+    left = f", {m['left_fraction']:.0%} of episodes leave it (median step {m['left_step_p50']:.0f})" \
+        if m["left_step_p50"] is not None else ", no episode leaves it"
+    return (f"its episodes spend {m['covered_fraction_p50']:.0%} of their steps (median) {m['covered_means']}{left}, "
+            f"behaviour starts' {b['covered_fraction_p50']:.0%}; rho(covered fraction, score) over the task's episodes "
+            f"{r['spearman_covered_vs_score']:.2f} (start_coverage.md)")
+
+
 def disagreements(by: dict, ref: dict, seeds: int) -> list[str]:
     """Per task, the start modes whose mean lies ``table1.BELOW_PAPER`` or more outside the
     paper's mean ± std and the orderings (behaviour above each other mode) that disagree or tie,
@@ -79,7 +100,8 @@ def disagreements(by: dict, ref: dict, seeds: int) -> list[str]:
         out.append(f"* **{env}**")
         for start, what in items:
             cell = cells([env], [start], seeds)[0]
-            facts = record_facts(cell) + ["diagnose: " + (diagnose_facts(cell.name) or "not run for this cell")]
+            facts = record_facts(cell) + ["diagnose: " + (diagnose_facts(cell.name) or "not run for this cell"),
+                                          "coverage: " + (coverage_facts(env, start) or "not measured")]
             out.append(f"  * {start} starts: {what}. " + "; ".join(facts) + ".")
         out.append("")
     return out

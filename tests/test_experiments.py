@@ -1096,3 +1096,32 @@ def dataclasses_replace(cell, **kw):
     import dataclasses
 
     return dataclasses.replace(cell, **kw)
+
+
+def test_start_coverage_reach_is_the_states_within_h_steps_of_each_mode_s_pool():
+    """start_coverage.reach: 'initial' is the first H states of every behaviour episode (short
+    episodes whole), 'expert' the seed's subset, 'behaviour' a subsample of the behaviour
+    states, 'arbitrary' none (its pool is a box)."""
+    import numpy as np
+    import start_coverage
+
+    from mboil_jax.data.schema import Dataset
+
+    def ds(lengths, d=2, offset=0.0):
+        ep = np.concatenate([np.full(n, i) for i, n in enumerate(lengths)])
+        obs = np.arange(len(ep) * d, dtype=np.float32).reshape(-1, d) + offset
+        z = np.zeros(len(ep), np.float32)
+        return Dataset(observations=obs, actions=obs[:, :1], next_observations=obs, rewards=z, terminals=z.astype(bool),
+                       timeouts=z.astype(bool), episode=ep)
+    beh, sub = ds([5, 2, 4]), ds([3], offset=1000.0)
+    rng = np.random.default_rng(0)
+    np.testing.assert_array_equal(start_coverage.reach("initial", beh, sub, 3, rng), beh.observations[[0, 1, 2, 5, 6, 7, 8, 9]])
+    np.testing.assert_array_equal(start_coverage.reach("expert", beh, sub, 3, rng), sub.observations)
+    old = start_coverage.POOL_SIZE
+    try:
+        start_coverage.POOL_SIZE = 4
+        b = start_coverage.reach("behaviour", beh, sub, 3, rng)
+        assert b.shape == (4, 2) and len({tuple(r) for r in b}) == 4 and all(r in beh.observations for r in b)
+    finally:
+        start_coverage.POOL_SIZE = old
+    assert start_coverage.reach("arbitrary", beh, sub, 3, rng) is None
