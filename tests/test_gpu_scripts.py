@@ -1,6 +1,7 @@
 """The unattended GPU scripts: they parse, and a bad CACHE_IN stops them before any work."""
 import glob
 import os
+import sys
 import subprocess
 
 import pytest
@@ -145,6 +146,35 @@ def test_fitted_models_of_whole_datasets_travel_to_the_next_machine(tmp_path):
     got = repo / "runs" / "cache_in" / "datasets" / "models"
     assert sorted(os.listdir(got)) == ["model_shared", "model_shared.json"] and "CACHE_IN=runs/cache_in" in r.stdout
     assert (got / "model_shared" / "w").read_bytes() == (models / "model_shared" / "w").read_bytes()
+
+
+def test_cache_pack_runs_where_the_package_is_not_installed(tmp_path):
+    """On a GPU host the package is a copied tree, not installed: gpu_pack.sh's cache_pack.py
+    finds it beside itself (run here by a python3 that sees numpy but not the installed
+    package: no site processing, so no editable-install path)."""
+    import json
+
+    import numpy
+
+    cache = tmp_path / "cache"
+    models = cache / "datasets" / "models"
+    models.mkdir(parents=True)
+    (cache / "datasets" / "hopper_w_g2.npz.json").write_text(json.dumps({"sha256": "aaa"}))
+    (models / "model_shared").mkdir()
+    (models / "model_shared" / "w").write_bytes(b"x" * 100)
+    (models / "model_shared.json").write_text(json.dumps({"data_sha256": "aaa", "epochs": 7, "stop": "early_stopping"}))
+    bare = tmp_path / "bin" / "python3"
+    bare.parent.mkdir()
+    bare.write_text(f"#!/bin/bash\nPYTHONPATH={os.path.dirname(os.path.dirname(numpy.__file__))} exec {sys.executable} -S \"$@\"\n")
+    bare.chmod(0o755)
+    env = dict(os.environ, PATH=f"{bare.parent}:{os.environ['PATH']}")
+    env.pop("PYTHONPATH", None)
+    probe = subprocess.run(["python3", "-c", "import mboil_jax"], capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert probe.returncode != 0 and "mboil_jax" in probe.stderr  # the package is not importable there
+    r = subprocess.run(["python3", os.path.join(ROOT, "experiments", "cache_pack.py"), str(cache), str(tmp_path / "m.tgz")],
+                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert [json.loads(x)["tag"] for x in r.stdout.splitlines()] == ["shared"] and (tmp_path / "m.tgz").exists()
 
 
 FAKE_PYTHON = r"""#!/bin/bash
