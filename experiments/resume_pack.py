@@ -17,7 +17,8 @@ import json
 import os
 import sys
 
-from mboil_jax.util.io import atomic_write_tgz
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the package, not installed on a GPU host
+from mboil_jax.util.io import atomic_write_tgz  # noqa: E402
 
 
 def kept(path: str) -> bool:
