@@ -117,21 +117,22 @@ lambda comes from)"""
 
 def tuned_penalty(env: str, estimator: str = "aleatoric", model_step: str = "sample") -> dict | None:
     """The recorded choice for ``env``: {"penalty_coef": lambda, "model_terminate": bool, "key": the
-    choice's key in penalty_selection.json}, or None where that task has no recorded choice. Where
-    the task was tuned both with and without its fall rule on model rollouts, the termination choice
-    picks which tuning's lambda applies."""
+    choice's key in penalty_selection.json}, or None where that task has no recorded choice. A
+    choice tuned at the paper preset (the tables' length and fits) is preferred to the quick
+    preset's. Where the task was tuned both with and without its fall rule on model rollouts, the
+    termination choice picks which tuning's lambda applies."""
     path = os.path.join(RESULTS, PENALTY_SELECTION)
     if not os.path.exists(path):
         return None
     with open(path) as f:
         sel = json.load(f)
-    base = f"{env}/{estimator}/{model_step}/quick"
-    terminate = (sel.get("termination", {}).get(base) or {}).get("choice", "terminate") == "terminate"
-    key = base if terminate else base + "/no-terminate"
-    rec = sel.get("lambda", {}).get(key)
-    if rec is None:
-        return None
-    return {"penalty_coef": float(rec["choice"]), "model_terminate": terminate, "key": key}
+    for base in (f"{env}/{estimator}/{model_step}", f"{env}/{estimator}/{model_step}/quick"):
+        terminate = (sel.get("termination", {}).get(base) or {}).get("choice", "terminate") == "terminate"
+        key = base if terminate else base + "/no-terminate"
+        rec = sel.get("lambda", {}).get(key)
+        if rec is not None:
+            return {"penalty_coef": float(rec["choice"]), "model_terminate": terminate, "key": key}
+    return None
 
 
 def penalty_args(cell: Cell, given: list[str] | tuple[str, ...] = ()) -> list[str]:

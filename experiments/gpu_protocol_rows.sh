@@ -10,6 +10,11 @@
 #          --expert-demos, DEMO_EPOCHS epochs, default 1000) -> OUT_DIR/results/alg2_demos/ENV_D.json
 #   advil  Adversarial IL with 1000 and with 5000 rollouts per epoch (ROLL_EPOCHS epochs, default
 #          1000; trainer runs, checkpointed) -> OUT_DIR/results/advil_rollouts.{json,md}
+#   lambda the penalty grid (0 0.05 0.2 0.5, BC weight 2, policy std 0.3) at the paper preset for
+#          LAMBDA_EPOCHS epochs (default 2000, the tables' length; tune_alg2.py, the grid a vmap axis)
+#          -> OUT_DIR/results/tune_penalty_ENV_sample_paper.json; `python experiments/select_penalty.py
+#          lambda --tune-files ...` records its choice under the task's paper-preset key, which
+#          common.tuned_penalty prefers to the quick preset's
 # ROWS (default "fit demos advil") picks the rows. The datasets come first, on the host's CPU
 # cores; then every (row, task, arm) is its own process. Runs that need the same fit (the early
 # arm and the sampled arm share the shared fit and its fine-tunes) fit it once: the model cache's
@@ -30,11 +35,12 @@ run_s=$(( $(left) - PACK ))
 stage "rows $ROWS on $ENVS, ${run_s} s"
 mkdir -p "$R/fit_score" "$R/alg2_demos"
 lambda() { python3 -c "import json, sys; print(json.load(open('experiments/results/penalty_selection.json'))['lambda'][sys.argv[1] + '/aleatoric/sample/quick']['choice'])" "$1"; }
-# tune ENV NAME RECORD EPOCHS ARGS...: one tune_alg2.py arm, stopped at the budget's end
+# tune ENV NAME RECORD EPOCHS LAMBDAS ARGS...: one tune_alg2.py arm, stopped at the budget's end
 tune() {
-  local e=$1 name=$2 record=$3 epochs=$4; shift 4
+  local e=$1 name=$2 record=$3 epochs=$4 lams=$5; shift 5
+  # shellcheck disable=SC2086  # the lambdas are a word list
   timeout -s INT -k 60 "$run_s" python3 experiments/tune_alg2.py --env "$e" --preset paper --epochs "$epochs" \
-    --eval-every 100 --penalty-coefs "$(lambda "$e")" --policy-stds 0.3 --bc-coefs 2.0 --model-finetune-lanes "$@" \
+    --eval-every 100 --penalty-coefs $lams --policy-stds 0.3 --bc-coefs 2.0 --model-finetune-lanes "$@" \
     --out "$record" > "$LOG/${name}_$e.log" 2>&1
   stage "$name $e: exit $?"
 }
@@ -42,14 +48,17 @@ shared_arm=""  # the demos row's sampled arm is the fit row's early arm
 has fit && has demos && [ "${FIT_EPOCHS:-1000}" = "${DEMO_EPOCHS:-1000}" ] && shared_arm=1
 for e in $ENVS; do
   if has fit; then
-    tune "$e" fit_capped "$R/fit_score/${e}_capped.json" "${FIT_EPOCHS:-1000}" --model-max-epochs 30 --model-finetune-epochs 3 &
-    tune "$e" fit_early "$R/fit_score/${e}_early.json" "${FIT_EPOCHS:-1000}" &
+    tune "$e" fit_capped "$R/fit_score/${e}_capped.json" "${FIT_EPOCHS:-1000}" "$(lambda "$e")" --model-max-epochs 30 --model-finetune-epochs 3 &
+    tune "$e" fit_early "$R/fit_score/${e}_early.json" "${FIT_EPOCHS:-1000}" "$(lambda "$e")" &
   fi
   if has demos; then
     for d in deterministic sampled; do
       [ "$d" = sampled ] && [ -n "$shared_arm" ] && continue
-      tune "$e" "demos_$d" "$R/alg2_demos/${e}_$d.json" "${DEMO_EPOCHS:-1000}" --expert-demos "$d" &
+      tune "$e" "demos_$d" "$R/alg2_demos/${e}_$d.json" "${DEMO_EPOCHS:-1000}" "$(lambda "$e")" --expert-demos "$d" &
     done
+  fi
+  if has lambda; then
+    tune "$e" lambda "$R/tune_penalty_${e}_sample_paper.json" "${LAMBDA_EPOCHS:-2000}" "0 0.05 0.2 0.5" &
   fi
   if has advil; then
     for r in 1000 5000; do
@@ -73,4 +82,4 @@ if [ -n "$dirs" ]; then
   python3 experiments/summarise_runs.py advil_rollouts $dirs > "$LOG/summarise.log" 2>&1
   cp experiments/results/advil_rollouts.json experiments/results/advil_rollouts.md "$R/" 2>/dev/null
 fi
-stage "$(ls "$R"/fit_score/*.json "$R"/alg2_demos/*.json 2>/dev/null | wc -l) alg2 arms, $(echo "$dirs" | grep -c .) advil runs finished: done"
+stage "$(ls "$R"/fit_score/*.json "$R"/alg2_demos/*.json "$R"/tune_penalty_*.json 2>/dev/null | wc -l) alg2 arms, $(echo "$dirs" | grep -c .) advil runs finished: done"

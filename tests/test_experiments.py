@@ -1125,3 +1125,21 @@ def test_start_coverage_reach_is_the_states_within_h_steps_of_each_mode_s_pool()
     finally:
         start_coverage.POOL_SIZE = old
     assert start_coverage.reach("arbitrary", beh, sub, 3, rng) is None
+
+
+def test_tuned_penalty_prefers_the_paper_preset_s_choice(tmp_path, monkeypatch):
+    """common.tuned_penalty: a lambda tuned at the paper preset (key without a preset) wins over the
+    quick preset's; without one the quick choice applies; the termination choice still picks the
+    fixed-horizon tuning where it won."""
+    import json
+
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    sel = {"lambda": {"hopper/aleatoric/sample/quick": {"choice": 0.0}, "hopper/aleatoric/sample": {"choice": 0.05},
+                      "walker2d/aleatoric/sample/quick": {"choice": 0.0},
+                      "walker2d/aleatoric/sample/quick/no-terminate": {"choice": 0.5}},
+           "termination": {"walker2d/aleatoric/sample/quick": {"choice": "no-terminate"}}}
+    (tmp_path / common.PENALTY_SELECTION).write_text(json.dumps(sel))
+    assert common.tuned_penalty("hopper") == {"penalty_coef": 0.05, "model_terminate": True, "key": "hopper/aleatoric/sample"}
+    w = common.tuned_penalty("walker2d")
+    assert w["penalty_coef"] == 0.5 and not w["model_terminate"] and w["key"].endswith("/quick/no-terminate")
+    assert common.tuned_penalty("halfcheetah") is None

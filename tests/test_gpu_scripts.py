@@ -191,7 +191,7 @@ exit 0
 """
 
 
-@pytest.mark.parametrize("rows", ["fit demos advil", "demos"])
+@pytest.mark.parametrize("rows", ["fit demos advil", "demos", "lambda"])
 def test_protocol_rows_runs_each_arm_once(rows, tmp_path):
     """gpu_protocol_rows.sh with a stub python3: every (row, task, arm) is one process, except that
     the demos row's sampled arm is the fit row's early arm (copied, not run again) when both rows
@@ -209,6 +209,12 @@ def test_protocol_rows_runs_each_arm_once(rows, tmp_path):
                        capture_output=True, text=True, env=env, timeout=120)
     assert r.returncode == 0, r.stderr
     tunes = [c for c in argv_log.read_text().splitlines() if "tune_alg2.py" in c]
+    if rows == "lambda":  # the penalty grid at the paper preset and the tables' length, one process a task
+        assert len(tunes) == 2 and all("--penalty-coefs 0 0.05 0.2 0.5 " in c and "--preset paper --epochs 2000 " in c
+                                       for c in tunes)
+        assert sorted(p.name for p in (work / "results").glob("tune_penalty_*")) == [
+            "tune_penalty_hopper_sample_paper.json", "tune_penalty_walker2d_sample_paper.json"]
+        return
     demos = sorted(p.name for p in (work / "results" / "alg2_demos").iterdir())
     assert demos == ["hopper_deterministic.json", "hopper_sampled.json", "walker2d_deterministic.json",
                      "walker2d_sampled.json"]
