@@ -4,6 +4,7 @@ states, penalty and BC weights), built from the run's config and its ``Variant``
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import shutil
 
@@ -56,7 +57,7 @@ MODEL_FITS = "model_fits.json"  # beside run_dir/models: the fit record of each 
 def resumed_models(cfg, dyn, behaviour, subsets, run_dir, say):
     """For ``--resume`` of a run with a checkpoint: the T_l it trained with (``run_dir/models``)
     and their fit records (``run_dir/model_fits.json``), so the resumed epochs use the same
-    models wherever they run (a refit on another machine, or on a GPU at all, is not
+    models wherever they run (a refit on another machine, or again on a GPU, is not
     bit-identical). A run directory from before the fit records were kept gets U_ref measured
     again on the saved models. None where there is nothing to resume from."""
     from mboil_jax.run.checkpoint import Checkpointer
@@ -76,8 +77,6 @@ def resumed_models(cfg, dyn, behaviour, subsets, run_dir, say):
     models = [lane(stacked, i) for i in range(S)]
     path = os.path.join(run_dir, MODEL_FITS)
     if os.path.exists(path):
-        import json
-
         with open(path) as f:
             fit_infos = json.load(f)
     else:
