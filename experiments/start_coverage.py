@@ -107,7 +107,7 @@ def measure(env: str, episodes: int, data_dir) -> dict:
             rec, pol_path = modes[mode]
             horizon = int(rec.get("horizon", 10))
             ref = rec["reference_returns"]
-            cov, left, rets, inside = [], [], [], []
+            cov, left, rets, lengths = [], [], [], []
             for i, seed in enumerate(rec["seeds"]):
                 subset = select_trajectories(expert, rec["expert_trajs"], seed)
                 act1 = jax.jit(exported_policy(pol_path, i))
@@ -131,14 +131,14 @@ def measure(env: str, episodes: int, data_dir) -> dict:
                     L = int(alive_log[:, e].sum())
                     cov.append(float(covered[:L, e].mean()))
                     left.append(first_sustained(~covered[:L, e], LEAVE_RUN))
-                    inside.append(L)
+                    lengths.append(L)
                 rets += normalise(ep.returns, (ref["random"], ref["expert"])).tolist()
             left_a = np.asarray(left)
             out_modes[mode] = {
                 "score_recorded": float(np.mean(rec["scores"])), "episode_scores": rets, "covered_fraction": cov,
                 "covered_fraction_p50": float(np.median(cov)), "left_fraction": float((left_a >= 0).mean()),
                 "left_step_p50": float(np.median(left_a[left_a >= 0])) if (left_a >= 0).any() else None,
-                "episode_length_p50": float(np.median(inside)), "horizon": horizon,
+                "episode_length_p50": float(np.median(lengths)), "horizon": horizon,
                 "covered_means": "inside the data's bounding box" if mode == "arbitrary" else
                 f"within {support:.3f} std units of the mode's reach",
                 "record": {k: rec.get(k) for k in ("commit", "device")}}
