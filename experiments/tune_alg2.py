@@ -67,22 +67,30 @@ class TuneConfig:
     """as the trainer's --model-terminate / --no-model-terminate"""
     model_finetune_lanes: bool = False
     """as the trainer's --model-finetune-lanes"""
+    rollouts: int | None = None
+    """as the trainer's --rollouts (None: the preset's)"""
+    expert_data: str | None = None
+    behaviour_data: str | None = None
+    """as the trainer's --expert-data / --behaviour-data (None: the task's cached datasets)"""
     data_dir: str | None = None
     out: str = "experiments/results/tune_alg2.json"
 
 
-def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref) -> dict:
-    """``ref``: the (random, expert) score references (``evaluate.expert_reference``, as the trainer's)."""
+def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref, progress_path: str | None = None) -> dict:
+    """``ref``: the (random, expert) score references (``evaluate.expert_reference``, as the trainer's).
+    ``progress_path``: after every chunk, the evaluation curves so far (``complete: false``; never the
+    ``--out`` record, which only a finished sweep writes), so that a sweep stopped early keeps them."""
     import jax
     import jax.numpy as jnp
 
     from mboil_jax.envs import get_task
     from mboil_jax.method import bc
-    from mboil_jax.method.algorithms import epoch_keys, make_chunk_fn
+    from mboil_jax.method.algorithms import epoch_keys, make_chunk_fn, tile_lanes
     from mboil_jax.method.ppo import ActorCritic, PolicyConfig
     from mboil_jax.run import epoch_data
     from mboil_jax.run.evaluate import evaluate_seeds, normalise
     from mboil_jax.run.host_loop import run_chunks
+    from mboil_jax.util.io import atomic_write_json
 
     ac = ActorCritic(d, a, PolicyConfig(std_init=std))
     algo, data, fit_infos = epoch_data.prepare_model_based(cfg, expert, behaviour, subsets, ac, get_task(cfg.env), print)
@@ -91,11 +99,7 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref) -> dict:
     G = len(grid)
     R = G * S  # run r = g * S + i
     tile = lambda x: jnp.concatenate([x] * G)  # noqa: E731
-    data = data.replace(
-        model=jax.tree_util.tree_map(tile, data.model), expert_obs=tile(data.expert_obs),
-        expert_act=tile(data.expert_act), expert_next_obs=tile(data.expert_next_obs),
-        expert_count=tile(data.expert_count), start_seed=tile(data.start_seed),
-        start_seed_count=tile(data.start_seed_count), box_lo=tile(data.box_lo), box_hi=tile(data.box_hi),
+    data = tile_lanes(data, G).replace(  # every per-lane field, whichever the trainer's data carries
         # lambda / U_ref per lane under --penalty-scale data (as the trainer does)
         penalty_coef=jnp.asarray([g[0] / (fit_infos[i]["penalty_ref"] if tc.penalty_scale == "data" else 1.0)
                                   for g in grid for i in range(S)],
@@ -126,6 +130,13 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref) -> dict:
         by_g = sc.reshape(G, S).mean(1)
         print(f"std {std} epoch {epoch} ({time.time() - t_loop:.0f} s): " +
               "  ".join(f"lam={g[0]} bc={g[1]}: {s:.3f}" for g, s in zip(grid, by_g)), flush=True)
+        if progress_path:
+            atomic_write_json(progress_path, {
+                "complete": False, "policy_std": std, "epochs_done": epoch, "epochs": tc.epochs,
+                "runs": [{"penalty_coef": grid[r // S][0], "bc_coef": grid[r // S][1], "seed": cfg.seeds[r % S]}
+                         for r in range(R)],
+                "curves": curves, "metrics": metrics_log, "bc_scores": bc_scores.tolist(),
+                "wall_s": time.time() - t_loop})
 
     states, _ = run_chunks(run_chunk, states, data, lambda e, n: epoch_keys(seed_keys, e, n), 0, tc.epochs,
                            tc.eval_every, after_chunk)
@@ -139,6 +150,12 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref) -> dict:
                 "minus_bc_mean": float((final.reshape(G, S)[i] - bc_scores).mean())} for i, g in enumerate(grid)]
     return {"summary": summary, "runs": runs, "model_fits": fit_infos, "bc_scores": bc_scores.tolist(),
             "curves": curves}
+
+
+def partial_path(out: str, std: float) -> str:
+    """Where a sweep's progress at one policy std is kept until that std finishes (``out``
+    without ``.json``, then ``.partial_std<std>.json``)."""
+    return f"{out.removesuffix('.json')}.partial_std{std:g}.json"
 
 
 def main(tc: TuneConfig) -> dict:
@@ -155,6 +172,8 @@ def main(tc: TuneConfig) -> dict:
                       model_steps_per_epoch=tc.model_steps_per_epoch, model_finetune_epochs=tc.model_finetune_epochs,
                       start_states=tc.start_states,
                       model_step=tc.model_step, model_terminate=tc.model_terminate, model_finetune_lanes=tc.model_finetune_lanes,
+                      expert_data=tc.expert_data, behaviour_data=tc.behaviour_data,
+                      **({} if tc.rollouts is None else {"rollouts": tc.rollouts}),
                       data_dir=tc.data_dir, progress=False).resolved()
     from mboil_jax.run.evaluate import expert_reference
 
@@ -167,8 +186,9 @@ def main(tc: TuneConfig) -> dict:
     if overlap:
         print(f"warning: tuning seeds share expert trajectories {overlap} with evaluation seeds 0-2", flush=True)
     results = {}
-    for std in tc.policy_stds:  # results are written after each std (a cut-off call keeps them)
-        results[std] = tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref)
+    os.makedirs(os.path.dirname(os.path.abspath(tc.out)), exist_ok=True)
+    for std in tc.policy_stds:  # results are written after each std (a run stopped early keeps them)
+        results[std] = tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref, partial_path(tc.out, std))
         summary = [row for r in results.values() for row in r["summary"]]
         out = {"config": dataclasses.asdict(tc), "train_config": cfg.identity(),
                "bc_scores": {str(k): v["bc_scores"] for k, v in results.items()},
@@ -176,8 +196,9 @@ def main(tc: TuneConfig) -> dict:
                "runs": [row for r in results.values() for row in r["runs"]],
                "model_fits": results[tc.policy_stds[0]]["model_fits"], "expert_trajectory_overlap_with_eval": overlap,
                **provenance.record(t0, "python experiments/tune_alg2.py")}
-        os.makedirs(os.path.dirname(os.path.abspath(tc.out)), exist_ok=True)
         atomic_write_json(tc.out, out)
+        if os.path.exists(partial_path(tc.out, std)):
+            os.remove(partial_path(tc.out, std))
     for row in summary:
         print(row)
     return out

@@ -635,3 +635,25 @@ def test_diagnose_names_the_refit_it_measured():
     assert out["shared_fit"] == {"epochs": 135, "stop": "early_stopping", "tag": "114accf3", "fit_segments": seg}
     assert "history" not in out and out["fit_segments"][0]["device"] == "cpu:cpu" and out["tag"] == "ft"
     assert "shared_fit" not in fit_summary({"epochs": 3, "stop": "early_stopping"})
+
+
+def test_tune_sweep_runs_its_grid_as_lanes_of_the_trainers_data(assets, tmp_path):
+    """experiments/tune_alg2.py: a 2-point lambda grid over 2 seeds runs as 4 lanes of the data the
+    trainer prepares (every per-lane field tiled, e.g. the start-mode fields: a sweep once failed
+    on them), records one run per (lambda, seed) with lambda / U_ref as its coefficient, and leaves
+    no progress file behind once it finished; the lambda-0 lanes pay no penalty."""
+    out = str(tmp_path / "tune.json")
+    cmd = [sys.executable, os.path.join(os.path.dirname(__file__), "..", "experiments", "tune_alg2.py"),
+           "--expert-data", assets["expert"], "--behaviour-data", assets["behaviour"], "--data-dir", str(tmp_path),
+           "--seeds", "0", "1", "--expert-trajs", "1", "--penalty-coefs", "0", "0.5", "--policy-stds", "0.3",
+           "--epochs", "2", "--eval-every", "1", "--eval-episodes", "1", "--bc-steps", "10", "--rollouts", "32",
+           "--model-max-epochs", "1", "--model-steps-per-epoch", "5", "--model-finetune-epochs", "1", "--out", out]
+    p = subprocess.run(cmd, env=cli_env(assets, str(tmp_path)), capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    rec = json.load(open(out))
+    runs = [(r["penalty_coef"], r["seed"]) for r in rec["runs"]]
+    assert runs == [(0.0, 0), (0.0, 1), (0.5, 0), (0.5, 1)]
+    assert [len(r["curve"]) for r in rec["runs"]] == [2] * 4
+    pen = {(r["penalty_coef"], r["seed"]): r["penalty_mean"][-1] for r in rec["runs"]}
+    assert pen[(0.0, 0)] == 0.0 and pen[(0.0, 1)] == 0.0 and pen[(0.5, 0)] > 0 and pen[(0.5, 1)] > 0
+    assert not [f for f in os.listdir(tmp_path) if ".partial" in f]

@@ -114,6 +114,19 @@ PER_SEED_AXES = EpochData(model=0, expert_obs=0, expert_act=0, expert_next_obs=0
                           penalty_coef=0, bc_coef=0, start_box=0, start_shared_lo=0, start_shared_count=0)
 
 
+def tile_lanes(data: EpochData, times: int, axes: EpochData = PER_SEED_AXES) -> EpochData:
+    """``data`` with S lanes as ``times * S`` lanes: lane ``g * S + i`` is lane ``i`` (a grid of
+    ``times`` settings over the same seeds). Every per-lane field (axis 0 in ``axes``) is repeated,
+    whichever fields the data carries; shared fields (axis None) and absent ones (None) are kept."""
+    def tile(axis, x):
+        if axis is None or x is None:
+            return x
+        return jax.tree_util.tree_map(lambda a: jnp.concatenate([a] * times), x)
+
+    return EpochData(**{f.name: tile(getattr(axes, f.name), getattr(data, f.name))
+                        for f in dataclasses.fields(EpochData)})
+
+
 class Algorithm2:
     """Static parts of Algorithm 2: networks, optimisers and configs."""
 
