@@ -7,7 +7,7 @@
 # (several processes share the GPU). CACHE_IN=<folder> laid out like the cache
 # (~/.cache/mboil_jax: datasets/*.npz with their .json, datasets/models/): its datasets,
 # fitted models and fit snapshots are copied into this host's cache first (existing ones
-# kept). Datasets built on CPUs with other BLAS kernels differ in their last bits (the H100
+# kept; experiments/cache_in.sh, safe with several pipelines starting at once). Datasets built on CPUs with other BLAS kernels differ in their last bits (the H100
 # and H200 hosts' do), so a re-run meant to pair with a recorded cell brings that cell's
 # datasets; cached fits are loaded, snapshots resumed, and each record's fit_segments says
 # where which epochs ran. CACHE_OUT=1 has experiments/gpu_pack.sh also bring this host's fits of
@@ -18,8 +18,7 @@ DIR=${2:?usage: $1 OUT_DIR BUDGET_S}
 BUDGET=${3:?usage: $1 OUT_DIR BUDGET_S}
 if [ -n "${CACHE_IN:-}" ]; then
   [ -d "$CACHE_IN" ] || { echo "$1: CACHE_IN=$CACHE_IN is not a folder" >&2; exit 2; }
-  CACHE="${MBOIL_CACHE:-$HOME/.cache/mboil_jax}"; mkdir -p "$CACHE"
-  cp -rn "$CACHE_IN"/. "$CACHE"/ || exit 2
+  bash "$(dirname "${BASH_SOURCE[0]}")/cache_in.sh" "$CACHE_IN" "${MBOIL_CACHE:-$HOME/.cache/mboil_jax}" || exit 2
 fi
 T0=$(date +%s)
 left() { echo $(( BUDGET - ($(date +%s) - T0) )); }

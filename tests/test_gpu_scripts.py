@@ -229,3 +229,30 @@ def test_protocol_rows_runs_each_arm_once(rows, tmp_path):
     assert sorted(c.split("--rollouts ")[1].split()[0] + c.split("--env ")[1].split()[0] for c in trains) == [
         "1000hopper", "1000walker2d", "5000hopper", "5000walker2d"]
     assert "the fit row's early arm" in (work / "logs" / "stages.txt").read_text()
+
+
+def test_two_pipelines_bringing_the_same_cache_at_once_both_go_on(tmp_path):
+    """experiments/cache_in.sh (gpu_pipeline.sh's CACHE_IN copy): four copies of one carried cache
+    started together into one host cache all exit 0 (two pipelines once both stopped on the other's
+    'File exists'), every file lands whole, and a file the host already had is kept."""
+    src = tmp_path / "cache_in" / "datasets" / "models"
+    for m in range(30):
+        (src / f"model_{m}" / "d").mkdir(parents=True)
+        (src / f"model_{m}" / "d" / "blob").write_bytes(os.urandom(20000))
+        (src / f"model_{m}.json").write_text(f'{{"m": {m}}}')
+    dst = tmp_path / "cache"
+    (dst / "datasets" / "models").mkdir(parents=True)
+    (dst / "datasets" / "models" / "model_0.json").write_text("host's own")
+    script = os.path.join(ROOT, "experiments", "cache_in.sh")
+    procs = [subprocess.Popen(["bash", script, str(tmp_path / "cache_in"), str(dst)], stderr=subprocess.PIPE, text=True)
+             for _ in range(4)]
+    errs = [p.communicate(timeout=60)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0] * 4, errs
+    assert (dst / "datasets" / "models" / "model_0.json").read_text() == "host's own"
+    for m in range(1, 30):
+        assert (dst / "datasets" / "models" / f"model_{m}.json").read_text() == f'{{"m": {m}}}'
+        assert (dst / "datasets" / "models" / f"model_{m}" / "d" / "blob").read_bytes() == \
+            (src / f"model_{m}" / "d" / "blob").read_bytes()
+    assert not [p for p in dst.rglob("*") if ".cache_in." in p.name]
+    bad = subprocess.run(["bash", script, str(tmp_path / "missing"), str(dst)], capture_output=True, text=True)
+    assert bad.returncode == 2 and "not a folder" in bad.stderr
