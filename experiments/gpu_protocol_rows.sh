@@ -20,7 +20,7 @@
 # arm and the sampled arm share the shared fit and its fine-tunes) fit it once: the model cache's
 # lock; where both rows run at the same length, the sampled arm of "demos" is the early arm of
 # "fit" (the same run: its file is copied). Every process is stopped at the budget's end less PACK_S (default 60); a tune_alg2.py arm
-# that has not finished by then leaves no file, an advil run its last checkpoint. Copy the
+# that has not finished by then leaves only its progress (RECORD without .json, then .partial_stdS.json: the evaluation curves so far; select_penalty.py refuses it), an advil run its last checkpoint. Copy the
 # results into experiments/results/ and run `python experiments/protocol.py` for the rows.
 #   bash experiments/gpu_protocol_rows.sh OUT_DIR BUDGET_S
 set -u

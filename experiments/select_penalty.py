@@ -147,6 +147,9 @@ def group_tunes(paths: list[str]) -> dict[str, list[tuple[str, dict]]]:
     for path in paths:
         with open(path) as f:
             tune = json.load(f)
+        if tune.get("complete") is False:
+            raise SystemExit(f"{path}: the progress of a sweep stopped at epoch {tune.get('epochs_done')} of "
+                             f"{tune.get('epochs')} (tune_alg2.py writes it until the sweep finishes), not a record")
         groups.setdefault(tune_key(tune), []).append((path, tune))
     for key, group in groups.items():
         (p0, t0), seen = group[0], {float(r["penalty_coef"]) for r in group[0][1]["summary"]}

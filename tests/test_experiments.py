@@ -653,10 +653,14 @@ def test_select_penalty_lambda_takes_the_smallest_near_best_and_reports_u_over_r
     # refused: a different BC baseline (the runs do not reproduce each other), another setting, a repeated lambda
     for bad, match in ((dict(wide, bc_scores={"0.3": [0.1, 0.2]}), "BC scores differ"),
                        (dict(wide, config=dict(wide["config"], epochs=300)), "differ in config"),
-                       (dict(wide, summary=[dict(wide["summary"][0], penalty_coef=0.5)]), "repeats lambda")):
+                       (dict(wide, summary=[dict(wide["summary"][0], penalty_coef=0.5)]), "repeats lambda"),
+                       # tune_alg2.py's progress file of a sweep stopped early (what a glob of the results can catch)
+                       ({"complete": False, "epochs_done": 700, "epochs": 2000, "curves": []}, "stopped at epoch 700 of 2000")):
         wpath.write_text(json.dumps(bad))
+        before = out.read_text()
         with pytest.raises(SystemExit, match=match):
             select_penalty.main(["lambda", "--tune-files", str(path), str(wpath), "--out", str(out)])
+        assert out.read_text() == before  # nothing recorded
 
 
 def test_model_termination_pairs_the_arms_and_reports_rollout_metrics(tmp_path):
