@@ -390,7 +390,11 @@ def not_run(cell: Cell, reason: str) -> dict:
 
 
 def fmt(mean, std) -> str:
-    return "not run" if mean is None else f"{mean:.2f} ± {std:.2f}"
+    """``mean ± std`` to two decimals; a spread that would print as 0.00 keeps one significant
+    digit (0.004), so a seed spread is never shown as none."""
+    if mean is None:
+        return "not run"
+    return f"{mean:.2f} ± {std:.2f}" if std >= 0.005 or std == 0 else f"{mean:.2f} ± {std:.1g}"
 
 
 def d4rl_note(r: dict) -> str:

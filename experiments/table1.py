@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 
-from common import Cell, ablations, before_after_penalty_fix, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results, stale_cells
+from common import Cell, ablations, fmt, before_after_penalty_fix, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results, stale_cells
 
 from mboil_jax.method.variants import VARIANTS
 
@@ -132,7 +132,7 @@ def disagreements(rows: list[dict], ref: dict, checks: dict[tuple, str] | None =
                 pm, ps = p[col]
                 if r["mean"] <= pm - max(ps, 0.0) - BELOW_PAPER or r["mean"] >= pm + max(ps, 0.0) + BELOW_PAPER:
                     side = "below" if r["mean"] < pm else "above"
-                    items.append((col, n, f"{r['mean']:.2f} ± {r['std']:.2f}, {side} the paper's {pm:.2f} ± {ps:.2f}"))
+                    items.append((col, n, f"{fmt(r['mean'], r['std'])}, {side} the paper's {pm:.2f} ± {ps:.2f}"))
             for a, b in ORDERINGS:
                 row = checks[(env, n, a, b)]
                 if row.endswith("disagrees") or ("tie (interval covers 0)" in row and "paper equal" not in row):

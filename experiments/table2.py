@@ -9,7 +9,7 @@ Writes experiments/results/table2.{json,md}. Finished cells are skipped.
 from __future__ import annotations
 
 
-from common import Cell, cell_result, execute, ordering_row, ours_vs_paper, paper_reference, parser, write_results, stale_cells
+from common import Cell, cell_result, fmt, execute, ordering_row, ours_vs_paper, paper_reference, parser, write_results, stale_cells
 
 STARTS = ["initial", "expert", "behaviour", "arbitrary"]
 ENVS = ["hopper", "halfcheetah", "walker2d"]
@@ -89,7 +89,7 @@ def disagreements(by: dict, ref: dict, seeds: int) -> list[str]:
             r, (pm, ps) = by.get((env, start)), ref[env][start]
             if r and r.get("mean") is not None and abs(r["mean"] - pm) >= max(ps, 0.0) + BELOW_PAPER:
                 side = "below" if r["mean"] < pm else "above"
-                items.append((start, f"{r['mean']:.2f} ± {r['std']:.2f}, {side} the paper's {pm:.2f} ± {ps:.2f}"))
+                items.append((start, f"{fmt(r['mean'], r['std'])}, {side} the paper's {pm:.2f} ± {ps:.2f}"))
             if start != "behaviour":
                 row = ordering_row("", by.get((env, "behaviour")), r, ref[env]["behaviour"][0], pm)
                 if row.endswith("disagrees") or "tie (interval covers 0)" in row:

@@ -1147,3 +1147,15 @@ def test_tuned_penalty_prefers_the_paper_preset_s_choice(tmp_path, monkeypatch):
     w = common.tuned_penalty("walker2d")
     assert w["penalty_coef"] == 0.5 and not w["model_terminate"] and w["key"].endswith("/quick/no-terminate")
     assert common.tuned_penalty("halfcheetah") is None
+
+
+def test_table_cells_never_print_a_seed_spread_as_none():
+    """common.fmt: two decimals, but a std under 0.005 keeps one significant digit (halfcheetah's
+    alg2 w at 3 trajectories, 0.433 / 0.439 / 0.442, printed as '± 0.00')."""
+    import numpy as np
+
+    from common import fmt
+
+    sc = np.array([0.43253807682399914, 0.4389912302082526, 0.4424093145888132])
+    assert fmt(sc.mean(), sc.std()) == "0.44 ± 0.004"
+    assert fmt(0.7, 0.11) == "0.70 ± 0.11" and fmt(0.5, 0.0) == "0.50 ± 0.00" and fmt(None, None) == "not run"
