@@ -1159,3 +1159,45 @@ def test_table_cells_never_print_a_seed_spread_as_none():
     sc = np.array([0.43253807682399914, 0.4389912302082526, 0.4424093145888132])
     assert fmt(sc.mean(), sc.std()) == "0.44 ± 0.004"
     assert fmt(0.7, 0.11) == "0.70 ± 0.11" and fmt(0.5, 0.0) == "0.50 ± 0.00" and fmt(None, None) == "not run"
+
+
+def test_penalty_error_reads_each_policys_own_transitions_and_ranks_them_against_the_score(tmp_path, monkeypatch):
+    """experiments/penalty_error.py: per lambda and seed, T_l's error on the trained policy's own
+    transitions (not BC's), the fraction above the threshold, and Spearman(error, score) across
+    policies; a diagnose already present is read, not re-run."""
+    import json
+
+    import numpy as np
+
+    import penalty_error
+    from horizon import cell_of
+
+    rng = np.random.default_rng(0)
+    cells = [(0.0, cell_of("hopper", 10, 0.0)), (0.2, cell_of("hopper", 10, 0.2))]
+    monkeypatch.setattr(penalty_error, "lambda_cells", lambda env: cells)
+    recs = {c.name: {"seeds": [0, 1], "scores": [0.3 + lam, 0.2 + lam]} for lam, c in cells}
+    monkeypatch.setattr(penalty_error, "recorded", lambda cell: recs[cell.name])
+    monkeypatch.setattr(penalty_error, "RESULTS", str(tmp_path / "results"))
+    (tmp_path / "results").mkdir()
+    for lam, c in cells:
+        for seed in (0, 1):
+            d = tmp_path / "runs" / f"{c.name}-s{seed}"
+            d.mkdir(parents=True)
+            err = np.abs(rng.normal(size=400)) * (0.2 if lam == 0 else 0.05)  # the penalised policy stays where T_l is right
+            bc_err = np.abs(rng.normal(size=400)) * 0.1
+            (d / "uncertainty.json").write_text(json.dumps({
+                "policies": {"bc": {}, "alg2": {}, "random": {}},
+                "samples": {"alg2": {"error": err.tolist(), "u": (err * 2 + 0.01 * rng.random(400)).tolist()},
+                            "bc": {"error": bc_err.tolist(), "u": bc_err.tolist()}, "random": {"error": [9.0], "u": [9.0]}}}))
+            (d / "run.json").write_text('{"command": "python -m mboil_jax.diagnose ...", "wall_s": 1.0}')
+    # no exported policies under this RESULTS: a diagnose that were re-run would stop on that
+    out = penalty_error.main(["--env", "hopper", "--seeds", "0", "1", "--runs-root", str(tmp_path / "runs")])
+    by = {(r["lambda"], r["seed"]): r for r in out["rows"]}
+    assert set(by) == {(0.0, 0), (0.0, 1), (0.2, 0), (0.2, 1)}
+    assert by[(0.2, 1)]["score"] == pytest.approx(0.4)
+    assert by[(0.0, 0)]["policy"]["error_mean"] > 2 * by[(0.2, 0)]["policy"]["error_mean"]
+    assert by[(0.0, 0)]["policy"]["error_above_threshold"] > by[(0.2, 0)]["policy"]["error_above_threshold"]
+    assert by[(0.0, 0)]["policy"]["spearman_error_u"] > 0.9 and by[(0.0, 0)]["policy"]["transitions"] == 400
+    assert out["spearman_error_vs_score"] < -0.5  # lower error on the policy's transitions, higher score
+    md = (tmp_path / "results" / "penalty_error_hopper.md").read_text()
+    assert "| 0.2 | 1 | 0.400 |" in md and "Means over the seeds" in md
