@@ -148,9 +148,38 @@ def disagreements(rows: list[dict], ref: dict, checks: dict[tuple, str] | None =
             facts = record_facts(cell) if cell else []
             diag = diagnose_facts(f"{env}-{algo}-{beh}-e{n}-behaviour-h10")
             facts.append("diagnose: " + (diag or "not run for this cell"))
+            pen = penalty_facts(env, r) if (algo, beh, n) == ("alg2", "w", 3) else None
+            if pen:
+                facts.append("penalty study: " + pen)
             out.append(f"  * {col.replace('_', ' ')}, {n} trajectories: {what}. " + "; ".join(facts) + ".")
         out.append("")
     return out
+
+
+def penalty_facts(env: str, r: dict) -> str | None:
+    """What ``penalty_error.py`` measured on the task's H = 10 cells (Table 1's alg2 w at 3
+    trajectories is the tuned one), in words: per lambda, the mean over seeds of T_l's one-step
+    error on the trained policy's own transitions, the BC's beside it, and the score (None where
+    results/penalty_error_ENV.json does not exist)."""
+    import json
+    import os
+
+    import numpy as np
+
+    from common import RESULTS
+
+    path = os.path.join(RESULTS, f"penalty_error_{env}.json")
+    if not os.path.exists(path):
+        return None
+    rows = json.load(open(path))["rows"]
+    parts = []
+    for lam in sorted({x["lambda"] for x in rows}):
+        rs = [x for x in rows if x["lambda"] == lam]
+        mine = r.get("penalty_coef") is not None and abs(float(r["penalty_coef"]) - lam) < 1e-9
+        parts.append(f"lambda {lam:g}{' (this cell)' if mine else ''} {np.mean([x['policy']['error_mean'] for x in rs]):.3f} "
+                     f"(BC {np.mean([x['bc']['error_mean'] for x in rs]):.3f}, score {np.mean([x['score'] for x in rs]):.2f})")
+    return ("T_l's one-step error on the trained policy's own true-env transitions, mean over seeds: " + ", ".join(parts)
+            + f" (penalty_error_{env}.md)")
 
 
 GOAL_GAIN_AT_1 = 0.3

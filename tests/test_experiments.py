@@ -1201,3 +1201,20 @@ def test_penalty_error_reads_each_policys_own_transitions_and_ranks_them_against
     assert out["spearman_error_vs_score"] < -0.5  # lower error on the policy's transitions, higher score
     md = (tmp_path / "results" / "penalty_error_hopper.md").read_text()
     assert "| 0.2 | 1 | 0.400 |" in md and "Means over the seeds" in md
+
+
+def test_table1_names_the_penalty_study_beside_the_tuned_cell(tmp_path, monkeypatch):
+    """table1.penalty_facts: per lambda the mean error on the policy's own transitions, BC's and the
+    score from penalty_error_ENV.json, the cell's own lambda marked; None without the file."""
+    import json
+
+    import common
+    import table1
+
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    assert table1.penalty_facts("hopper", {"penalty_coef": 0.0}) is None
+    rows = [{"lambda": lam, "seed": s, "score": 0.4 + lam + s / 100, "policy": {"error_mean": 0.08 - lam / 4},
+             "bc": {"error_mean": 0.06}} for lam in (0.0, 0.2) for s in (0, 1)]
+    (tmp_path / "penalty_error_hopper.json").write_text(json.dumps({"rows": rows}))
+    txt = table1.penalty_facts("hopper", {"penalty_coef": 0.0})
+    assert "lambda 0 (this cell) 0.080 (BC 0.060, score 0.41)" in txt and "lambda 0.2 0.030 (BC 0.060, score 0.61)" in txt
