@@ -8,8 +8,10 @@ set -u
 SRC=${1:?usage: cache_in.sh CACHE_IN CACHE}; DST=${2:?usage: cache_in.sh CACHE_IN CACHE}
 [ -d "$SRC" ] || { echo "cache_in.sh: CACHE_IN=$SRC is not a folder" >&2; exit 2; }
 mkdir -p "$DST" || exit 2
-exec 9> "$DST/.cache_in_lock"
-flock 9 || exit 2
+if command -v flock > /dev/null; then  # without flock the copy below is still safe: each file lands whole
+  exec 9> "$DST/.cache_in_lock"
+  flock 9 || exit 2
+fi
 ( cd "$SRC" && find . -type f ) | while IFS= read -r f; do
   [ -e "$DST/$f" ] && continue
   mkdir -p "$(dirname "$DST/$f")" && cp -p "$SRC/$f" "$DST/$f.cache_in.$$" && mv "$DST/$f.cache_in.$$" "$DST/$f" || exit 2

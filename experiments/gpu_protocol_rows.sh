@@ -14,7 +14,12 @@
 #          LAMBDA_EPOCHS epochs (default 2000, the tables' length; tune_alg2.py, the grid a vmap axis)
 #          -> OUT_DIR/results/tune_penalty_ENV_sample_paper.json; `python experiments/select_penalty.py
 #          lambda --tune-files ...` records its choice under the task's paper-preset key, which
-#          common.tuned_penalty prefers to the quick preset's
+#          common.tuned_penalty prefers to the quick preset's. With THEN_TABLES (e.g. "horizon" or
+#          "table1 horizon"), as soon as a task's grid has finished: that choice is made here (one
+#          task at a time, OUT_DIR/results/penalty_selection.json), then the task's stale and missing
+#          cells of those tables run with it for the budget left (experiments/gpu_run_all.sh into
+#          OUT_DIR/then_ENV, behaviour THEN_BEHAVIOURS, default "w"); their records and policies are
+#          copied into OUT_DIR/results every 10 s, the stale index merged
 # ROWS (default "fit demos advil") picks the rows. The datasets come first, on the host's CPU
 # cores; then every (row, task, arm) is its own process. Runs that need the same fit (the early
 # arm and the sampled arm share the shared fit and its fine-tunes) fit it once: the model cache's
@@ -44,6 +49,49 @@ tune() {
     --out "$record" > "$LOG/${name}_$e.log" 2>&1
   stage "$name $e: exit $?"
 }
+# then_cells ENV: the task's paper-preset lambda from its finished grid, then its THEN_TABLES cells with it
+then_cells() {
+  local e=$1 rec="$R/tune_penalty_$1_sample_paper.json" lam s p rc
+  [ -f "$rec" ] || { stage "then $e: the grid did not finish, no choice, no cells"; return 0; }
+  cp "$rec" experiments/results/
+  until mkdir experiments/results/.selection_lock 2> /dev/null; do sleep 1; done  # one task's choice at a time
+  lam=$(python3 experiments/select_penalty.py lambda --tune-files "experiments/results/$(basename "$rec")" \
+          2>> "$LOG/select_$e.log" | tail -n 1)
+  cp experiments/results/penalty_selection.json experiments/results/penalty_selection_lambda.md "$R/" 2>/dev/null
+  rmdir experiments/results/.selection_lock
+  stage "then $e: lambda at the paper preset: ${lam:-none (select_penalty.py failed: logs/select_$e.log)}"
+  [ -n "$lam" ] || return 0
+  s=$(( $(left) - PACK ))
+  [ "$s" -gt 120 ] || { stage "then $e: ${s} s left, no cells"; return 0; }
+  stage "then $e: tables ${THEN_TABLES}, ${s} s"
+  CACHE_IN="" PARTIAL="" RUN_TABLES="$THEN_TABLES" RUN_ENVS="$e" RUN_BEHAVIOURS="${THEN_BEHAVIOURS:-w}" \
+    bash experiments/gpu_run_all.sh "$DIR/then_$e" "$s" > "$LOG/then_$e.log" 2>&1 &
+  p=$!
+  while kill -0 "$p" 2> /dev/null; do sleep 10; then_sync "$e"; done
+  wait "$p"; rc=$?
+  then_sync "$e"
+  stage "then $e: cells exit $rc"
+}
+then_sync() {  # ENV: the chained cells' records, policies, logs and stale index into R
+  local d="$DIR/then_$1"
+  [ -d "$d/results" ] || return 0
+  mkdir -p "$R/cells" "$R/policies" "$R/cells_stale" "$LOG/then_$1"
+  cp -p "$d"/results/cells/*.json "$R/cells/" 2>/dev/null
+  cp -p "$d"/results/policies/*.npz "$R/policies/" 2>/dev/null
+  cp -p "$d"/logs/* "$LOG/then_$1/" 2>/dev/null
+  [ -f "$d/results/cells_stale/reasons.json" ] || return 0
+  until mkdir "$R/cells_stale/.lock" 2> /dev/null; do sleep 1; done
+  python3 - "$R/cells_stale/reasons.json" "$d/results/cells_stale/reasons.json" <<'PY'
+import json, os, sys
+out, new = sys.argv[1], json.load(open(sys.argv[2]))
+merged = {**(json.load(open(out)) if os.path.exists(out) else {}), **new}
+with open(out + ".tmp", "w") as f:
+    json.dump(merged, f)
+os.replace(out + ".tmp", out)
+PY
+  rmdir "$R/cells_stale/.lock"
+  return 0
+}
 shared_arm=""  # the demos row's sampled arm is the fit row's early arm
 has fit && has demos && [ "${FIT_EPOCHS:-1000}" = "${DEMO_EPOCHS:-1000}" ] && shared_arm=1
 for e in $ENVS; do
@@ -58,7 +106,8 @@ for e in $ENVS; do
     done
   fi
   if has lambda; then
-    tune "$e" lambda "$R/tune_penalty_${e}_sample_paper.json" "${LAMBDA_EPOCHS:-2000}" "0 0.05 0.2 0.5" &
+    ( tune "$e" lambda "$R/tune_penalty_${e}_sample_paper.json" "${LAMBDA_EPOCHS:-2000}" "0 0.05 0.2 0.5"
+      [ -n "${THEN_TABLES:-}" ] && then_cells "$e" ) &
   fi
   if has advil; then
     for r in 1000 5000; do
@@ -82,4 +131,4 @@ if [ -n "$dirs" ]; then
   python3 experiments/summarise_runs.py advil_rollouts $dirs > "$LOG/summarise.log" 2>&1
   cp experiments/results/advil_rollouts.json experiments/results/advil_rollouts.md "$R/" 2>/dev/null
 fi
-stage "$(ls "$R"/fit_score/*.json "$R"/alg2_demos/*.json "$R"/tune_penalty_*.json 2>/dev/null | wc -l) alg2 arms, $(echo "$dirs" | grep -c .) advil runs finished: done"
+stage "$(ls "$R"/fit_score/*.json "$R"/alg2_demos/*.json "$R"/tune_penalty_*.json 2>/dev/null | wc -l) alg2 arms, $(echo "$dirs" | grep -c .) advil runs finished, $(ls "$R"/cells/*.json 2>/dev/null | wc -l) cell records: done"

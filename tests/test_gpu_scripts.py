@@ -180,12 +180,16 @@ def test_cache_pack_runs_where_the_package_is_not_installed(tmp_path):
 FAKE_PYTHON = r"""#!/bin/bash
 # logs its arguments; writes what the real command would (the --out record, a run's summary.json)
 echo "$@" >> "$ARGV_LOG"
+[ "$1" = - ] && [ -n "${REAL_PYTHON:-}" ] && exec "$REAL_PYTHON" "$@"  # a script on stdin: run it
 case "$1 $2" in
   "-c "*) echo 0.2; exit 0;;
 esac
 case "$*" in
   *tune_alg2.py*) record=$(echo "$@" | sed -n 's/.*--out \([^ ]*\).*/\1/p'); echo '{}' > "$record";;
   *mboil_jax.train*) d=$(echo "$@" | sed -n 's/.*--run-dir \([^ ]*\).*/\1/p'); mkdir -p "$d"; echo '{}' > "$d/summary.json";;
+  *select_penalty.py*) echo "hopper=0.05";;
+  *"run_all.py --run"*) sleep 2; echo '{"cell": 1}' > experiments/results/cells/hopper-alg2-w-e3-behaviour-h15.json
+                        mkdir -p experiments/results/cells_stale; echo '{"hopper-alg2-w-e3-behaviour-h10": ["x"]}' > experiments/results/cells_stale/reasons.json;;
 esac
 exit 0
 """
@@ -256,3 +260,40 @@ def test_two_pipelines_bringing_the_same_cache_at_once_both_go_on(tmp_path):
     assert not [p for p in dst.rglob("*") if ".cache_in." in p.name]
     bad = subprocess.run(["bash", script, str(tmp_path / "missing"), str(dst)], capture_output=True, text=True)
     assert bad.returncode == 2 and "not a folder" in bad.stderr
+
+
+def test_lambda_row_then_runs_the_tasks_cells_with_the_new_choice(tmp_path):
+    """gpu_protocol_rows.sh ROWS=lambda THEN_TABLES=horizon (stub python3): once the task's grid has
+    finished, its choice is made (select_penalty.py on that grid's record), then the task's horizon
+    cells run (gpu_run_all.sh -> run_all.py --run) with the rest of the budget, after the choice; their
+    records and stale index land in OUT_DIR/results. Without THEN_TABLES no cell runs."""
+    import json
+
+    fake = tmp_path / "bin" / "python3"
+    fake.parent.mkdir()
+    fake.write_text(FAKE_PYTHON)
+    fake.chmod(0o755)
+    repo = tmp_path / "repo"
+    subprocess.run(["git", "clone", "-q", ROOT, str(repo)], check=True)
+    for then, work in (("horizon", tmp_path / "work"), ("", tmp_path / "plain")):
+        argv_log = tmp_path / f"argv_{then or 'none'}.txt"
+        env = dict(os.environ, PATH=f"{fake.parent}:{os.environ['PATH']}", ARGV_LOG=str(argv_log), ROWS="lambda",
+                   ROWS_ENVS="hopper", THEN_TABLES=then, REAL_PYTHON=sys.executable)
+        r = subprocess.run(["bash", str(repo / "experiments" / "gpu_protocol_rows.sh"), str(work), "400"], cwd=repo,
+                           capture_output=True, text=True, env=env, timeout=180)
+        assert r.returncode == 0, r.stderr
+        calls = argv_log.read_text().splitlines()
+        runs = [i for i, c in enumerate(calls) if "run_all.py --run" in c]
+        if not then:
+            assert not runs and not any("select_penalty.py" in c for c in calls)
+            continue
+        sel = [i for i, c in enumerate(calls) if "select_penalty.py lambda" in c]
+        tune = [i for i, c in enumerate(calls) if "tune_alg2.py" in c]
+        assert len(sel) == 1 and len(runs) == 1 and tune[0] < sel[0] < runs[0]
+        assert "tune_penalty_hopper_sample_paper.json" in calls[sel[0]]
+        assert "--tables horizon --envs hopper" in calls[runs[0]] and "--behaviours w" in calls[runs[0]]
+        stages = (work / "logs" / "stages.txt").read_text()
+        assert "then hopper: lambda at the paper preset: hopper=0.05" in stages and "then hopper: cells exit 0" in stages
+        assert json.loads((work / "results" / "cells" / "hopper-alg2-w-e3-behaviour-h15.json").read_text()) == {"cell": 1}
+        assert "hopper-alg2-w-e3-behaviour-h10" in json.loads((work / "results" / "cells_stale" / "reasons.json").read_text())
+        assert stages.rstrip().endswith("1 cell records: done")
