@@ -1,7 +1,8 @@
-"""Does the penalty keep the policy where T_l is right? Per sample, per lambda.
+"""Does the penalty (or a shorter horizon) keep the policy where T_l is right? Per sample.
 
-For the horizon study's H = 10 cells of one task (the tuned lambda and the penalty study's other
-lambdas, the same seeds, expert subsets and T_l), ``python -m mboil_jax.diagnose --policy-file``
+For the recorded cells of one task's horizon and penalty study (H in {1, 5, 10, 15, 25} at the
+tuned lambda, the other lambdas at H = 10; the same seeds, expert subsets and T_l throughout),
+``python -m mboil_jax.diagnose --policy-file``
 rolls each seed's trained policy (and the BC beside it) out in the true env (256 behaviour
 start states, 25 steps) and measures T_l's one-step error on every one of those transitions and
 U there. This collects, per lambda and seed: the error's mean / median / p90 on the policy's
@@ -37,17 +38,12 @@ from mboil_jax.util import provenance  # noqa: E402
 from mboil_jax.util.io import atomic_write_json, atomic_write_text  # noqa: E402
 
 
-def lambda_cells(env: str) -> list[tuple[float, object]]:
-    """(lambda, Cell) of the task's H = 10 cells in the horizon study, by lambda."""
+def study_cells(env: str) -> list[tuple[int, float, object]]:
+    """(H, lambda, Cell) of the task's horizon and penalty study, by H then lambda."""
     from horizon import tuned_lambda
 
-    out = []
-    for study, h, c in plan(env):
-        if h != 10:
-            continue
-        lam = tuned_lambda(env) if c is None else c
-        out.append((float(lam), cell_of(env, h, c)))
-    return sorted(out, key=lambda t: t[0])
+    out = [(h, float(tuned_lambda(env) if c is None else c), cell_of(env, h, c)) for _, h, c in plan(env)]
+    return sorted(out, key=lambda t: (t[0], t[1]))
 
 
 def run_diagnose(env: str, cell, seed: int, runs_root: str) -> str:
@@ -92,7 +88,7 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
     t0 = time.time()
     rows = []
-    for lam, cell in lambda_cells(args.env):
+    for h, lam, cell in study_cells(args.env):
         rec = recorded(cell)
         if rec is None or rec.get("scores") is None:
             print(f"{cell.name}: not run, skipped", flush=True)
@@ -104,16 +100,16 @@ def main(argv=None) -> dict:
             algo = next(k for k in d["policies"] if k != "bc" and k != "random")
             with open(os.path.join(out, "run.json")) as f:
                 run = json.load(f)
-            rows.append({"lambda": lam, "cell": cell.name, "seed": seed,
+            rows.append({"horizon": h, "lambda": lam, "cell": cell.name, "seed": seed,
                          "score": float(rec["scores"][list(rec["seeds"]).index(seed)]),
                          "policy": stats(d, algo, args.threshold), "bc": stats(d, "bc", args.threshold),
                          "diagnose": {"command": run.get("command"), "wall_s": run.get("wall_s"),
                                       "device": provenance.device_name()}})
             p = rows[-1]["policy"]
-            print(f"lambda {lam:g} seed {seed}: score {rows[-1]['score']:.3f}, T_l error on its transitions "
+            print(f"H {h} lambda {lam:g} seed {seed}: score {rows[-1]['score']:.3f}, T_l error on its transitions "
                   f"{p['error_mean']:.4f} (BC's {rows[-1]['bc']['error_mean']:.4f})", flush=True)
     if not rows:
-        raise SystemExit(f"no recorded H = 10 cells of the {args.env} horizon study")
+        raise SystemExit(f"no recorded cells of the {args.env} horizon study")
     rho = spearmanr([r["policy"]["error_mean"] for r in rows], [r["score"] for r in rows])[0] if len(rows) > 2 else None
     out = {"env": args.env, "seeds": args.seeds, "threshold": args.threshold, "rows": rows,
            "spearman_error_vs_score": None if rho is None else float(rho),
@@ -126,26 +122,27 @@ def main(argv=None) -> dict:
 
 
 def markdown(out: dict) -> str:
-    lines = [f"# Does the penalty keep the policy where T_l is right? ({out['env']})", "",
-             "Per lambda (the horizon study's H = 10 cells: w data, 3 expert trajectories, the same seeds, expert "
-             "subsets and T_l; 2000 epochs) and seed: the trained policy's true-env score, and T_l's one-step error "
+    lines = [f"# Does the penalty (or a shorter horizon) keep the policy where T_l is right? ({out['env']})", "",
+             "Per rollout length H and lambda (the horizon study's recorded cells: w data, 3 expert trajectories, "
+             "the same seeds, expert subsets and T_l; 2000 epochs) and seed: the trained policy's true-env score, "
+             "and T_l's one-step error "
              "(state units) on the policy's own true-env transitions (`python -m mboil_jax.diagnose --policy-file`: "
              "256 behaviour start states x 25 steps), beside the same for the BC trained beside it; U is the "
              "aleatoric estimate there. 'large': the fraction of transitions with error above "
              f"{out['threshold']:g}. Spearman: error against U per sample.", "",
-             "| lambda | seed | score | error mean / p50 / p90 (policy) | large (policy) | error mean (BC) | large (BC) | "
-             "U p50 / p90 (policy) | Spearman error-U (policy) |", "|---|---|---|---|---|---|---|---|---|"]
+             "| H | lambda | seed | score | error mean / p50 / p90 (policy) | large (policy) | error mean (BC) | large (BC) | "
+             "U p50 / p90 (policy) | Spearman error-U (policy) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in out["rows"]:
         p, b = r["policy"], r["bc"]
-        lines.append(f"| {r['lambda']:g} | {r['seed']} | {r['score']:.3f} | {p['error_mean']:.4f} / {p['error_p50']:.4f} / "
+        lines.append(f"| {r['horizon']} | {r['lambda']:g} | {r['seed']} | {r['score']:.3f} | {p['error_mean']:.4f} / {p['error_p50']:.4f} / "
                      f"{p['error_p90']:.4f} | {p['error_above_threshold']:.3f} | {b['error_mean']:.4f} | "
                      f"{b['error_above_threshold']:.3f} | {p['u_p50']:.4f} / {p['u_p90']:.4f} | {p['spearman_error_u']:.2f} |")
-    lams = sorted({r["lambda"] for r in out["rows"]})
-    lines += ["", "Means over the seeds:", "", "| lambda | score | error mean (policy) | error mean (BC) | large (policy) |",
-              "|---|---|---|---|---|"]
-    for lam in lams:
-        rs = [r for r in out["rows"] if r["lambda"] == lam]
-        lines.append(f"| {lam:g} | {np.mean([r['score'] for r in rs]):.3f} | {np.mean([r['policy']['error_mean'] for r in rs]):.4f} | "
+    keys = sorted({(r["horizon"], r["lambda"]) for r in out["rows"]})
+    lines += ["", "Means over the seeds:", "", "| H | lambda | score | error mean (policy) | error mean (BC) | large (policy) |",
+              "|---|---|---|---|---|---|"]
+    for h, lam in keys:
+        rs = [r for r in out["rows"] if (r["horizon"], r["lambda"]) == (h, lam)]
+        lines.append(f"| {h} | {lam:g} | {np.mean([r['score'] for r in rs]):.3f} | {np.mean([r['policy']['error_mean'] for r in rs]):.4f} | "
                      f"{np.mean([r['bc']['error_mean'] for r in rs]):.4f} | "
                      f"{np.mean([r['policy']['error_above_threshold'] for r in rs]):.3f} |")
     if out["spearman_error_vs_score"] is not None:

@@ -171,7 +171,7 @@ def penalty_facts(env: str, r: dict) -> str | None:
     path = os.path.join(RESULTS, f"penalty_error_{env}.json")
     if not os.path.exists(path):
         return None
-    rows = json.load(open(path))["rows"]
+    rows = [x for x in json.load(open(path))["rows"] if x.get("horizon", 10) == 10]
     parts = []
     for lam in sorted({x["lambda"] for x in rows}):
         rs = [x for x in rows if x["lambda"] == lam]

@@ -1173,13 +1173,14 @@ def test_penalty_error_reads_each_policys_own_transitions_and_ranks_them_against
     from horizon import cell_of
 
     rng = np.random.default_rng(0)
-    cells = [(0.0, cell_of("hopper", 10, 0.0)), (0.2, cell_of("hopper", 10, 0.2))]
-    monkeypatch.setattr(penalty_error, "lambda_cells", lambda env: cells)
-    recs = {c.name: {"seeds": [0, 1], "scores": [0.3 + lam, 0.2 + lam]} for lam, c in cells}
+    cells = [(10, 0.0, cell_of("hopper", 10, 0.0)), (10, 0.2, cell_of("hopper", 10, 0.2)), (5, 0.0, cell_of("hopper", 5, None))]
+    monkeypatch.setattr(penalty_error, "study_cells", lambda env: cells)
+    recs = {c.name: {"seeds": [0, 1], "scores": [0.3 + lam, 0.2 + lam]} for _, lam, c in cells}
+    recs[cells[2][2].name] = None  # a cell of the study not run yet: skipped
     monkeypatch.setattr(penalty_error, "recorded", lambda cell: recs[cell.name])
     monkeypatch.setattr(penalty_error, "RESULTS", str(tmp_path / "results"))
     (tmp_path / "results").mkdir()
-    for lam, c in cells:
+    for _, lam, c in cells[:2]:
         for seed in (0, 1):
             d = tmp_path / "runs" / f"{c.name}-s{seed}"
             d.mkdir(parents=True)
@@ -1193,14 +1194,14 @@ def test_penalty_error_reads_each_policys_own_transitions_and_ranks_them_against
     # no exported policies under this RESULTS: a diagnose that were re-run would stop on that
     out = penalty_error.main(["--env", "hopper", "--seeds", "0", "1", "--runs-root", str(tmp_path / "runs")])
     by = {(r["lambda"], r["seed"]): r for r in out["rows"]}
-    assert set(by) == {(0.0, 0), (0.0, 1), (0.2, 0), (0.2, 1)}
+    assert set(by) == {(0.0, 0), (0.0, 1), (0.2, 0), (0.2, 1)} and {r["horizon"] for r in out["rows"]} == {10}
     assert by[(0.2, 1)]["score"] == pytest.approx(0.4)
     assert by[(0.0, 0)]["policy"]["error_mean"] > 2 * by[(0.2, 0)]["policy"]["error_mean"]
     assert by[(0.0, 0)]["policy"]["error_above_threshold"] > by[(0.2, 0)]["policy"]["error_above_threshold"]
     assert by[(0.0, 0)]["policy"]["spearman_error_u"] > 0.9 and by[(0.0, 0)]["policy"]["transitions"] == 400
     assert out["spearman_error_vs_score"] < -0.5  # lower error on the policy's transitions, higher score
     md = (tmp_path / "results" / "penalty_error_hopper.md").read_text()
-    assert "| 0.2 | 1 | 0.400 |" in md and "Means over the seeds" in md
+    assert "| 10 | 0.2 | 1 | 0.400 |" in md and "Means over the seeds" in md
 
 
 def test_table1_names_the_penalty_study_beside_the_tuned_cell(tmp_path, monkeypatch):
@@ -1213,8 +1214,9 @@ def test_table1_names_the_penalty_study_beside_the_tuned_cell(tmp_path, monkeypa
 
     monkeypatch.setattr(common, "RESULTS", str(tmp_path))
     assert table1.penalty_facts("hopper", {"penalty_coef": 0.0}) is None
-    rows = [{"lambda": lam, "seed": s, "score": 0.4 + lam + s / 100, "policy": {"error_mean": 0.08 - lam / 4},
+    rows = [{"horizon": 10, "lambda": lam, "seed": s, "score": 0.4 + lam + s / 100, "policy": {"error_mean": 0.08 - lam / 4},
              "bc": {"error_mean": 0.06}} for lam in (0.0, 0.2) for s in (0, 1)]
+    rows.append({"horizon": 5, "lambda": 0.0, "seed": 0, "score": 0.9, "policy": {"error_mean": 0.5}, "bc": {"error_mean": 0.5}})
     (tmp_path / "penalty_error_hopper.json").write_text(json.dumps({"rows": rows}))
     txt = table1.penalty_facts("hopper", {"penalty_coef": 0.0})
     assert "lambda 0 (this cell) 0.080 (BC 0.060, score 0.41)" in txt and "lambda 0.2 0.030 (BC 0.060, score 0.61)" in txt
