@@ -74,7 +74,8 @@ def main():
     ap.add_argument("--penalty", default="aleatoric")
     args = ap.parse_args()
     rows, partial = [], False
-    md = [f"| env | study | H | lambda ({args.penalty}) | score (ours) | mean U along rollouts |", "|---|---|---|---|---|---|"]
+    md = [f"| env | study | H | lambda ({args.penalty}) | score (ours) | mean U along rollouts | "
+          "T_l's error on the policy's own true-env transitions (BC's) |", "|---|---|---|---|---|---|---|"]
     execute(cells(args.envs, args.horizons, args.seeds, args.penalty), args)
     for env in ENVS:
         for study, h, c in plan(env, args.penalty):
@@ -86,11 +87,28 @@ def main():
             u = r.get("uncertainty_mean")
             u_txt = "not run" if u is None else f"{np.mean(u):.3f}"
             lam = f"{c:g}" if c is not TUNED else f"{tuned_lambda(env, args.penalty):g} (tuned)"
-            md.append(f"| {env} | {study} | {h} | {lam} | {fmt_row(r)} | {u_txt} |")
+            md.append(f"| {env} | {study} | {h} | {lam} | {fmt_row(r)} | {u_txt} | {policy_error_txt(env, cell.name, r)} |")
     md += stale_cells(cells(seeds=args.seeds, penalty=args.penalty) + legacy_cells(seeds=args.seeds, penalty=args.penalty))
     # H = 10 at the tuned lambda is one cell of both studies (and Table 1's): listed once, under 'horizon'
     write_results("horizon", rows, "\n".join(md) + "\n", partial)
     _plot(rows)
+
+
+def policy_error_txt(env: str, cell_name: str, row: dict) -> str:
+    """The seed-mean one-step error of T_l on the cell's trained policies' own true-env transitions and
+    on the BC's beside them (``penalty_error.py``'s results/penalty_error_ENV.json), or 'not measured'
+    (also where the measured policies are not the record's: their seed scores differ from ``row``'s)."""
+    import json
+
+    from common import RESULTS
+
+    path = os.path.join(RESULTS, f"penalty_error_{env}.json")
+    rows = [r for r in json.load(open(path))["rows"] if r["cell"] == cell_name] if os.path.exists(path) else []
+    scores = dict(zip(row.get("seeds") or [], row.get("scores") or []))
+    if not rows or any(abs(scores.get(r["seed"], float("nan")) - r["score"]) > 1e-9 for r in rows):
+        return "not measured"
+    return (f"{np.mean([r['policy']['error_mean'] for r in rows]):.3f} ({np.mean([r['bc']['error_mean'] for r in rows]):.3f}), "
+            f"{len(rows)} seeds")
 
 
 def _plot(rows):

@@ -160,7 +160,7 @@ def penalty_facts(env: str, r: dict) -> str | None:
     """What ``penalty_error.py`` measured on the task's H = 10 cells (Table 1's alg2 w at 3
     trajectories is the tuned one), in words: per lambda, the mean over seeds of T_l's one-step
     error on the trained policy's own transitions, the BC's beside it, and the score (None where
-    results/penalty_error_ENV.json does not exist)."""
+    results/penalty_error_ENV.json does not exist or did not measure this record's policies)."""
     import json
     import os
 
@@ -172,6 +172,10 @@ def penalty_facts(env: str, r: dict) -> str | None:
     if not os.path.exists(path):
         return None
     rows = [x for x in json.load(open(path))["rows"] if x.get("horizon", 10) == 10]
+    scores = dict(zip(r.get("seeds") or [], r.get("scores") or []))
+    mine = [x for x in rows if r.get("penalty_coef") is not None and abs(float(r["penalty_coef"]) - x["lambda"]) < 1e-9]
+    if not mine or any(abs(scores.get(x["seed"], float("nan")) - x["score"]) > 1e-9 for x in mine):
+        return None  # the study did not measure this record's policies (the cell was re-run since)
     parts = []
     for lam in sorted({x["lambda"] for x in rows}):
         rs = [x for x in rows if x["lambda"] == lam]

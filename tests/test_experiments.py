@@ -1213,10 +1213,31 @@ def test_table1_names_the_penalty_study_beside_the_tuned_cell(tmp_path, monkeypa
     import table1
 
     monkeypatch.setattr(common, "RESULTS", str(tmp_path))
-    assert table1.penalty_facts("hopper", {"penalty_coef": 0.0}) is None
+    assert table1.penalty_facts("hopper", {"penalty_coef": 0.0, "seeds": [0], "scores": [0.4]}) is None
     rows = [{"horizon": 10, "lambda": lam, "seed": s, "score": 0.4 + lam + s / 100, "policy": {"error_mean": 0.08 - lam / 4},
              "bc": {"error_mean": 0.06}} for lam in (0.0, 0.2) for s in (0, 1)]
     rows.append({"horizon": 5, "lambda": 0.0, "seed": 0, "score": 0.9, "policy": {"error_mean": 0.5}, "bc": {"error_mean": 0.5}})
     (tmp_path / "penalty_error_hopper.json").write_text(json.dumps({"rows": rows}))
-    txt = table1.penalty_facts("hopper", {"penalty_coef": 0.0})
+    rec = {"penalty_coef": 0.0, "seeds": [0, 1], "scores": [0.4, 0.41]}
+    txt = table1.penalty_facts("hopper", rec)
     assert "lambda 0 (this cell) 0.080 (BC 0.060, score 0.41)" in txt and "lambda 0.2 0.030 (BC 0.060, score 0.61)" in txt
+    assert table1.penalty_facts("hopper", dict(rec, scores=[0.4, 0.5])) is None  # a re-run record: not the policies measured
+
+
+def test_horizon_table_gives_the_policy_error_only_for_the_records_it_measured(tmp_path, monkeypatch):
+    """horizon.policy_error_txt: penalty_error's seed means for the cell, 'not measured' without a
+    row or where the measured policies' scores are not the record's (the cell was re-run since)."""
+    import json
+
+    import common
+    import horizon
+
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    row = {"seeds": [0, 1], "scores": [0.5, 0.7]}
+    assert horizon.policy_error_txt("hopper", "c", row) == "not measured"
+    rows = [{"cell": "c", "seed": s, "score": sc, "policy": {"error_mean": e}, "bc": {"error_mean": 0.06}}
+            for s, sc, e in ((0, 0.5, 0.04), (1, 0.7, 0.02))]
+    (tmp_path / "penalty_error_hopper.json").write_text(json.dumps({"rows": rows}))
+    assert horizon.policy_error_txt("hopper", "c", row) == "0.030 (0.060), 2 seeds"
+    assert horizon.policy_error_txt("hopper", "c", {"seeds": [0, 1], "scores": [0.5, 0.71]}) == "not measured"
+    assert horizon.policy_error_txt("hopper", "other", row) == "not measured"
