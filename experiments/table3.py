@@ -10,12 +10,15 @@ with Table 1 are read from its run directories when --runs-root is the same).
 from __future__ import annotations
 
 
-from common import Cell, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results, stale_cells
+from common import (Cell, cell_result, execute, fmt, ordering_row, ours_vs_paper, paper_reference, parser, superseded_cells,
+                    write_results, stale_cells)
 
 from mboil_jax.method.variants import VARIANTS
 
 COLUMNS = {"bc": ("bc", "w"), "alg2_expert": ("alg2_expert", "none"), "alg2_w": ("alg2", "w")}
 ENVS = ["hopper", "halfcheetah", "walker2d"]
+ORDERINGS = [("alg2_w", "alg2_expert"), ("alg2_expert", "bc"), ("alg2_w", "bc")]
+"""the table's point: the behaviour data adds to what a model of the expert trajectories alone gives"""
 
 
 def cell_of(env: str, col: str, seeds: int = 3, bc_seeds: int = 20) -> Cell:
@@ -48,10 +51,60 @@ def main():
             rows.append(r)
             row_cells.append(ours_vs_paper(r, ref[env][col]))
         md.append(f"| {env} | " + " | ".join(row_cells) + " |")
+    md += orderings(rows, ref) + disagreements(rows, ref, args.seeds, args.bc_seeds)
     md += superseded_cells("cells_underfit_model", "alg2_expert with a model fit of 300 gradient steps: "
                            "`--model-max-epochs 30` without a minimum of steps per epoch")
     md += stale_cells(cells(seeds=args.seeds, bc_seeds=args.bc_seeds))
     write_results("table3", rows, "\n".join(md) + "\n", partial)
+
+
+def orderings(rows: list[dict], ref: dict) -> list[str]:
+    """Per task, the paper's order of each pair in ``ORDERINGS`` against ours (difference of the
+    means with its 95% seed-bootstrap interval, ``common.ordering_row``)."""
+    by = {(r["env"], r["column"]): r for r in rows}
+    out = ["", "Does ours reproduce the paper's ordering? (difference of means, 95% seed-bootstrap interval; "
+           "'tie': the interval covers 0)", "",
+           "| env | " + " | ".join(f"{a.replace('_', ' ')} > {b.replace('_', ' ')}" for a, b in ORDERINGS) + " |",
+           "|" + "---|" * (1 + len(ORDERINGS))]
+    for env in ENVS:
+        out.append(f"| {env} | " + " | ".join(ordering_row("", by.get((env, a)), by.get((env, b)), ref[env][a][0],
+                                                           ref[env][b][0]) for a, b in ORDERINGS) + " |")
+    return out
+
+
+def disagreements(rows: list[dict], ref: dict, seeds: int, bc_seeds: int) -> list[str]:
+    """Per task, the columns whose mean lies ``table1.BELOW_PAPER`` or more outside the paper's
+    mean ± std and the orderings that disagree or tie where the paper orders, each with what its
+    record says (``common.record_facts``) and its diagnose reports (``common.diagnose_facts``)."""
+    from common import diagnose_facts, record_facts
+    from table1 import BELOW_PAPER
+
+    by = {(r["env"], r["column"]): r for r in rows}
+    out = ["", "## Where we disagree with the paper", "",
+           f"Per task: columns whose mean lies {BELOW_PAPER} or more outside the paper's mean ± std, and orderings "
+           "that disagree or tie where the paper orders; each with what its record and its diagnose reports say. "
+           "The reasons are argued in experiments/README.md, 'Where our numbers agree or disagree with the paper'.", ""]
+    for env in ENVS:
+        items = []
+        for col in COLUMNS:
+            r, (pm, ps) = by.get((env, col)), ref[env][col]
+            if r and r.get("mean") is not None and abs(r["mean"] - pm) >= max(ps, 0.0) + BELOW_PAPER:
+                side = "below" if r["mean"] < pm else "above"
+                items.append((col, f"{fmt(r['mean'], r['std'])}, {side} the paper's {pm:.2f} ± {ps:.2f}"))
+        for a, b in ORDERINGS:
+            row = ordering_row("", by.get((env, a)), by.get((env, b)), ref[env][a][0], ref[env][b][0])
+            if row.endswith("disagrees") or ("tie (interval covers 0)" in row and "paper equal" not in row):
+                items.append((a, f"{a.replace('_', ' ')} > {b.replace('_', ' ')}: {row}"))
+        if not items:
+            out += [f"* **{env}**: no column outside the paper's spread, no ordering that disagrees.", ""]
+            continue
+        out.append(f"* **{env}**")
+        for col, what in items:
+            cell = cell_of(env, col, seeds, bc_seeds)
+            facts = record_facts(cell) + ["diagnose: " + (diagnose_facts(cell.name) or "not run for this cell")]
+            out.append(f"  * {col.replace('_', ' ')}: {what}. " + "; ".join(facts) + ".")
+        out.append("")
+    return out
 
 
 if __name__ == "__main__":

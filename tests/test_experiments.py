@@ -1241,3 +1241,25 @@ def test_horizon_table_gives_the_policy_error_only_for_the_records_it_measured(t
     assert horizon.policy_error_txt("hopper", "c", row) == "0.030 (0.060), 2 seeds"
     assert horizon.policy_error_txt("hopper", "c", {"seeds": [0, 1], "scores": [0.5, 0.71]}) == "not measured"
     assert horizon.policy_error_txt("hopper", "other", row) == "not measured"
+
+
+def test_table3_orders_its_columns_per_task_and_lists_the_ties(monkeypatch):
+    """table3.orderings / disagreements: each ORDERINGS pair per task from common.ordering_row (the
+    paper's order against ours); a tie where the paper orders is listed under its task."""
+    import table3
+
+    monkeypatch.setattr(table3, "ENVS", ["hopper"])
+    ref = {"hopper": {"bc": (0.14, 0.18), "alg2_expert": (0.68, 0.05), "alg2_w": (0.78, 0.11)}}
+    rows = [{"env": "hopper", "column": "bc", "mean": 0.68, "std": 0.05, "scores": [0.6, 0.7, 0.75]},
+            {"env": "hopper", "column": "alg2_expert", "mean": 0.68, "std": 0.05, "scores": [0.62, 0.7, 0.72]},
+            {"env": "hopper", "column": "alg2_w", "mean": 0.9, "std": 0.01, "scores": [0.89, 0.9, 0.91]}]
+    md = "\n".join(table3.orderings(rows, ref))
+    assert "| alg2 w > alg2 expert | alg2 expert > bc | alg2 w > bc |" in md
+    line = next(x for x in md.splitlines() if x.startswith("| hopper"))
+    assert line.count("agrees") == 2 and "tie (interval covers 0)" in line
+    import common
+
+    monkeypatch.setattr(common, "record_facts", lambda cell: [])
+    monkeypatch.setattr(common, "diagnose_facts", lambda name: None)
+    out = "\n".join(table3.disagreements(rows, ref, 3, 20))
+    assert "alg2 expert > bc: paper yes, ours tie" in out and "bc: 0.68 ± 0.05, above the paper's 0.14 ± 0.18" in out
