@@ -88,10 +88,46 @@ def main():
             u_txt = "not run" if u is None else f"{np.mean(u):.3f}"
             lam = f"{c:g}" if c is not TUNED else f"{tuned_lambda(env, args.penalty):g} (tuned)"
             md.append(f"| {env} | {study} | {h} | {lam} | {fmt_row(r)} | {u_txt} | {policy_error_txt(env, cell.name, r)} |")
+    md += against_the_paper(rows)
     md += stale_cells(cells(seeds=args.seeds, penalty=args.penalty) + legacy_cells(seeds=args.seeds, penalty=args.penalty))
     # H = 10 at the tuned lambda is one cell of both studies (and Table 1's): listed once, under 'horizon'
     write_results("horizon", rows, "\n".join(md) + "\n", partial)
     _plot(rows)
+
+
+PAPER_RANGE = (5, 15)
+"""the rollout lengths the paper reports work well (appendix, 'Rollout Length'); shorter ones bias
+the rollouts' state distribution, longer ones compound T_l's error"""
+
+
+def against_the_paper(rows: list[dict]) -> list[str]:
+    """Per task: the best recorded H inside ``PAPER_RANGE`` (at the tuned lambda) against each
+    recorded H outside it, the difference of means with its 95% seed-bootstrap interval (the paper
+    gives no numbers for this study, only the range)."""
+    from common import diff_bootstrap, order_verdict
+
+    out = ["", "## Against the paper", "",
+           f"The paper finds {PAPER_RANGE[0]} <= H <= {PAPER_RANGE[1]} works well (too short a rollout biases its "
+           "state distribution, too long a one compounds T_l's error) and gives no numbers; per task, the best "
+           "recorded H in that range against each recorded H outside it (difference of means, 95% seed-bootstrap "
+           "interval; 'tie': it covers 0).", ""]
+    for env in ENVS:
+        hs = {r["horizon"]: r for r in rows if r["env"] == env and r["study"] == "horizon" and r.get("scores") is not None}
+        inside = [h for h in hs if PAPER_RANGE[0] <= h <= PAPER_RANGE[1]]
+        outside = sorted(h for h in hs if h not in inside)
+        if not inside or not outside:
+            out.append(f"* **{env}**: " + ("not enough H run to compare (recorded: "
+                                           f"{', '.join(map(str, sorted(hs))) or 'none'})."))
+            continue
+        best = max(inside, key=lambda h: hs[h]["mean"])
+        parts = []
+        for h in outside:
+            d, lo, hi = diff_bootstrap(hs[best]["scores"], hs[h]["scores"])
+            v = order_verdict(lo, hi)
+            parts.append(f"H = {best} > H = {h}: {'agrees' if v == 'yes' else 'disagrees' if v == 'no' else 'tie'} "
+                         f"({d:+.2f} [{lo:+.2f}, {hi:+.2f}])")
+        out.append(f"* **{env}**: best in range H = {best} ({hs[best]['mean']:.2f}); " + "; ".join(parts) + ".")
+    return out
 
 
 def policy_error_txt(env: str, cell_name: str, row: dict) -> str:

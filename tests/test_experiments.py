@@ -1263,3 +1263,17 @@ def test_table3_orders_its_columns_per_task_and_lists_the_ties(monkeypatch):
     monkeypatch.setattr(common, "diagnose_facts", lambda name: None)
     out = "\n".join(table3.disagreements(rows, ref, 3, 20))
     assert "alg2 expert > bc: paper yes, ours tie" in out and "bc: 0.68 ± 0.05, above the paper's 0.14 ± 0.18" in out
+
+
+def test_horizon_compares_the_best_length_in_the_papers_range_with_those_outside_it(monkeypatch):
+    """horizon.against_the_paper: the best recorded H in 5..15 against each recorded H outside it,
+    agrees / disagrees / tie from the seed-bootstrap interval; a task with too few H says so."""
+    import horizon
+
+    monkeypatch.setattr(horizon, "ENVS", ["hopper", "walker2d"])
+    mk = lambda h, sc: {"env": "hopper", "study": "horizon", "horizon": h, "scores": sc, "mean": sum(sc) / len(sc)}  # noqa: E731
+    rows = [mk(1, [0.05, 0.04, 0.06]), mk(5, [0.7, 0.75, 0.72]), mk(10, [0.4, 0.5, 0.45]), mk(25, [0.9, 0.95, 0.92]),
+            {"env": "walker2d", "study": "horizon", "horizon": 10, "scores": [0.3], "mean": 0.3}]
+    out = "\n".join(horizon.against_the_paper(rows))
+    assert "best in range H = 5 (0.72); H = 5 > H = 1: agrees" in out and "H = 5 > H = 25: disagrees" in out
+    assert "**walker2d**: not enough H run to compare (recorded: 10)." in out
