@@ -817,3 +817,17 @@ def ordering_row(label: str, first: dict | None, second: dict | None, paper_firs
     agree = "agrees" if ours == paper or (ours, paper) == ("tie", "equal") else \
         "tie (interval covers 0)" if ours == "tie" else "disagrees"
     return f"{pre}paper {paper}, ours {ours} ({d:+.2f} [{lo:+.2f}, {hi:+.2f}]): {agree}"
+
+
+def where_we_disagree(subject: str, by_env: dict[str, list[str]], none_line: str) -> list[str]:
+    """The tables' "Where we disagree with the paper" section: ``subject`` says what is listed; per
+    task its lines (each already with its record's and diagnose's facts), or ``none_line``."""
+    out = ["", "## Where we disagree with the paper", "",
+           f"Per task: {subject}; each with what its record and its diagnose reports say. The reasons are argued in "
+           "experiments/README.md, 'Where our numbers agree or disagree with the paper'.", ""]
+    for env, lines in by_env.items():
+        if not lines:
+            out += [f"* **{env}**: {none_line}", ""]
+            continue
+        out += [f"* **{env}**", *[f"  * {line}" for line in lines], ""]
+    return out

@@ -76,13 +76,10 @@ def disagreements(by: dict, ref: dict, seeds: int) -> list[str]:
     """Per task, the start modes whose mean lies ``table1.BELOW_PAPER`` or more outside the
     paper's mean ± std and the orderings (behaviour above each other mode) that disagree or tie,
     each with what its record (``common.record_facts``) and its diagnose reports say."""
-    from common import diagnose_facts, record_facts
+    from common import diagnose_facts, record_facts, where_we_disagree
     from table1 import BELOW_PAPER
 
-    out = ["", "## Where we disagree with the paper", "",
-           f"Per task: start modes whose mean lies {BELOW_PAPER} or more outside the paper's mean ± std, and "
-           "orderings that disagree or tie; each with what its record and its diagnose reports say. The reasons "
-           "are argued in experiments/README.md, 'Where our numbers agree or disagree with the paper'.", ""]
+    by_env = {}
     for env in ENVS:
         items = []
         for start in STARTS:
@@ -94,17 +91,16 @@ def disagreements(by: dict, ref: dict, seeds: int) -> list[str]:
                 row = ordering_row("", by.get((env, "behaviour")), r, ref[env]["behaviour"][0], pm)
                 if row.endswith("disagrees") or "tie (interval covers 0)" in row:
                     items.append((start, f"behaviour > {start}: {row}"))
-        if not items:
-            out += [f"* **{env}**: no mode outside the paper's spread, no ordering that disagrees.", ""]
-            continue
-        out.append(f"* **{env}**")
+        lines = []
         for start, what in items:
             cell = cells([env], [start], seeds)[0]
             facts = record_facts(cell) + ["diagnose: " + (diagnose_facts(cell.name) or "not run for this cell"),
                                           "coverage: " + (coverage_facts(env, start) or "not measured")]
-            out.append(f"  * {start} starts: {what}. " + "; ".join(facts) + ".")
-        out.append("")
-    return out
+            lines.append(f"{start} starts: {what}. " + "; ".join(facts) + ".")
+        by_env[env] = lines
+    return where_we_disagree(f"start modes whose mean lies {BELOW_PAPER} or more outside the paper's mean ± std, and "
+                             "orderings that disagree or tie", by_env,
+                             "no mode outside the paper's spread, no ordering that disagrees.")
 
 
 if __name__ == "__main__":

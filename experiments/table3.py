@@ -76,14 +76,11 @@ def disagreements(rows: list[dict], ref: dict, seeds: int, bc_seeds: int) -> lis
     """Per task, the columns whose mean lies ``table1.BELOW_PAPER`` or more outside the paper's
     mean ± std and the orderings that disagree or tie where the paper orders, each with what its
     record says (``common.record_facts``) and its diagnose reports (``common.diagnose_facts``)."""
-    from common import diagnose_facts, record_facts
+    from common import diagnose_facts, record_facts, where_we_disagree
     from table1 import BELOW_PAPER
 
     by = {(r["env"], r["column"]): r for r in rows}
-    out = ["", "## Where we disagree with the paper", "",
-           f"Per task: columns whose mean lies {BELOW_PAPER} or more outside the paper's mean ± std, and orderings "
-           "that disagree or tie where the paper orders; each with what its record and its diagnose reports say. "
-           "The reasons are argued in experiments/README.md, 'Where our numbers agree or disagree with the paper'.", ""]
+    by_env = {}
     for env in ENVS:
         items = []
         for col in COLUMNS:
@@ -95,16 +92,14 @@ def disagreements(rows: list[dict], ref: dict, seeds: int, bc_seeds: int) -> lis
             row = ordering_row("", by.get((env, a)), by.get((env, b)), ref[env][a][0], ref[env][b][0])
             if row.endswith("disagrees") or ("tie (interval covers 0)" in row and "paper equal" not in row):
                 items.append((a, f"{a.replace('_', ' ')} > {b.replace('_', ' ')}: {row}"))
-        if not items:
-            out += [f"* **{env}**: no column outside the paper's spread, no ordering that disagrees.", ""]
-            continue
-        out.append(f"* **{env}**")
+        by_env[env] = []
         for col, what in items:
             cell = cell_of(env, col, seeds, bc_seeds)
             facts = record_facts(cell) + ["diagnose: " + (diagnose_facts(cell.name) or "not run for this cell")]
-            out.append(f"  * {col.replace('_', ' ')}: {what}. " + "; ".join(facts) + ".")
-        out.append("")
-    return out
+            by_env[env].append(f"{col.replace('_', ' ')}: {what}. " + "; ".join(facts) + ".")
+    return where_we_disagree(f"columns whose mean lies {BELOW_PAPER} or more outside the paper's mean ± std, and "
+                             "orderings that disagree or tie where the paper orders", by_env,
+                             "no column outside the paper's spread, no ordering that disagrees.")
 
 
 if __name__ == "__main__":
