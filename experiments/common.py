@@ -831,3 +831,12 @@ def where_we_disagree(subject: str, by_env: dict[str, list[str]], none_line: str
             continue
         out += [f"* **{env}**", *[f"  * {line}" for line in lines], ""]
     return out
+
+
+def outside_paper(r: dict | None, paper_mean: float, paper_std: float, margin: float) -> str | None:
+    """``"mean ± std, below (above) the paper's m ± s"`` where the row's mean lies ``margin`` or more
+    outside the paper's mean ± std; None where it does not or the row has no mean."""
+    if not r or r.get("mean") is None or abs(r["mean"] - paper_mean) < max(paper_std, 0.0) + margin:
+        return None
+    side = "below" if r["mean"] < paper_mean else "above"
+    return f"{fmt(r['mean'], r['std'])}, {side} the paper's {paper_mean:.2f} ± {paper_std:.2f}"

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 
-from common import Cell, ablations, fmt, before_after_penalty_fix, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results, stale_cells
+from common import Cell, ablations, before_after_penalty_fix, cell_result, execute, ours_vs_paper, paper_reference, parser, superseded_cells, write_results, stale_cells
 
 from mboil_jax.method.variants import VARIANTS
 
@@ -112,7 +112,7 @@ def disagreements(rows: list[dict], ref: dict, checks: dict[tuple, str] | None =
     orders; for each, what its record says (seeds, epochs, demonstrations, U / U_ref, fits, the BC
     beside it) and what its diagnose reports measured (``common.diagnose_facts``), or that it has
     none. The reasons are argued in experiments/README.md."""
-    from common import diagnose_facts, record_facts
+    from common import diagnose_facts, outside_paper, record_facts
 
     checks = ordering_checks(rows, ref) if checks is None else checks
     by = {(r["env"], r["expert_trajs"], r["column"]): r for r in rows}
@@ -129,10 +129,8 @@ def disagreements(rows: list[dict], ref: dict, checks: dict[tuple, str] | None =
                 r = by.get((env, n, col))
                 if not r or r.get("mean") is None:
                     continue
-                pm, ps = p[col]
-                if r["mean"] <= pm - max(ps, 0.0) - BELOW_PAPER or r["mean"] >= pm + max(ps, 0.0) + BELOW_PAPER:
-                    side = "below" if r["mean"] < pm else "above"
-                    items.append((col, n, f"{fmt(r['mean'], r['std'])}, {side} the paper's {pm:.2f} ± {ps:.2f}"))
+                if (what := outside_paper(r, *p[col], BELOW_PAPER)):
+                    items.append((col, n, what))
             for a, b in ORDERINGS:
                 row = checks[(env, n, a, b)]
                 if row.endswith("disagrees") or ("tie (interval covers 0)" in row and "paper equal" not in row):

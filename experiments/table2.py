@@ -9,7 +9,7 @@ Writes experiments/results/table2.{json,md}. Finished cells are skipped.
 from __future__ import annotations
 
 
-from common import Cell, cell_result, fmt, execute, ordering_row, ours_vs_paper, paper_reference, parser, write_results, stale_cells
+from common import Cell, cell_result, execute, ordering_row, ours_vs_paper, paper_reference, parser, write_results, stale_cells
 
 STARTS = ["initial", "expert", "behaviour", "arbitrary"]
 ENVS = ["hopper", "halfcheetah", "walker2d"]
@@ -76,7 +76,7 @@ def disagreements(by: dict, ref: dict, seeds: int) -> list[str]:
     """Per task, the start modes whose mean lies ``table1.BELOW_PAPER`` or more outside the
     paper's mean ± std and the orderings (behaviour above each other mode) that disagree or tie,
     each with what its record (``common.record_facts``) and its diagnose reports say."""
-    from common import diagnose_facts, record_facts, where_we_disagree
+    from common import diagnose_facts, outside_paper, record_facts, where_we_disagree
     from table1 import BELOW_PAPER
 
     by_env = {}
@@ -84,9 +84,8 @@ def disagreements(by: dict, ref: dict, seeds: int) -> list[str]:
         items = []
         for start in STARTS:
             r, (pm, ps) = by.get((env, start)), ref[env][start]
-            if r and r.get("mean") is not None and abs(r["mean"] - pm) >= max(ps, 0.0) + BELOW_PAPER:
-                side = "below" if r["mean"] < pm else "above"
-                items.append((start, f"{fmt(r['mean'], r['std'])}, {side} the paper's {pm:.2f} ± {ps:.2f}"))
+            if (what := outside_paper(r, pm, ps, BELOW_PAPER)):
+                items.append((start, what))
             if start != "behaviour":
                 row = ordering_row("", by.get((env, "behaviour")), r, ref[env]["behaviour"][0], pm)
                 if row.endswith("disagrees") or "tie (interval covers 0)" in row:

@@ -10,7 +10,7 @@ with Table 1 are read from its run directories when --runs-root is the same).
 from __future__ import annotations
 
 
-from common import (Cell, cell_result, execute, fmt, ordering_row, ours_vs_paper, paper_reference, parser, superseded_cells,
+from common import (Cell, cell_result, execute, ordering_row, ours_vs_paper, paper_reference, parser, superseded_cells,
                     write_results, stale_cells)
 
 from mboil_jax.method.variants import VARIANTS
@@ -76,7 +76,7 @@ def disagreements(rows: list[dict], ref: dict, seeds: int, bc_seeds: int) -> lis
     """Per task, the columns whose mean lies ``table1.BELOW_PAPER`` or more outside the paper's
     mean ± std and the orderings that disagree or tie where the paper orders, each with what its
     record says (``common.record_facts``) and its diagnose reports (``common.diagnose_facts``)."""
-    from common import diagnose_facts, record_facts, where_we_disagree
+    from common import diagnose_facts, outside_paper, record_facts, where_we_disagree
     from table1 import BELOW_PAPER
 
     by = {(r["env"], r["column"]): r for r in rows}
@@ -85,9 +85,8 @@ def disagreements(rows: list[dict], ref: dict, seeds: int, bc_seeds: int) -> lis
         items = []
         for col in COLUMNS:
             r, (pm, ps) = by.get((env, col)), ref[env][col]
-            if r and r.get("mean") is not None and abs(r["mean"] - pm) >= max(ps, 0.0) + BELOW_PAPER:
-                side = "below" if r["mean"] < pm else "above"
-                items.append((col, f"{fmt(r['mean'], r['std'])}, {side} the paper's {pm:.2f} ± {ps:.2f}"))
+            if (what := outside_paper(r, pm, ps, BELOW_PAPER)):
+                items.append((col, what))
         for a, b in ORDERINGS:
             row = ordering_row("", by.get((env, a)), by.get((env, b)), ref[env][a][0], ref[env][b][0])
             if row.endswith("disagrees") or ("tie (interval covers 0)" in row and "paper equal" not in row):
