@@ -52,7 +52,10 @@ class DiagnoseArgs:
     seed_index: int = 0
     env: Literal["hopper", "halfcheetah", "walker2d"] | None = None
     """instead of --run-dir: the model that train fits for (env, behaviour, expert-trajs, seed)"""
-    behaviour: Literal["w", "n"] = "w"
+    behaviour: Literal["w", "n", "none"] = "w"
+    """with --env: the behaviour data T_l is fitted on; none: T_l fitted on the expert subset alone
+    (as train's --algo alg2_expert); the report's start states then come from a ``w`` dataset of
+    --heldout-size transitions (seed 0) and its held-out set from the next seed's"""
     expert_trajs: int = 3
     expert_demos: Literal["sampled", "deterministic"] = "sampled"
     """with --env: the generated expert dataset, as train's --expert-demos"""
@@ -168,7 +171,9 @@ def source_from_setting(args: DiagnoseArgs) -> Source:
     from mboil_jax.run import inputs, lane_models
     from mboil_jax.run.config import TrainConfig
 
+    expert_only = args.behaviour == "none"
     cfg = TrainConfig(env=args.env, behaviour=args.behaviour, expert_trajs=args.expert_trajs, seeds=(args.seed,),
+                      **({"algo": "alg2_expert", "start_states": "expert"} if expert_only else {}),
                       expert_demos=args.expert_demos,
                       preset=args.preset, model_max_epochs=args.model_max_epochs,
                       model_finetune_epochs=args.model_finetune_epochs,
@@ -182,6 +187,10 @@ def source_from_setting(args: DiagnoseArgs) -> Source:
     d, a = expert.observations.shape[1], expert.actions.shape[1]
     dyn = Dynamics(d, a, lane_models.dynamics_config(cfg), task=get_task(cfg.env))
     models, fits = lane_models.fit_lane_models(cfg, dyn, behaviour, [subset], say=lambda m: print(m, file=sys.stderr))
+    if expert_only:  # T_l saw no behaviour data; the report's start states and held-out set come from w
+        from mboil_jax.data.generate import ensure_dataset
+
+        behaviour, _ = ensure_dataset(cfg.env, "w", args.heldout_size, 0, cfg.data_dir, progress=False)
     if args.policy_file:
         policies = exported_policies(args.policy_file, args.seed, cfg)
     else:

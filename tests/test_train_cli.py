@@ -657,3 +657,17 @@ def test_tune_sweep_runs_its_grid_as_lanes_of_the_trainers_data(assets, tmp_path
     pen = {(r["penalty_coef"], r["seed"]): r["penalty_mean"][-1] for r in rec["runs"]}
     assert pen[(0.0, 0)] == 0.0 and pen[(0.0, 1)] == 0.0 and pen[(0.5, 0)] > 0 and pen[(0.5, 1)] > 0
     assert not [f for f in os.listdir(tmp_path) if ".partial" in f]
+
+
+def test_diagnose_of_an_expert_only_model_fits_the_subset_alone(assets, tmp_path):
+    """diagnose --env ... --behaviour none (Table 3's alg2_expert): T_l fitted on the expert subset
+    alone (its fit record has no shared fit), reports from w start states and a held-out w set."""
+    env = cli_env(assets, str(tmp_path))
+    p = subprocess.run([sys.executable, "-m", "mboil_jax.diagnose", "--env", "hopper", "--behaviour", "none",
+                        "--expert-trajs", "2", "--seed", "0", "--preset", "quick", "--model-max-epochs", "1",
+                        "--n", "8", "--check-horizon", "3", "--heldout-size", "1000", "--out-dir", str(tmp_path / "d")],
+                       env=env, capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    rep = json.load(open(tmp_path / "d" / "uncertainty.json"))
+    assert "shared_fit" not in rep["model_fit"] and rep["policies"]["bc"]["transitions"] > 0
+    assert rep["heldout_behaviour_data"]["held_out"] and rep["heldout_behaviour_data"]["kind"] == "w"
