@@ -840,3 +840,17 @@ def outside_paper(r: dict | None, paper_mean: float, paper_std: float, margin: f
         return None
     side = "below" if r["mean"] < paper_mean else "above"
     return f"{fmt(r['mean'], r['std'])}, {side} the paper's {paper_mean:.2f} ± {paper_std:.2f}"
+
+
+def penalty_error_rows(env: str) -> list[dict]:
+    """``experiments/penalty_error.py``'s rows for the task (one per cell, lambda, H and seed), [] where
+    results/penalty_error_ENV.json does not exist."""
+    path = os.path.join(RESULTS, f"penalty_error_{env}.json")
+    return load_record(path)["rows"] if os.path.exists(path) else []
+
+
+def measured_this_record(rows: list[dict], record: dict) -> bool:
+    """Whether ``rows`` (penalty_error rows of one cell) measured ``record``'s policies: there are
+    some, and each seed's score is the record's (a cell re-run since has other scores)."""
+    scores = dict(zip(record.get("seeds") or [], record.get("scores") or []))
+    return bool(rows) and all(abs(scores.get(x["seed"], float("nan")) - x["score"]) <= 1e-9 for x in rows)

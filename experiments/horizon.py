@@ -134,14 +134,10 @@ def policy_error_txt(env: str, cell_name: str, row: dict) -> str:
     """The seed-mean one-step error of T_l on the cell's trained policies' own true-env transitions and
     on the BC's beside them (``penalty_error.py``'s results/penalty_error_ENV.json), or 'not measured'
     (also where the measured policies are not the record's: their seed scores differ from ``row``'s)."""
-    import json
+    from common import measured_this_record, penalty_error_rows
 
-    from common import RESULTS
-
-    path = os.path.join(RESULTS, f"penalty_error_{env}.json")
-    rows = [r for r in json.load(open(path))["rows"] if r["cell"] == cell_name] if os.path.exists(path) else []
-    scores = dict(zip(row.get("seeds") or [], row.get("scores") or []))
-    if not rows or any(abs(scores.get(r["seed"], float("nan")) - r["score"]) > 1e-9 for r in rows):
+    rows = [r for r in penalty_error_rows(env) if r["cell"] == cell_name]
+    if not measured_this_record(rows, row):
         return "not measured"
     return (f"{np.mean([r['policy']['error_mean'] for r in rows]):.3f} ({np.mean([r['bc']['error_mean'] for r in rows]):.3f}), "
             f"{len(rows)} seeds")

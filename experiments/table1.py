@@ -159,26 +159,18 @@ def penalty_facts(env: str, r: dict) -> str | None:
     trajectories is the tuned one), in words: per lambda, the mean over seeds of T_l's one-step
     error on the trained policy's own transitions, the BC's beside it, and the score (None where
     results/penalty_error_ENV.json does not exist or did not measure this record's policies)."""
-    import json
-    import os
-
     import numpy as np
 
-    from common import RESULTS
+    from common import measured_this_record, penalty_error_rows
 
-    path = os.path.join(RESULTS, f"penalty_error_{env}.json")
-    if not os.path.exists(path):
-        return None
-    rows = [x for x in json.load(open(path))["rows"] if x.get("horizon", 10) == 10]
-    scores = dict(zip(r.get("seeds") or [], r.get("scores") or []))
-    mine = [x for x in rows if r.get("penalty_coef") is not None and abs(float(r["penalty_coef"]) - x["lambda"]) < 1e-9]
-    if not mine or any(abs(scores.get(x["seed"], float("nan")) - x["score"]) > 1e-9 for x in mine):
+    rows = [x for x in penalty_error_rows(env) if x.get("horizon", 10) == 10]
+    own = lambda lam: r.get("penalty_coef") is not None and abs(float(r["penalty_coef"]) - lam) < 1e-9  # noqa: E731
+    if not measured_this_record([x for x in rows if own(x["lambda"])], r):
         return None  # the study did not measure this record's policies (the cell was re-run since)
     parts = []
     for lam in sorted({x["lambda"] for x in rows}):
         rs = [x for x in rows if x["lambda"] == lam]
-        mine = r.get("penalty_coef") is not None and abs(float(r["penalty_coef"]) - lam) < 1e-9
-        parts.append(f"lambda {lam:g}{' (this cell)' if mine else ''} {np.mean([x['policy']['error_mean'] for x in rs]):.3f} "
+        parts.append(f"lambda {lam:g}{' (this cell)' if own(lam) else ''} {np.mean([x['policy']['error_mean'] for x in rs]):.3f} "
                      f"(BC {np.mean([x['bc']['error_mean'] for x in rs]):.3f}, score {np.mean([x['score'] for x in rs]):.2f})")
     return ("T_l's one-step error on the trained policy's own true-env transitions, mean over seeds: " + ", ".join(parts)
             + f" (penalty_error_{env}.md)")
