@@ -25,7 +25,11 @@
 # arm and the sampled arm share the shared fit and its fine-tunes) fit it once: the model cache's
 # lock; where both rows run at the same length, the sampled arm of "demos" is the early arm of
 # "fit" (the same run: its file is copied). Every process is stopped at the budget's end less PACK_S (default 60); a tune_alg2.py arm
-# that has not finished by then leaves only its progress (RECORD without .json, then .partial_stdS.json: the evaluation curves so far; select_penalty.py refuses it), an advil run its last checkpoint. Copy the
+# stops on its own (--time-budget-s) STOP_S (default 120: a chunk and the final evaluation) before that and
+# leaves its progress (RECORD without .json, then .partial_stdS.json, the evaluation curves so far, which
+# select_penalty.py refuses; and the folder .partial_stdS, the lanes' models and newest checkpoints), an
+# advil run its last checkpoint. TUNE_RESUME_IN=<a folder of such progress, relative to the repository,
+# laid out as OUT_DIR/results> puts it where the same arms continue from it. Copy the finished
 # results into experiments/results/ and run `python experiments/protocol.py` for the rows.
 #   bash experiments/gpu_protocol_rows.sh OUT_DIR BUDGET_S
 set -u
@@ -39,6 +43,12 @@ task_datasets "$ENVS" $data
 run_s=$(( $(left) - PACK ))
 stage "rows $ROWS on $ENVS, ${run_s} s"
 mkdir -p "$R/fit_score" "$R/alg2_demos"
+if [ -n "${TUNE_RESUME_IN:-}" ]; then  # earlier arms' progress, where the same arms look for it
+  [ -d "$TUNE_RESUME_IN" ] || { stage "resume: TUNE_RESUME_IN=$TUNE_RESUME_IN is not a folder"; exit 2; }
+  found=$(cd "$TUNE_RESUME_IN" && find . -name '*.partial_std*' -prune | sort)
+  for p in $found; do mkdir -p "$R/$(dirname "$p")"; cp -r "$TUNE_RESUME_IN/$p" "$R/$p"; done
+  stage "resume: $(echo "$found" | grep -c .) progress files and folders from $TUNE_RESUME_IN"
+fi
 lambda() { python3 -c "import json, sys; print(json.load(open('experiments/results/penalty_selection.json'))['lambda'][sys.argv[1] + '/aleatoric/sample/quick']['choice'])" "$1"; }
 # tune ENV NAME RECORD EPOCHS LAMBDAS ARGS...: one tune_alg2.py arm, stopped at the budget's end
 tune() {
@@ -46,7 +56,7 @@ tune() {
   # shellcheck disable=SC2086  # the lambdas are a word list
   timeout -s INT -k 60 "$run_s" python3 experiments/tune_alg2.py --env "$e" --preset paper --epochs "$epochs" \
     --eval-every 100 --penalty-coefs $lams --policy-stds 0.3 --bc-coefs 2.0 --model-finetune-lanes "$@" \
-    --out "$record" > "$LOG/${name}_$e.log" 2>&1
+    --time-budget-s $(( run_s > ${STOP_S:-120} ? run_s - ${STOP_S:-120} : 0 )) --out "$record" >> "$LOG/${name}_$e.log" 2>&1
   stage "$name $e: exit $?"
 }
 # then_cells ENV: the task's paper-preset lambda from its finished grid, then its THEN_TABLES cells with it

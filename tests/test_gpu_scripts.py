@@ -209,6 +209,12 @@ def test_protocol_rows_runs_each_arm_once(rows, tmp_path):
     subprocess.run(["git", "clone", "-q", ROOT, str(repo)], check=True)
     work = tmp_path / "work"
     env = dict(os.environ, PATH=f"{fake.parent}:{os.environ['PATH']}", ARGV_LOG=str(argv_log), ROWS=rows)
+    if rows == "lambda":  # an earlier run's progress of hopper's grid: a curves file and its folder of checkpoints
+        earlier = repo / "earlier"
+        (earlier / "tune_penalty_hopper_sample_paper.partial_std0.3" / "checkpoints" / "900").mkdir(parents=True)
+        (earlier / "tune_penalty_hopper_sample_paper.partial_std0.3.json").write_text('{"epochs_done": 900}')
+        (earlier / "unrelated.json").write_text("{}")
+        env["TUNE_RESUME_IN"] = "earlier"
     r = subprocess.run(["bash", str(repo / "experiments" / "gpu_protocol_rows.sh"), str(work), "300"], cwd=repo,
                        capture_output=True, text=True, env=env, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -216,8 +222,15 @@ def test_protocol_rows_runs_each_arm_once(rows, tmp_path):
     if rows == "lambda":  # the penalty grid at the paper preset and the tables' length, one process a task
         assert len(tunes) == 2 and all("--penalty-coefs 0 0.05 0.2 0.5 " in c and "--preset paper --epochs 2000 " in c
                                        for c in tunes)
+        # each arm stops itself STOP_S (120 s) before the processes' share of the budget ends
+        budget = [int(c.split("--time-budget-s ")[1].split()[0]) for c in tunes]
+        assert all(0 < b <= 300 - 60 - 120 for b in budget), budget
         assert sorted(p.name for p in (work / "results").glob("tune_penalty_*")) == [
-            "tune_penalty_hopper_sample_paper.json", "tune_penalty_walker2d_sample_paper.json"]
+            "tune_penalty_hopper_sample_paper.json", "tune_penalty_hopper_sample_paper.partial_std0.3",
+            "tune_penalty_hopper_sample_paper.partial_std0.3.json", "tune_penalty_walker2d_sample_paper.json"]
+        assert (work / "results" / "tune_penalty_hopper_sample_paper.partial_std0.3" / "checkpoints" / "900").is_dir()
+        assert not (work / "results" / "unrelated.json").exists()
+        assert "resume: 2 progress files and folders from earlier" in (work / "logs" / "stages.txt").read_text()
         return
     demos = sorted(p.name for p in (work / "results" / "alg2_demos").iterdir())
     assert demos == ["hopper_deterministic.json", "hopper_sampled.json", "walker2d_deterministic.json",

@@ -1,5 +1,6 @@
 """The real CLI end to end on tiny synthetic data: smoke run, kill-and-resume, bad input."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -641,22 +642,68 @@ def test_tune_sweep_runs_its_grid_as_lanes_of_the_trainers_data(assets, tmp_path
     """experiments/tune_alg2.py: a 2-point lambda grid over 2 seeds runs as 4 lanes of the data the
     trainer prepares (every per-lane field tiled, e.g. the start-mode fields: a sweep once failed
     on them), records one run per (lambda, seed) with lambda / U_ref as its coefficient, and leaves
-    no progress file behind once it finished; the lambda-0 lanes pay no penalty."""
+    no progress file behind once it finished; the lambda-0 lanes pay no penalty.
+    Resumable: the same sweep stopped by --time-budget-s after its first chunk (exit 3, its
+    progress kept, no record) and run again finishes with the uninterrupted sweep's record."""
+    def sweep(out, *extra):
+        cmd = [sys.executable, os.path.join(os.path.dirname(__file__), "..", "experiments", "tune_alg2.py"),
+               "--expert-data", assets["expert"], "--behaviour-data", assets["behaviour"], "--data-dir", str(tmp_path),
+               "--seeds", "0", "1", "--expert-trajs", "1", "--penalty-coefs", "0", "0.5", "--policy-stds", "0.3",
+               "--epochs", "3", "--eval-every", "1", "--eval-episodes", "1", "--bc-steps", "10", "--rollouts", "32",
+               "--model-max-epochs", "1", "--model-steps-per-epoch", "5", "--model-finetune-epochs", "1", "--out", out,
+               *extra]
+        return subprocess.run(cmd, env=cli_env(assets, str(tmp_path)), capture_output=True, text=True, timeout=900)
+
     out = str(tmp_path / "tune.json")
-    cmd = [sys.executable, os.path.join(os.path.dirname(__file__), "..", "experiments", "tune_alg2.py"),
-           "--expert-data", assets["expert"], "--behaviour-data", assets["behaviour"], "--data-dir", str(tmp_path),
-           "--seeds", "0", "1", "--expert-trajs", "1", "--penalty-coefs", "0", "0.5", "--policy-stds", "0.3",
-           "--epochs", "2", "--eval-every", "1", "--eval-episodes", "1", "--bc-steps", "10", "--rollouts", "32",
-           "--model-max-epochs", "1", "--model-steps-per-epoch", "5", "--model-finetune-epochs", "1", "--out", out]
-    p = subprocess.run(cmd, env=cli_env(assets, str(tmp_path)), capture_output=True, text=True, timeout=900)
+    p = sweep(out)
     assert p.returncode == 0, p.stderr[-3000:]
     rec = json.load(open(out))
     runs = [(r["penalty_coef"], r["seed"]) for r in rec["runs"]]
     assert runs == [(0.0, 0), (0.0, 1), (0.5, 0), (0.5, 1)]
-    assert [len(r["curve"]) for r in rec["runs"]] == [2] * 4
+    assert [len(r["curve"]) for r in rec["runs"]] == [3] * 4
     pen = {(r["penalty_coef"], r["seed"]): r["penalty_mean"][-1] for r in rec["runs"]}
     assert pen[(0.0, 0)] == 0.0 and pen[(0.0, 1)] == 0.0 and pen[(0.5, 0)] > 0 and pen[(0.5, 1)] > 0
     assert not [f for f in os.listdir(tmp_path) if ".partial" in f]
+
+    cut = str(tmp_path / "cut.json")
+    p = sweep(cut, "--time-budget-s", "0")
+    assert p.returncode == 3 and "stopped at epoch 1 of 3" in p.stdout, (p.stdout[-2000:], p.stderr[-3000:])
+    assert not os.path.exists(cut)
+    partial = json.load(open(tmp_path / "cut.partial_std0.3.json"))
+    assert partial["epochs_done"] == 1 and partial["complete"] is False
+    p = sweep(cut)
+    assert p.returncode == 0 and "resumed from" in p.stdout and "at epoch 1 of 3" in p.stdout, p.stderr[-3000:]
+    resumed = json.load(open(cut))
+    for a, b in zip(rec["runs"], resumed["runs"]):
+        assert (a["penalty_coef"], a["seed"]) == (b["penalty_coef"], b["seed"])
+        np.testing.assert_allclose(b["curve"], a["curve"], atol=1e-6)
+        np.testing.assert_allclose(b["final_score"], a["final_score"], atol=1e-6)
+        np.testing.assert_allclose(b["penalty_mean"], a["penalty_mean"], rtol=1e-5)
+    assert [g["epochs"] for g in resumed["train_segments"]["0.3"]] == [[0, 1], [1, 3]]
+    assert not [f for f in os.listdir(tmp_path) if ".partial" in f]
+
+
+def test_tune_sweep_refuses_to_continue_another_sweeps_progress(tmp_path):
+    """tune_alg2.read_progress: a checkpoint continues only the progress of the same sweep (its
+    --out and --time-budget-s aside), from the newest checkpoint its curves reach."""
+    from mboil_jax.errors import UserError
+    from mboil_jax.run.config import TrainConfig
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "experiments"))
+    import tune_alg2
+
+    tc = tune_alg2.TuneConfig(penalty_coefs=(0.0, 0.5), epochs=30)
+    cfg = TrainConfig(epochs=30, progress=False).resolved()
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps({"identity": tune_alg2.sweep_identity(tc, cfg), "epochs_done": 20}))
+    later = dataclasses.replace(tc, out="elsewhere.json", time_budget_s=5.0)
+    assert tune_alg2.read_progress(str(path), later, cfg, [30, 20])[1] == 20  # 30: saved, its curves not yet
+    with pytest.raises(UserError, match="penalty_coefs"):
+        tune_alg2.read_progress(str(path), dataclasses.replace(tc, penalty_coefs=(0.0, 0.2)), cfg, [20])
+    with pytest.raises(UserError, match="checkpoints are at epochs"):
+        tune_alg2.read_progress(str(path), tc, cfg, [30])
+    with pytest.raises(UserError, match="no progress file"):
+        tune_alg2.read_progress(str(tmp_path / "none.json"), tc, cfg, [20])
 
 
 def test_diagnose_of_an_expert_only_model_fits_the_subset_alone(assets, tmp_path):
