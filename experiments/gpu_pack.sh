@@ -4,7 +4,8 @@
 # says "done": results.tgz (WORK_DIR/results without the policies, and WORK_DIR/logs) and
 # policies_<env>.tar (the exported policies of that task's cells, so each archive stays small) and,
 # where gpu_run_all.sh stopped groups before they finished, resume_run_all.tgz.partNN (their
-# directories, in parts) and, where the pipeline ran with CACHE_OUT=1, cache_models.tgz.partNN (the
+# directories, in parts) and resume_tune.tgz.partNN (tune_alg2.py sweeps stopped before they
+# finished: their folders and curves, laid out as WORK_DIR/results) and, where the pipeline ran with CACHE_OUT=1, cache_models.tgz.partNN (the
 # host's fits of whole datasets, experiments/cache_pack.py, packed again when the cache changes).
 # Each archive is written beside and renamed, so one cut off mid-copy leaves the last complete
 # one. `experiments/gpu_unpack.sh DEST` puts them into the repository.
@@ -23,7 +24,14 @@ in_parts() {
 }
 pack() {
   [ -d "$W/results" ] || return 0
-  tar czf "$D/.results.tmp" --exclude=results/policies -C "$W" results logs 2>/dev/null && mv -f "$D/.results.tmp" "$D/results.tgz"
+  tar czf "$D/.results.tmp" --exclude=results/policies --exclude='*.partial_std*/*' -C "$W" results logs 2>/dev/null \
+    && mv -f "$D/.results.tmp" "$D/results.tgz"
+  local sweeps; sweeps=$(cd "$W" && find results -type d -name '*.partial_std*' -prune 2>/dev/null | sort)
+  if [ -n "$sweeps" ]; then  # tune_alg2.py sweeps stopped before they finished: their models, checkpoints, curves
+    # shellcheck disable=SC2086  # a word list; the curves files beside the folders
+    (cd "$W" && tar czf resume_tune.tmp $sweeps $(for s in $sweeps; do ls "$s.json" 2>/dev/null; done)) \
+      && mv -f "$W/resume_tune.tmp" "$W/resume_tune.tgz" && in_parts "$W/resume_tune.tgz" resume_tune.tgz
+  fi
   [ -f "$W/resume/run_all.tgz" ] && in_parts "$W/resume/run_all.tgz" resume_run_all.tgz
   if [ -f "$W/cache_out" ]; then  # the cache's fits of whole datasets, packed again when the cache changes
     cache=$(cat "$W/cache_out"); sig=$(ls "$cache"/datasets/models/*.json 2>/dev/null | sha256sum | cut -c1-16)

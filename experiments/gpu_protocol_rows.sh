@@ -28,8 +28,8 @@
 # stops on its own (--time-budget-s) STOP_S (default 120: a chunk and the final evaluation) before that and
 # leaves its progress (RECORD without .json, then .partial_stdS.json, the evaluation curves so far, which
 # select_penalty.py refuses; and the folder .partial_stdS, the lanes' models and newest checkpoints), an
-# advil run its last checkpoint. TUNE_RESUME_IN=<a folder of such progress, relative to the repository,
-# laid out as OUT_DIR/results> puts it where the same arms continue from it. Copy the finished
+# advil run its last checkpoint. TUNE_RESUME_IN=<a folder of such progress laid out as OUT_DIR/results,
+# or gpu_pack.sh's resume_tune.tgz; relative to the repository> puts it where the same arms continue. Copy the finished
 # results into experiments/results/ and run `python experiments/protocol.py` for the rows.
 #   bash experiments/gpu_protocol_rows.sh OUT_DIR BUDGET_S
 set -u
@@ -44,9 +44,15 @@ run_s=$(( $(left) - PACK ))
 stage "rows $ROWS on $ENVS, ${run_s} s"
 mkdir -p "$R/fit_score" "$R/alg2_demos"
 if [ -n "${TUNE_RESUME_IN:-}" ]; then  # earlier arms' progress, where the same arms look for it
-  [ -d "$TUNE_RESUME_IN" ] || { stage "resume: TUNE_RESUME_IN=$TUNE_RESUME_IN is not a folder"; exit 2; }
-  found=$(cd "$TUNE_RESUME_IN" && find . -name '*.partial_std*' -prune | sort)
-  for p in $found; do mkdir -p "$R/$(dirname "$p")"; cp -r "$TUNE_RESUME_IN/$p" "$R/$p"; done
+  from=$TUNE_RESUME_IN
+  if [ -f "$from" ]; then  # gpu_pack.sh's resume_tune.tgz (results/...)
+    mkdir -p "$DIR/tune_resume_in" && tar xzf "$from" -C "$DIR/tune_resume_in" \
+      || { stage "resume: $from is not a readable archive"; exit 2; }
+    from="$DIR/tune_resume_in/results"
+  fi
+  [ -d "$from" ] || { stage "resume: TUNE_RESUME_IN=$TUNE_RESUME_IN is neither a folder nor an archive"; exit 2; }
+  found=$(cd "$from" && find . -name '*.partial_std*' -prune | sort)
+  for p in $found; do mkdir -p "$R/$(dirname "$p")"; cp -r "$from/$p" "$R/$p"; done
   stage "resume: $(echo "$found" | grep -c .) progress files and folders from $TUNE_RESUME_IN"
 fi
 lambda() { python3 -c "import json, sys; print(json.load(open('experiments/results/penalty_selection.json'))['lambda'][sys.argv[1] + '/aleatoric/sample/quick']['choice'])" "$1"; }

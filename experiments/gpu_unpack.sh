@@ -56,6 +56,9 @@ joined() {
   mkdir -p "$(dirname "$2")" && cat "$F/$1".part* > "$2.tmp" && tar tzf "$2.tmp" > /dev/null && mv -f "$2.tmp" "$2" \
     || { rm -f "$2.tmp"; echo "gpu_unpack: the parts $F/$1.part* do not join into a readable archive" >&2; exit 2; }
 }
+if joined resume_tune.tgz runs/resume/tune.tgz; then  # tune_alg2.py sweeps stopped before they finished
+  echo "resume: runs/resume/tune.tgz ($(du -h runs/resume/tune.tgz | cut -f1)); the next gpu_protocol_rows.sh run continues them with TUNE_RESUME_IN=runs/resume/tune.tgz"
+fi
 if joined resume_run_all.tgz runs/resume/run_all.tgz; then  # groups stopped before they finished (PARTIAL=1)
   echo "resume: runs/resume/run_all.tgz ($(du -h runs/resume/run_all.tgz | cut -f1)); the next gpu_run_all.sh run continues them with RESUME_IN=runs/resume/run_all.tgz"
 fi

@@ -116,7 +116,7 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref, progress_p
     from mboil_jax.util.io import atomic_write_json
 
     ac = ActorCritic(d, a, PolicyConfig(std_init=std))
-    ckpt = Checkpointer(resume_dir) if resume_dir else None  # the two newest chunks (one may be ahead of the curves)
+    ckpt = Checkpointer(resume_dir, max_to_keep=1) if resume_dir else None  # the newest chunk's (orbax: complete or absent)
     progress, step = None, None
     if ckpt is not None and ckpt.all_steps():
         progress, step = read_progress(progress_path, tc, cfg, ckpt.all_steps())
@@ -168,9 +168,7 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref, progress_p
         print(f"std {std} epoch {epoch} ({time.time() - t_loop:.0f} s): " +
               "  ".join(f"lam={g[0]} bc={g[1]}: {s:.3f}" for g, s in zip(grid, by_g)), flush=True)
         segments[-1].update(epochs=[epoch0, epoch], wall_s=round(time.time() - t_start, 1))
-        if ckpt is not None:  # the checkpoint first: progress never names an epoch it lacks
-            ckpt.save(epoch, {"states": states, "epoch": jnp.asarray(epoch, jnp.int32)})
-        if progress_path:
+        if progress_path:  # the curves first: a stop before the checkpoint is saved resumes from the one before
             atomic_write_json(progress_path, {
                 "complete": False, "policy_std": std, "epochs_done": epoch, "epochs": tc.epochs,
                 "identity": sweep_identity(tc, cfg),
@@ -178,6 +176,8 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref, progress_p
                          for r in range(R)],
                 "curves": curves, "metrics": metrics_log, "bc_scores": bc_scores.tolist(),
                 "segments": segments, "wall_s": time.time() - t_loop})
+        if ckpt is not None:
+            ckpt.save(epoch, {"states": states, "epoch": jnp.asarray(epoch, jnp.int32)})
 
     over_budget = lambda: deadline is not None and time.time() >= deadline  # noqa: E731
     t_start = time.time()
@@ -224,8 +224,8 @@ def sweep_identity(tc: TuneConfig, cfg) -> dict:
 
 def read_progress(path: str | None, tc: TuneConfig, cfg, steps: list[int]) -> tuple[dict, int]:
     """The progress file and the newest of the checkpoints' ``steps`` that its curves reach
-    (a stop between a checkpoint and its curves leaves one ahead); a clear error where it is
-    missing, of another sweep, or behind every checkpoint."""
+    (curves are written before their checkpoint, so they may be one chunk ahead, never behind);
+    a clear error where it is missing, of another sweep, or behind every checkpoint."""
     import json
 
     from mboil_jax.errors import UserError

@@ -63,12 +63,21 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
         info = tarfile.TarInfo("hopper-advil-w-batch-e1-behaviour-h10/checkpoints/50/default/w")
         info.size = len(blob)
         tar.addfile(info, io.BytesIO(blob))
+    # a tune_alg2.py sweep stopped before it finished: its folder (models, checkpoints) and curves
+    sweep = work / "results" / "tune_penalty_hopper_sample_paper.partial_std0.3"
+    (sweep / "checkpoints" / "100").mkdir(parents=True)
+    (sweep / "checkpoints" / "100" / "state").write_bytes(os.urandom(30_000))
+    (work / "results" / "tune_penalty_hopper_sample_paper.partial_std0.3.json").write_text('{"epochs_done": 100}')
     dest = tmp_path / "dest"
     r = subprocess.run(["bash", os.path.join(ROOT, "experiments", "gpu_pack.sh"), str(work), str(dest), "30"],
                        capture_output=True, text=True, timeout=60, env={**os.environ, "PART_SIZE": "20k"})
     assert r.returncode == 0, r.stderr
-    parts = [f"resume_run_all.tgz.part0{i}" for i in range(3)]
+    parts = [f"resume_run_all.tgz.part0{i}" for i in range(3)] + [f"resume_tune.tgz.part0{i}" for i in range(2)]
     assert sorted(os.listdir(dest)) == sorted(["policies_walker2d.tar", *parts, "results.tgz"])  # no temporaries left
+    with tarfile.open(dest / "results.tgz") as tar:  # the curves, not the checkpoints
+        names = tar.getnames()
+    assert "results/tune_penalty_hopper_sample_paper.partial_std0.3.json" in names
+    assert not [n for n in names if "checkpoints" in n]
 
     repo = tmp_path / "repo"
     (repo / "experiments" / "results" / "cells").mkdir(parents=True)
@@ -90,6 +99,10 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
     assert (repo / "runs" / "unpacked" / "results" / "finetune_expert.json").exists()
     joined = repo / "runs" / "resume" / "run_all.tgz"
     assert joined.read_bytes() == (work / "resume" / "run_all.tgz").read_bytes() and "RESUME_IN=" in r.stdout
+    with tarfile.open(repo / "runs" / "resume" / "tune.tgz") as tar:
+        assert {"results/tune_penalty_hopper_sample_paper.partial_std0.3/checkpoints/100/state",
+                "results/tune_penalty_hopper_sample_paper.partial_std0.3.json"} <= set(tar.getnames())
+    assert "TUNE_RESUME_IN=runs/resume/tune.tgz" in r.stdout
     abl = repo / "experiments" / "results" / "cells_ablation" / "walker2d-alg2-w-e3-behaviour-h10--det.json"
     assert abl.read_text() == '{"abl": 1}'
     abl.write_text('{"abl": "kept"}')  # an ablation record already there is never overwritten

@@ -697,7 +697,7 @@ def test_tune_sweep_refuses_to_continue_another_sweeps_progress(tmp_path):
     path = tmp_path / "p.json"
     path.write_text(json.dumps({"identity": tune_alg2.sweep_identity(tc, cfg), "epochs_done": 20}))
     later = dataclasses.replace(tc, out="elsewhere.json", time_budget_s=5.0)
-    assert tune_alg2.read_progress(str(path), later, cfg, [30, 20])[1] == 20  # 30: saved, its curves not yet
+    assert tune_alg2.read_progress(str(path), later, cfg, [30, 20])[1] == 20  # 30: ahead of the curves
     with pytest.raises(UserError, match="penalty_coefs"):
         tune_alg2.read_progress(str(path), dataclasses.replace(tc, penalty_coefs=(0.0, 0.2)), cfg, [20])
     with pytest.raises(UserError, match="checkpoints are at epochs"):
