@@ -149,6 +149,9 @@ def disagreements(rows: list[dict], ref: dict, checks: dict[tuple, str] | None =
             pen = penalty_facts(env, r) if (algo, beh, n) == ("alg2", "w", 3) else None
             if pen:
                 facts.append("penalty study: " + pen)
+            drift = bc_drift_facts(env, n) if algo == "bc" else None
+            if drift:
+                facts.append("BC study: " + drift)
             out.append(f"  * {col.replace('_', ' ')}, {n} trajectories: {what}. " + "; ".join(facts) + ".")
         out.append("")
     return out
@@ -174,6 +177,37 @@ def penalty_facts(env: str, r: dict) -> str | None:
                      f"(BC {np.mean([x['bc']['error_mean'] for x in rs]):.3f}, score {np.mean([x['score'] for x in rs]):.2f})")
     return ("T_l's one-step error on the trained policy's own true-env transitions, mean over seeds: " + ", ".join(parts)
             + f" (penalty_error_{env}.md)")
+
+
+def bc_drift_facts(env: str, n: int) -> str | None:
+    """What ``bc_drift.py`` (and, where run, ``bc_demo_noise.py``) measured for BC on the task at
+    ``n`` sampled-demonstration trajectories, in words: how many of BC's true-env episodes leave
+    the demonstrations' states and when, and BC's action error against the expert's clean action
+    on the demonstrations against late in its own episodes; BC's score on DART-noised
+    demonstrations. Their own BC runs of the same setting, not this cell's seeds. None where
+    neither measured the setting."""
+    import numpy as np
+
+    from common import RESULTS, load_record
+
+    drift = load_record(os.path.join(RESULTS, "bc_drift.json")) or []
+    rows = [x for x in drift if x["env"] == env and x["expert_trajs"] == n and x["expert_demos"] == "sampled"]
+    parts = []
+    for x in rows:
+        left, err = x["left_support"], x["action_error"]
+        late = max((k for k in err if k.startswith("bc_steps_")), key=lambda k: int(k.split("_")[-1].split("-")[0]))
+        parts.append(f"{left['fraction']:.0%} of its episodes leave the demonstrations' states"
+                     + (f" (median step {left['step_p50']:.0f})" if left.get("step_p50") is not None else "")
+                     + f", action error against the expert {err['demonstrations']['p50']:.2f} on the demonstrations and "
+                     f"{err[late]['p50']:.2f} at its steps {late.removeprefix('bc_steps_')} (medians; {len(x['seeds'])} seeds, "
+                     "bc_drift.md)")
+    noise = load_record(os.path.join(RESULTS, f"bc_demo_noise_{env}.json"))
+    if noise and noise.get("trajs") == n:
+        dart = [x for x in noise["rows"] if x["mode"] == "dart"]
+        if dart:
+            parts.append(f"on demonstrations with DART noise {noise['noise']:g} BC scores {np.mean(dart[0]['scores']):.2f} "
+                         f"({len(dart[0]['scores'])} seeds, bc_demo_noise_{env}.md)")
+    return "; ".join(parts) or None
 
 
 GOAL_GAIN_AT_1 = 0.3

@@ -1,5 +1,6 @@
 """The experiment runner: which commands it launches for which cells (no training)."""
 
+import json
 import os
 import sys
 import types
@@ -1277,3 +1278,28 @@ def test_horizon_compares_the_best_length_in_the_papers_range_with_those_outside
     out = "\n".join(horizon.against_the_paper(rows))
     assert "best in range H = 5 (0.72); H = 5 > H = 1: agrees" in out and "H = 5 > H = 25: disagrees" in out
     assert "**walker2d**: not enough H run to compare (recorded: 10)." in out
+
+
+def test_table1_bc_cells_cite_the_bc_studies_of_their_setting(tmp_path, monkeypatch):
+    """table1.bc_drift_facts: a bc cell's 'where we disagree' line names what bc_drift.py measured at
+    its task, trajectory count and sampled demonstrations (episodes leaving the demonstrations'
+    states, action error early and late), and bc_demo_noise.py's DART score at that count; nothing
+    for a setting neither measured."""
+    import common
+    import table1
+
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    err = lambda p50: {"p10": 0, "p50": p50, "p90": 0, "n": 1}  # noqa: E731
+    row = {"env": "halfcheetah", "expert_trajs": 10, "expert_demos": "sampled", "seeds": [0, 1, 2, 3],
+           "left_support": {"fraction": 1.0, "step_p50": 10.0},
+           "action_error": {"demonstrations": err(0.25), "bc_steps_0-10": err(1.3), "bc_steps_200-1000": err(2.64),
+                            "bc_steps_50-200": err(2.5)}}
+    (tmp_path / "bc_drift.json").write_text(json.dumps([row, {**row, "expert_demos": "deterministic",
+                                                             "left_support": {"fraction": 0.5, "step_p50": 3.0}}]))
+    (tmp_path / "bc_demo_noise_halfcheetah.json").write_text(json.dumps(
+        {"trajs": 10, "noise": 0.1, "rows": [{"mode": "sampled", "scores": [0.0]}, {"mode": "dart", "scores": [0.4, 0.6]}]}))
+    words = table1.bc_drift_facts("halfcheetah", 10)
+    assert "100% of its episodes leave the demonstrations' states (median step 10)" in words
+    assert "0.25 on the demonstrations and 2.64 at its steps 200-1000" in words and "4 seeds" in words
+    assert "DART noise 0.1 BC scores 0.50 (2 seeds" in words and "50%" not in words
+    assert table1.bc_drift_facts("halfcheetah", 3) is None and table1.bc_drift_facts("hopper", 10) is None
