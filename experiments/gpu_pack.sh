@@ -5,7 +5,8 @@
 # policies_<env>.tar (the exported policies of that task's cells, so each archive stays small) and,
 # where gpu_run_all.sh stopped groups before they finished, resume_run_all.tgz.partNN (their
 # directories, in parts) and resume_tune.tgz.partNN (tune_alg2.py sweeps stopped before they
-# finished: their folders and curves, laid out as WORK_DIR/results) and, where the pipeline ran with CACHE_OUT=1, cache_models.tgz.partNN (the
+# finished: their folders and curves, laid out as WORK_DIR/results; TUNE_PACK, a name pattern such
+# as 'tune_penalty_hopper*', packs only those, about 28 MB each) and, where the pipeline ran with CACHE_OUT=1, cache_models.tgz.partNN (the
 # host's fits of whole datasets, experiments/cache_pack.py, packed again when the cache changes).
 # Each archive is written beside and renamed, so one cut off mid-copy leaves the last complete
 # one. `experiments/gpu_unpack.sh DEST` puts them into the repository.
@@ -26,7 +27,7 @@ pack() {
   [ -d "$W/results" ] || return 0
   tar czf "$D/.results.tmp" --exclude=results/policies --exclude='*.partial_std*/*' -C "$W" results logs 2>/dev/null \
     && mv -f "$D/.results.tmp" "$D/results.tgz"
-  local sweeps; sweeps=$(cd "$W" && find results -type d -name '*.partial_std*' -prune 2>/dev/null | sort)
+  local sweeps; sweeps=$(cd "$W" && find results -type d -name "${TUNE_PACK:-*}.partial_std*" -prune 2>/dev/null | sort)
   if [ -n "$sweeps" ]; then  # tune_alg2.py sweeps stopped before they finished: their models, checkpoints, curves
     # shellcheck disable=SC2086  # a word list; the curves files beside the folders
     (cd "$W" && tar czf resume_tune.tmp $sweeps $(for s in $sweeps; do ls "$s.json" 2>/dev/null; done)) \

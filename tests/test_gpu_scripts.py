@@ -78,6 +78,10 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
         names = tar.getnames()
     assert "results/tune_penalty_hopper_sample_paper.partial_std0.3.json" in names
     assert not [n for n in names if "checkpoints" in n]
+    other = tmp_path / "other"  # TUNE_PACK names the sweeps whose checkpoints travel
+    r = subprocess.run(["bash", os.path.join(ROOT, "experiments", "gpu_pack.sh"), str(work), str(other), "30"],
+                       capture_output=True, text=True, timeout=60, env={**os.environ, "TUNE_PACK": "tune_penalty_walker2d*"})
+    assert r.returncode == 0 and not [f for f in os.listdir(other) if f.startswith("resume_tune")], os.listdir(other)
 
     repo = tmp_path / "repo"
     (repo / "experiments" / "results" / "cells").mkdir(parents=True)
