@@ -538,6 +538,8 @@ def fit_summary(rec: dict) -> str:
     the epochs run on another machine than the record's (a fit resumed from a copied snapshot
     or loaded from a copied cache: its ``fit_segments``)."""
     fits = rec.get("results", {}).get(rec.get("algo"), {}).get("model_fits") or []
+    if fits and all(f.get("epochs") is None and not f.get("shared_fit") for f in fits):
+        return "not recorded (resumed from its saved models; the first process kept no fit record)"
 
     def key(f):
         away = tuple((g["epochs"][0], g["epochs"][1], g.get("device")) for g in f.get("fit_segments") or []

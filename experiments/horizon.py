@@ -15,7 +15,8 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from common import Cell, cell_result, execute, fmt_row, parser, write_results, stale_cells, tuned_penalty
+from common import (Cell, cell_result, execute, fit_summary, fmt_row, parser, recorded, stale_cells, tuned_penalty,
+                    write_results)
 
 from mboil_jax.run.config import DEFAULT_PENALTY_COEF
 
@@ -75,7 +76,8 @@ def main():
     args = ap.parse_args()
     rows, partial = [], False
     md = [f"| env | study | H | lambda ({args.penalty}) | score (ours) | mean U along rollouts | "
-          "T_l's error on the policy's own true-env transitions (BC's) |", "|---|---|---|---|---|---|---|"]
+          "T_l's error on the policy's own true-env transitions (BC's) | model fits, epochs (stop) |",
+          "|---|---|---|---|---|---|---|---|"]
     execute(cells(args.envs, args.horizons, args.seeds, args.penalty), args)
     for env in ENVS:
         for study, h, c in plan(env, args.penalty):
@@ -87,7 +89,10 @@ def main():
             u = r.get("uncertainty_mean")
             u_txt = "not run" if u is None else f"{np.mean(u):.3f}"
             lam = f"{c:g}" if c is not TUNED else f"{tuned_lambda(env, args.penalty):g} (tuned)"
-            md.append(f"| {env} | {study} | {h} | {lam} | {fmt_row(r)} | {u_txt} | {policy_error_txt(env, cell.name, r)} |")
+            rec = recorded(cell) if ok else None
+            fits = fit_summary(rec) if rec else "not run"
+            md.append(f"| {env} | {study} | {h} | {lam} | {fmt_row(r)} | {u_txt} | {policy_error_txt(env, cell.name, r)} "
+                      f"| {fits} |")
     md += against_the_paper(rows)
     md += stale_cells(cells(seeds=args.seeds, penalty=args.penalty) + legacy_cells(seeds=args.seeds, penalty=args.penalty))
     # H = 10 at the tuned lambda is one cell of both studies (and Table 1's): listed once, under 'horizon'

@@ -1303,3 +1303,13 @@ def test_table1_bc_cells_cite_the_bc_studies_of_their_setting(tmp_path, monkeypa
     assert "0.25 on the demonstrations and 2.64 at its steps 200-1000" in words and "4 seeds" in words
     assert "DART noise 0.1 BC scores 0.50 (2 seeds" in words and "50%" not in words
     assert table1.bc_drift_facts("halfcheetah", 3) is None and table1.bc_drift_facts("hopper", 10) is None
+
+
+def test_fit_summary_says_when_a_resumed_record_kept_no_fit_record():
+    """common.fit_summary: fits with epochs and stop reasons in words; a record resumed from saved
+    models whose first process kept no fit record says so instead of printing None."""
+    rec = {"algo": "alg2", "device": "cpu", "results": {"alg2": {"model_fits": [
+        {"epochs": 10, "stop": "max_epochs", "shared_fit": {"epochs": 166, "stop": "early_stopping"}}]}}}
+    assert common.fit_summary(rec) == "shared 166 (early_stopping); fine-tunes 10 (max_epochs)"
+    rec["results"]["alg2"]["model_fits"] = [{"holdout_mse_elites": 0.003, "source": "runs/x/models: ..."}]
+    assert common.fit_summary(rec).startswith("not recorded (resumed from its saved models")
