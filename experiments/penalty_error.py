@@ -31,7 +31,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.dirname(HERE))
 
-from common import RESULTS, recorded  # noqa: E402
+from common import RESULTS, fit_summary, recorded  # noqa: E402
 from horizon import cell_of, plan  # noqa: E402
 
 from mboil_jax.util import provenance  # noqa: E402
@@ -65,6 +65,14 @@ def run_diagnose(env: str, cell, seed: int, runs_root: str) -> str:
     with open(os.path.join(out, "run.json"), "w") as f:
         json.dump({"command": " ".join(["python", *cmd[1:]]), "wall_s": round(time.time() - t0, 1)}, f)
     return out
+
+
+def measuring_model(fit: dict) -> str:
+    """The T_l a diagnose measured with (its ``model_fit``), in words: shared fit and fine-tune
+    epochs, stop reasons, the shared fit's cache tag."""
+    sh = fit.get("shared_fit") or {}
+    own = f"fine-tune {fit.get('epochs')} ({fit.get('stop')})"
+    return (f"shared {sh.get('epochs')} ({sh.get('stop')}, {str(sh.get('tag'))[:8]}); " if sh else "") + own
 
 
 def stats(d: dict, which: str, threshold: float) -> dict:
@@ -104,7 +112,8 @@ def main(argv=None) -> dict:
                          "score": float(rec["scores"][list(rec["seeds"]).index(seed)]),
                          "policy": stats(d, algo, args.threshold), "bc": stats(d, "bc", args.threshold),
                          "diagnose": {"command": run.get("command"), "wall_s": run.get("wall_s"),
-                                      "device": provenance.device_name()}})
+                                      "device": provenance.device_name()},
+                         "measured_with": measuring_model(d.get("model_fit") or {}), "trained_with": fit_summary(rec)})
             p = rows[-1]["policy"]
             print(f"H {h} lambda {lam:g} seed {seed}: score {rows[-1]['score']:.3f}, T_l error on its transitions "
                   f"{p['error_mean']:.4f} (BC's {rows[-1]['bc']['error_mean']:.4f})", flush=True)
@@ -124,8 +133,9 @@ def main(argv=None) -> dict:
 def markdown(out: dict) -> str:
     lines = [f"# Does the penalty (or a shorter horizon) keep the policy where T_l is right? ({out['env']})", "",
              "Per rollout length H and lambda (the horizon study's recorded cells: w data, 3 expert trajectories, "
-             "the same seeds, expert subsets and T_l; 2000 epochs) and seed: the trained policy's true-env score, "
-             "and T_l's one-step error "
+             "the same seeds and expert subsets; 2000 epochs) and seed: the trained policy's true-env score, "
+             "and the one-step error of one T_l per seed (the one `diagnose` fits or loads from the model cache, "
+             "the same for every policy of that seed; below, beside the fits each cell trained with) "
              "(state units) on the policy's own true-env transitions (`python -m mboil_jax.diagnose --policy-file`: "
              "256 behaviour start states x 25 steps), beside the same for the BC trained beside it; U is the "
              "aleatoric estimate there. 'large': the fraction of transitions with error above "
@@ -148,6 +158,11 @@ def markdown(out: dict) -> str:
     if out["spearman_error_vs_score"] is not None:
         lines += ["", f"Across the {len(out['rows'])} policies, Spearman(mean error on the policy's transitions, score) = "
                   f"{out['spearman_error_vs_score']:.2f}."]
+    measured = sorted({(r["seed"], r.get("measured_with")) for r in out["rows"]}, key=str)
+    trained = sorted({(r["horizon"], r["lambda"], r.get("trained_with")) for r in out["rows"]}, key=str)
+    lines += ["", "T_l measured with, per seed: " + "; ".join(f"seed {s}: {m}" for s, m in measured) + ".",
+              "The cells trained with (their records' fits): " + "; ".join(f"H {h} lambda {lam:g}: {t}" for h, lam, t in trained)
+              + "."]
     lines += ["", "Each policy file carries the BC trained beside its cell, so BC's figures repeat where two cells "
               "trained the same BC.", "",
               f"`{out['command']}`, commit {out['commit']}, {out['device']}, {out['wall_s']:.0f} s to collect; the "
