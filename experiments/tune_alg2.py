@@ -157,7 +157,8 @@ def tune_one_std(tc, cfg, expert, behaviour, subsets, std, d, a, ref, progress_p
     curves = [] if progress is None else [c for c in progress["curves"] if c["epoch"] <= epoch0]
     metrics_log = [] if progress is None else [m for m in progress["metrics"] if m["epoch"] <= epoch0]
     t_loop = time.time() - wall0  # the wall time of the sweep's training loop, over its processes
-    segments = [] if progress is None else [g for g in progress["segments"] if g["epochs"][0] < epoch0]
+    segments = [] if progress is None else [{**g, "epochs": [g["epochs"][0], min(g["epochs"][1], epoch0)]}
+                                            for g in progress["segments"] if g["epochs"][0] < epoch0]
     segments.append({"epochs": [epoch0, epoch0], "wall_s": 0.0, "device": provenance.device_name()})
 
     def after_chunk(epoch, n, states, m):
