@@ -81,7 +81,87 @@ def record_path(cell: Cell, tag: str = "") -> str:
 
 
 def recorded(cell: Cell, tag: str = "") -> dict | None:
-    return load_record(record_path(cell, tag))
+    """The cell's record: its own (``record_path``), unless that ran another lambda than the one
+    the cell runs with now (``cell_lambda``) and another cell's record ran exactly this cell's
+    setting (``same_run_record``: e.g. the horizon study's penalty cell at lambda c and Table 1's
+    cell once its task's tuned lambda becomes c are one run). Such a record carries
+    ``record_of``: the cell it was recorded as, whose name its policy and diagnose files carry."""
+    rec = load_record(record_path(cell, tag))
+    if tag or not penalised(cell.algo):
+        return rec
+    want = cell_lambda(cell)
+    if want is None or (rec is not None and record_lambda(rec) == want):
+        return rec
+    other = same_run_record(cell, want)
+    return rec if other is None else other
+
+
+def record_name(cell: Cell) -> str:
+    """The name the cell's record was recorded as (``recorded``): its policy file and diagnose
+    folder carry it."""
+    return (recorded(cell) or {}).get("record_of", cell.name)
+
+
+SAME_RUN_FLAGS = frozenset(("--env", "--algo", "--behaviour", "--seeds", "--start-states", "--horizon", "--preset",
+                            "--no-progress", "--penalty", "--penalty-coef", "--resume", "--no-model-terminate",
+                            "--model-terminate"))
+"""the flags a record's command may carry (beside ``PATH_FLAGS``) for it to stand for another
+cell's run (``same_run_record``): the cell's own settings and the penalty's"""
+
+
+def cell_lambda(cell: Cell) -> tuple[str, float, bool] | None:
+    """(estimator, lambda, model-rollout termination) a penalised cell runs with: its own
+    ``--penalty`` / ``--penalty-coef`` flags, else its task's tuned choice (``tuned_penalty``);
+    None where neither gives lambda."""
+    extra = list(cell.extra)
+    flag = lambda f: extra[extra.index(f) + 1] if f in extra else None  # noqa: E731
+    estimator = flag("--penalty") or "aleatoric"
+    given = ("--no-model-terminate" not in extra) if any(a.endswith("model-terminate") for a in extra) else None
+    if flag("--penalty-coef") is not None:  # penalty_args adds nothing to such a cell
+        return estimator, float(flag("--penalty-coef")), True if given is None else given
+    tuned = tuned_penalty(cell.env, estimator)
+    if tuned is None:
+        return None
+    return estimator, tuned["penalty_coef"], tuned["model_terminate"] if given is None else given
+
+
+def record_lambda(rec: dict) -> tuple[str, float, bool] | None:
+    """(estimator, lambda, model-rollout termination) a record ran with (``cell_lambda``'s form)."""
+    if rec.get("penalty_coef") is None:
+        return None
+    return rec.get("penalty") or "aleatoric", float(rec["penalty_coef"]), bool(rec.get("model_terminate", True))
+
+
+def same_run_record(cell: Cell, want: tuple[str, float, bool]) -> dict | None:
+    """Another cell's current record in ``results/cells/`` that ran ``cell``'s setting at lambda
+    ``want``: the same task, algorithm, data, expert trajectories, seeds, start states, horizon,
+    preset, default rollouts and model step, a command with no flag outside ``SAME_RUN_FLAGS``,
+    and nothing stale about it under today's protocol (``run_all.STALE_CHECKS``). None where there
+    is none, or where ``cell`` sets flags of its own beyond the penalty's."""
+    import glob
+
+    from run_all import STALE_CHECKS
+
+    if any(a.startswith("--") and a not in SAME_RUN_FLAGS for a in cell.extra):
+        return None
+    for path in sorted(glob.glob(os.path.join(CELLS, "*.json"))):
+        name = os.path.basename(path)[:-5]
+        if name == cell.name:
+            continue
+        rec = load_record(path)
+        if not (rec.get("env") == cell.env and rec.get("algo") == cell.algo and rec.get("behaviour") == cell.behaviour
+                and rec.get("expert_trajs") == cell.expert_trajs and tuple(rec.get("seeds") or ()) == cell.seeds
+                and rec.get("start_states") == cell.start_states and rec.get("horizon") == cell.horizon):
+            continue
+        lam = record_lambda(rec)
+        if lam is None or lam[0] != want[0] or abs(lam[1] - want[1]) > 1e-9 or lam[2] != want[2]:
+            continue
+        flags = command_flags(rec.get("command") or "")
+        if (set(flags) - SAME_RUN_FLAGS or flags.get("--preset") != ("paper",) or rollouts_of(rec) != DEFAULT_ROLLOUTS
+                or (rec.get("model_step") or "sample") != "sample" or any(check(rec) for check in STALE_CHECKS.values())):
+            continue
+        return {**rec, "record_of": name}
+    return None
 
 
 def is_done(cell: Cell, runs_root: str) -> bool:

@@ -22,6 +22,16 @@ cat "$G/logs/stages.txt" 2>/dev/null
 # (a pipeline carries the committed records in its copy of the repository) is not a re-run
 STALE_NAMES=$(python3 -c "import json, sys; print(' '.join(json.load(open(sys.argv[1]))))" \
   "$G/results/cells_stale/reasons.json" 2>/dev/null)
+# a committed record about to be replaced that is another cell's run at that cell's lambda (the
+# horizon study's penalty cell, say) moves to that cell first, with its policy and diagnose files
+# (run_all.py --rehome; the run did the same in its copy, so that cell's record then comes back equal)
+for f in "$G"/results/cells/*.json; do
+  [ -f "$f" ] || continue; b=$(basename "$f"); here="experiments/results/cells/$b"
+  if [ -f "$here" ] && ! cmp -s "$f" "$here"; then
+    other=$(python3 experiments/run_all.py --rehome "${b%.json}" --git) || exit 2
+    [ -n "$other" ] && echo "cell ${b%.json}: its record moved to $other, the cell whose run it is"
+  fi
+done
 for f in "$G"/results/cells/*.json; do
   [ -f "$f" ] || continue; b=$(basename "$f"); here="experiments/results/cells/$b"
   if [ -f "$here" ] && cmp -s "$f" "$here"; then continue; fi

@@ -15,8 +15,8 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from common import (Cell, cell_result, execute, fit_summary, fmt_row, parser, recorded, stale_cells, tuned_penalty,
-                    write_results)
+from common import (Cell, cell_result, execute, fit_summary, fmt_row, parser, record_name, recorded, stale_cells,
+                    tuned_penalty, write_results)
 
 from mboil_jax.run.config import DEFAULT_PENALTY_COEF
 
@@ -88,10 +88,13 @@ def main():
             rows.append(r)
             u = r.get("uncertainty_mean")
             u_txt = "not run" if u is None else f"{np.mean(u):.3f}"
-            lam = f"{c:g}" if c is not TUNED else f"{tuned_lambda(env, args.penalty):g} (tuned)"
             rec = recorded(cell) if ok else None
+            lam = f"{c:g}" if c is not TUNED else f"{tuned_lambda(env, args.penalty):g} (tuned)"
+            ran = None if rec is None or rec.get("penalty_coef") is None else float(rec["penalty_coef"])
+            if c is TUNED and ran is not None and abs(ran - tuned_lambda(env, args.penalty)) > 1e-9:
+                lam = f"{ran:g} (stale: tuned now {tuned_lambda(env, args.penalty):g})"
             fits = fit_summary(rec) if rec else "not run"
-            md.append(f"| {env} | {study} | {h} | {lam} | {fmt_row(r)} | {u_txt} | {policy_error_txt(env, cell.name, r)} "
+            md.append(f"| {env} | {study} | {h} | {lam} | {fmt_row(r)} | {u_txt} | {policy_error_txt(env, record_name(cell), r)} "
                       f"| {fits} |")
     md += against_the_paper(rows)
     md += stale_cells(cells(seeds=args.seeds, penalty=args.penalty) + legacy_cells(seeds=args.seeds, penalty=args.penalty))
@@ -106,8 +109,8 @@ the rollouts' state distribution, longer ones compound T_l's error"""
 
 
 def against_the_paper(rows: list[dict]) -> list[str]:
-    """Per task: the best recorded H inside ``PAPER_RANGE`` (at the tuned lambda) against each
-    recorded H outside it, the difference of means with its 95% seed-bootstrap interval (the paper
+    """Per task and lambda (each record's own, the tuned one or one since replaced; H compared at
+    one lambda only): the best recorded H inside ``PAPER_RANGE`` against each recorded H outside it, the difference of means with its 95% seed-bootstrap interval (the paper
     gives no numbers for this study, only the range)."""
     from common import diff_bootstrap, order_verdict
 
@@ -116,22 +119,29 @@ def against_the_paper(rows: list[dict]) -> list[str]:
            "state distribution, too long a one compounds T_l's error) and gives no numbers; per task, the best "
            "recorded H in that range against each recorded H outside it (difference of means, 95% seed-bootstrap "
            "interval; 'tie': it covers 0).", ""]
-    for env in ENVS:
-        hs = {r["horizon"]: r for r in rows if r["env"] == env and r["study"] == "horizon" and r.get("scores") is not None}
-        inside = [h for h in hs if PAPER_RANGE[0] <= h <= PAPER_RANGE[1]]
-        outside = sorted(h for h in hs if h not in inside)
-        if not inside or not outside:
-            out.append(f"* **{env}**: " + ("not enough H run to compare (recorded: "
-                                           f"{', '.join(map(str, sorted(hs))) or 'none'})."))
-            continue
-        best = max(inside, key=lambda h: hs[h]["mean"])
-        parts = []
-        for h in outside:
-            d, lo, hi = diff_bootstrap(hs[best]["scores"], hs[h]["scores"])
-            v = order_verdict(lo, hi)
-            parts.append(f"H = {best} > H = {h}: {'agrees' if v == 'yes' else 'disagrees' if v == 'no' else 'tie'} "
-                         f"({d:+.2f} [{lo:+.2f}, {hi:+.2f}])")
-        out.append(f"* **{env}**: best in range H = {best} ({hs[best]['mean']:.2f}); " + "; ".join(parts) + ".")
+    for env in ENVS:  # H compared at one lambda at a time: the records' own lambda, tuned or since replaced
+        done = [r for r in rows if r["env"] == env and r.get("scores") is not None and r.get("penalty_coef") is not None]
+        texts = []
+        for lam in sorted({float(r["penalty_coef"]) for r in done}):
+            hs = {r["horizon"]: r for r in done if abs(float(r["penalty_coef"]) - lam) < 1e-9}
+            inside = [h for h in hs if PAPER_RANGE[0] <= h <= PAPER_RANGE[1]]
+            outside = sorted(h for h in hs if h not in inside)
+            if not inside or not outside:
+                continue
+            best = max(inside, key=lambda h: hs[h]["mean"])
+            parts = []
+            for h in outside:
+                d, lo, hi = diff_bootstrap(hs[best]["scores"], hs[h]["scores"])
+                v = order_verdict(lo, hi)
+                parts.append(f"H = {best} > H = {h}: {'agrees' if v == 'yes' else 'disagrees' if v == 'no' else 'tie'} "
+                             f"({d:+.2f} [{lo:+.2f}, {hi:+.2f}])")
+            tuned = abs(lam - tuned_lambda(env)) < 1e-9 if tuned_lambda(env) is not None else False
+            texts.append(f"at lambda {lam:g} ({'tuned' if tuned else 'not the tuned value'}), best in range "
+                         f"H = {best} ({hs[best]['mean']:.2f}); " + "; ".join(parts))
+        if not texts:
+            recorded_hs = sorted({r["horizon"] for r in done})
+            texts = [f"not enough H run at one lambda to compare (recorded: {', '.join(map(str, recorded_hs)) or 'none'})"]
+        out.append(f"* **{env}**: " + "; ".join(texts) + ".")
     return out
 
 

@@ -46,14 +46,15 @@ def study_cells(env: str) -> list[tuple[int, float, object]]:
     return sorted(out, key=lambda t: (t[0], t[1]))
 
 
-def run_diagnose(env: str, cell, seed: int, runs_root: str) -> str:
-    """The diagnose of ``cell``'s seed ``seed`` (run if absent); returns its out dir."""
-    out = os.path.join(runs_root, f"{cell.name}-s{seed}")
+def run_diagnose(env: str, cell, seed: int, runs_root: str, name: str) -> str:
+    """The diagnose of ``cell``'s seed ``seed`` (run if absent); returns its out dir. Files go by
+    ``name``, the name its record was recorded as (``common.recorded``'s ``record_of``)."""
+    out = os.path.join(runs_root, f"{name}-s{seed}")
     if os.path.exists(os.path.join(out, "uncertainty.json")):
         return out
-    policy = os.path.join(RESULTS, "policies", f"{cell.name}.npz")
+    policy = os.path.join(RESULTS, "policies", f"{name}.npz")
     if not os.path.exists(policy):
-        raise SystemExit(f"{policy}: no exported policy for {cell.name} (experiments/export_policies.py)")
+        raise SystemExit(f"{policy}: no exported policy for {name} (experiments/export_policies.py)")
     cmd = [sys.executable, "-m", "mboil_jax.diagnose", "--env", env, "--behaviour", cell.behaviour, "--expert-trajs",
            str(cell.expert_trajs), "--seed", str(seed), "--preset", "paper", "--policy-file", policy, "--out-dir", out]
     os.makedirs(out, exist_ok=True)
@@ -61,7 +62,7 @@ def run_diagnose(env: str, cell, seed: int, runs_root: str) -> str:
     with open(os.path.join(out, "log.txt"), "w") as log:
         r = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=os.path.dirname(HERE))
     if r.returncode:
-        raise SystemExit(f"diagnose of {cell.name} seed {seed} failed (exit {r.returncode}; {out}/log.txt)")
+        raise SystemExit(f"diagnose of {name} seed {seed} failed (exit {r.returncode}; {out}/log.txt)")
     with open(os.path.join(out, "run.json"), "w") as f:
         json.dump({"command": " ".join(["python", *cmd[1:]]), "wall_s": round(time.time() - t0, 1)}, f)
     return out
@@ -101,14 +102,15 @@ def main(argv=None) -> dict:
         if rec is None or rec.get("scores") is None:
             print(f"{cell.name}: not run, skipped", flush=True)
             continue
+        lam = lam if rec.get("penalty_coef") is None else float(rec["penalty_coef"])  # what it ran (stale or not)
         for seed in args.seeds:
-            out = run_diagnose(args.env, cell, seed, args.runs_root)
+            out = run_diagnose(args.env, cell, seed, args.runs_root, rec.get("record_of", cell.name))
             with open(os.path.join(out, "uncertainty.json")) as f:
                 d = json.load(f)
             algo = next(k for k in d["policies"] if k != "bc" and k != "random")
             with open(os.path.join(out, "run.json")) as f:
                 run = json.load(f)
-            rows.append({"horizon": h, "lambda": lam, "cell": cell.name, "seed": seed,
+            rows.append({"horizon": h, "lambda": lam, "cell": rec.get("record_of", cell.name), "seed": seed,
                          "score": float(rec["scores"][list(rec["seeds"]).index(seed)]),
                          "policy": stats(d, algo, args.threshold), "bc": stats(d, "bc", args.threshold),
                          "diagnose": {"command": run.get("command"), "wall_s": run.get("wall_s"),

@@ -55,9 +55,9 @@ import table2
 import table3
 from mboil_jax.method.variants import VARIANTS
 from mboil_jax.run.config import PRESETS
-from common import (CELLS, DEFAULT_ROLLOUTS, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell, constant_penalty,
-                    deterministic_demos, batch_groups, epochs_checkpointed, penalised, recorded, rollouts_of, run_batch,
-                    run_cell, trains_policy, training_dir, tuned_penalty)
+from common import (CELLS, DEFAULT_ROLLOUTS, DIAGNOSE_FOLDER, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell,
+                    constant_penalty, deterministic_demos, batch_groups, epochs_checkpointed, penalised, record_path,
+                    recorded, rollouts_of, run_batch, run_cell, trains_policy, training_dir, tuned_penalty)
 
 TABLES = {"table1": table1, "table2": table2, "table3": table3, "horizon": horizon}
 STALE = os.path.join(RESULTS, STALE_FOLDER)
@@ -195,10 +195,36 @@ def write_plan(entries: list[dict], extra: dict | None = None) -> None:
 
 
 # ------------------------------------------------------------------ running
+def rehome(name: str, git: bool = False) -> str | None:
+    """Where the record ``results/cells/<name>.json``, about to be replaced, is the run of another
+    cell of the tables that has no record of its own (``common.recorded``'s ``record_of``: the same
+    setting at that cell's lambda), moves it there with its policy file and diagnose folder (``git
+    mv`` with ``git``, for tracked files) and returns that cell's name; None where no cell wants it."""
+    cells = {c.name: c for t in TABLES.values() for c in t.cells()}
+    other = next((c for c in cells.values() if c.name != name and not os.path.exists(record_path(c))
+                  and (recorded(c) or {}).get("record_of") == name), None)
+    if other is None:
+        return None
+    for folder, suffix in ((CELLS, ".json"), (os.path.join(RESULTS, "policies"), ".npz"),
+                           (os.path.join(RESULTS, DIAGNOSE_FOLDER), "")):
+        src, dst = os.path.join(folder, name + suffix), os.path.join(folder, other.name + suffix)
+        if not os.path.exists(src) or os.path.exists(dst):
+            continue
+        moved = git and subprocess.run(["git", "mv", src, dst], cwd=RESULTS, capture_output=True).returncode == 0
+        if not moved:
+            shutil.move(src, dst)
+    return other.name
+
+
 def set_aside(cell: Cell, reasons: list[str]) -> None:
-    """Moves a stale record to ``results/cells_stale/`` (with its reasons) so that the cell re-runs."""
+    """Moves a stale record to ``results/cells_stale/`` (with its reasons) so that the cell re-runs,
+    unless it is the run of another cell of the tables (``rehome``), where it goes instead."""
     from mboil_jax.util.io import atomic_write_json
 
+    other = rehome(cell.name)
+    if other is not None:
+        print(f"{cell.name}: its record is {other}'s run at that cell's lambda; moved there", flush=True)
+        return
     os.makedirs(STALE, exist_ok=True)
     src = os.path.join(CELLS, f"{cell.name}.json")
     shutil.move(src, os.path.join(STALE, f"{cell.name}.json"))
@@ -294,6 +320,10 @@ def main(argv=None):
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument("--plan", action="store_true", help="write results/run_all.{json,md}; run nothing")
     mode.add_argument("--run", action="store_true", help="run the stale and missing cells within --budget-s")
+    mode.add_argument("--rehome", metavar="CELL", help="move CELL's record (with its policy and diagnose files) "
+                      "to the cell whose run it is, where one has no record of its own (a record about to be "
+                      "replaced; gpu_unpack.sh); prints that cell's name, or nothing")
+    ap.add_argument("--git", action="store_true", help="with --rehome: git mv tracked files")
     ap.add_argument("--tables", nargs="*", default=list(TABLES), choices=list(TABLES))
     ap.add_argument("--envs", nargs="*", default=["hopper", "halfcheetah", "walker2d"])
     ap.add_argument("--algos", nargs="*", default=None, choices=sorted(VARIANTS),
@@ -325,6 +355,9 @@ def main(argv=None):
             ap.error(f"--ablation {args.ablation!r}: expected a tag of lower-case letters, digits and single hyphens")
     if args.runs_root is None:
         args.runs_root = os.path.join(RUNS, "run_all" + (f"-{args.ablation}" if args.ablation else ""))
+    if args.rehome:
+        print(rehome(args.rehome, git=args.git) or "")
+        return
     entries = plan(args.tables, args.envs)
     extra = None
     if args.run:

@@ -112,7 +112,7 @@ def disagreements(rows: list[dict], ref: dict, checks: dict[tuple, str] | None =
     orders; for each, what its record says (seeds, epochs, demonstrations, U / U_ref, fits, the BC
     beside it) and what its diagnose reports measured (``common.diagnose_facts``), or that it has
     none. The reasons are argued in experiments/README.md."""
-    from common import diagnose_facts, outside_paper, record_facts
+    from common import diagnose_facts, outside_paper, record_facts, record_name
 
     checks = ordering_checks(rows, ref) if checks is None else checks
     by = {(r["env"], r["expert_trajs"], r["column"]): r for r in rows}
@@ -144,7 +144,7 @@ def disagreements(rows: list[dict], ref: dict, checks: dict[tuple, str] | None =
             r = by[(env, n, col)]
             cell = Cell(env, algo, beh, n, tuple(r["seeds"])) if r.get("seeds") else None
             facts = record_facts(cell) if cell else []
-            diag = diagnose_facts(f"{env}-{algo}-{beh}-e{n}-behaviour-h10")
+            diag = diagnose_facts(record_name(cell) if cell else f"{env}-{algo}-{beh}-e{n}-behaviour-h10")
             facts.append("diagnose: " + (diag or "not run for this cell"))
             pen = penalty_facts(env, r) if (algo, beh, n) == ("alg2", "w", 3) else None
             if pen:

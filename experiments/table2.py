@@ -76,7 +76,7 @@ def disagreements(by: dict, ref: dict, seeds: int) -> list[str]:
     """Per task, the start modes whose mean lies ``table1.BELOW_PAPER`` or more outside the
     paper's mean ± std and the orderings (behaviour above each other mode) that disagree or tie,
     each with what its record (``common.record_facts``) and its diagnose reports say."""
-    from common import diagnose_facts, outside_paper, record_facts, where_we_disagree
+    from common import diagnose_facts, outside_paper, record_facts, record_name, where_we_disagree
     from table1 import BELOW_PAPER
 
     by_env = {}
@@ -93,7 +93,7 @@ def disagreements(by: dict, ref: dict, seeds: int) -> list[str]:
         lines = []
         for start, what in items:
             cell = cells([env], [start], seeds)[0]
-            facts = record_facts(cell) + ["diagnose: " + (diagnose_facts(cell.name) or "not run for this cell"),
+            facts = record_facts(cell) + ["diagnose: " + (diagnose_facts(record_name(cell)) or "not run for this cell"),
                                           "coverage: " + (coverage_facts(env, start) or "not measured")]
             lines.append(f"{start} starts: {what}. " + "; ".join(facts) + ".")
         by_env[env] = lines

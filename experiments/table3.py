@@ -76,7 +76,7 @@ def disagreements(rows: list[dict], ref: dict, seeds: int, bc_seeds: int) -> lis
     """Per task, the columns whose mean lies ``table1.BELOW_PAPER`` or more outside the paper's
     mean ± std and the orderings that disagree or tie where the paper orders, each with what its
     record says (``common.record_facts``) and its diagnose reports (``common.diagnose_facts``)."""
-    from common import diagnose_facts, outside_paper, record_facts, where_we_disagree
+    from common import diagnose_facts, outside_paper, record_facts, record_name, where_we_disagree
     from table1 import BELOW_PAPER
 
     by = {(r["env"], r["column"]): r for r in rows}
@@ -94,7 +94,7 @@ def disagreements(rows: list[dict], ref: dict, seeds: int, bc_seeds: int) -> lis
         by_env[env] = []
         for col, what in items:
             cell = cell_of(env, col, seeds, bc_seeds)
-            facts = record_facts(cell) + ["diagnose: " + (diagnose_facts(cell.name) or "not run for this cell")]
+            facts = record_facts(cell) + ["diagnose: " + (diagnose_facts(record_name(cell)) or "not run for this cell")]
             by_env[env].append(f"{col.replace('_', ' ')}: {what}. " + "; ".join(facts) + ".")
     return where_we_disagree(f"columns whose mean lies {BELOW_PAPER} or more outside the paper's mean ± std, and "
                              "orderings that disagree or tie where the paper orders", by_env,

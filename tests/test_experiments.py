@@ -294,6 +294,64 @@ def test_penalised_cells_take_their_task_s_tuned_lambda_and_records_under_anothe
     assert run_all.stale_reasons(rec, cell("hopper", extra=("--penalty-coef", "0.05"))) == []
 
 
+def test_a_record_stands_for_every_cell_whose_setting_it_ran_and_moves_to_it_when_replaced(tmp_path, monkeypatch):
+    """Table 1's cell at its task's tuned lambda c and the horizon study's penalty cell at c are one
+    run: either's record serves the other (``record_of`` names it); one of another lambda, seeds or
+    protocol does not; a replaced record that another cell still wants moves there (``rehome``)."""
+    import json
+
+    import horizon
+    import run_all
+    import table1
+
+    cells_dir = tmp_path / "cells"
+    cells_dir.mkdir()
+    for mod in (common, run_all):
+        monkeypatch.setattr(mod, "CELLS", str(cells_dir))
+        monkeypatch.setattr(mod, "RESULTS", str(tmp_path))
+    monkeypatch.setattr(run_all, "STALE", str(tmp_path / "stale"))
+    (tmp_path / common.PENALTY_SELECTION).write_text(json.dumps({"lambda": {"hopper/aleatoric/sample": {"choice": 0.05}}}))
+    main = table1.cell_of("hopper", 3, "alg2_w")
+    at = {float(c.extra[-1]): c for c in horizon.cells(envs=["hopper"]) if "--penalty-coef" in c.extra}
+    assert set(at) == {0.0, 0.2}  # the tuned 0.05 is the main cell itself
+    pen05 = common.Cell("hopper", "alg2", "w", 3, main.seeds, extra=("--penalty", "aleatoric", "--penalty-coef", "0.05"))
+
+    def rec(coef, **kw):
+        cmd = f"train.py --env hopper --algo alg2 --behaviour w --seeds 0 1 2 --preset paper --penalty-coef {coef:g}"
+        return _record(seeds=[0, 1, 2], horizon=10, penalty="aleatoric", penalty_coef=coef, model_terminate=True,
+                       command=kw.pop("command", cmd), **kw)
+
+    write = lambda cell, r: (cells_dir / f"{cell.name}.json").write_text(json.dumps(r))  # noqa: E731
+    write(main, rec(0.0, mean=0.42))
+    write(pen05, rec(0.05, mean=0.71))
+    got = common.recorded(main)
+    assert got["mean"] == 0.71 and got["record_of"] == pen05.name and run_all.stale_reasons(got, main) == []
+    assert common.record_name(main) == pen05.name
+    assert common.recorded(at[0.0])["mean"] == 0.42 and common.record_name(at[0.0]) == main.name
+    assert common.recorded(at[0.2]) is None and common.recorded(pen05)["mean"] == 0.71
+    # not the same run: another protocol, other seeds, a flag of its own
+    for other in (rec(0.05, mean=0.71, epochs=1000), {**rec(0.05, mean=0.71), "seeds": [0, 1, 3]},
+                  rec(0.05, mean=0.71, command="train.py --env hopper --preset paper --rollouts 1000 --penalty-coef 0.05")):
+        write(pen05, other)
+        assert common.recorded(main)["mean"] == 0.42
+        assert run_all.stale_reasons(common.recorded(main), main) == [run_all.TUNED_LAMBDA]
+    # replaced: the lambda-0 record is the penalty study's lambda-0 run, so it moves there with its files
+    (cells_dir / f"{pen05.name}.json").unlink()
+    for folder, name in (("policies", f"{main.name}.npz"), (common.DIAGNOSE_FOLDER, main.name)):
+        os.makedirs(tmp_path / folder, exist_ok=True)
+        (tmp_path / folder / name).write_text("x")
+    run_all.set_aside(main, [run_all.TUNED_LAMBDA])
+    assert not (cells_dir / f"{main.name}.json").exists() and not (tmp_path / "stale").exists()
+    assert json.loads((cells_dir / f"{at[0.0].name}.json").read_text())["mean"] == 0.42
+    assert (tmp_path / "policies" / f"{at[0.0].name}.npz").exists()
+    assert (tmp_path / common.DIAGNOSE_FOLDER / at[0.0].name).exists()
+    assert common.recorded(at[0.0]).get("record_of") is None
+    # a record no other cell wants goes to the stale folder
+    write(main, rec(0.2 + 0.3, mean=0.2))
+    run_all.set_aside(main, [run_all.TUNED_LAMBDA])
+    assert (tmp_path / "stale" / f"{main.name}.json").exists()
+
+
 def test_before_after_penalty_fix_pairs_old_and_rerun_records_by_seed(tmp_path, monkeypatch):
     import json
 
@@ -1272,12 +1330,19 @@ def test_horizon_compares_the_best_length_in_the_papers_range_with_those_outside
     import horizon
 
     monkeypatch.setattr(horizon, "ENVS", ["hopper", "walker2d"])
-    mk = lambda h, sc: {"env": "hopper", "study": "horizon", "horizon": h, "scores": sc, "mean": sum(sc) / len(sc)}  # noqa: E731
+    monkeypatch.setattr(horizon, "tuned_lambda", lambda env, penalty="aleatoric": 0.05)
+    mk = lambda h, sc, lam=0.05: {"env": "hopper", "study": "horizon", "horizon": h, "scores": sc,  # noqa: E731
+                                  "mean": sum(sc) / len(sc), "penalty_coef": lam}
     rows = [mk(1, [0.05, 0.04, 0.06]), mk(5, [0.7, 0.75, 0.72]), mk(10, [0.4, 0.5, 0.45]), mk(25, [0.9, 0.95, 0.92]),
-            {"env": "walker2d", "study": "horizon", "horizon": 10, "scores": [0.3], "mean": 0.3}]
+            {"env": "walker2d", "study": "horizon", "horizon": 10, "scores": [0.3], "mean": 0.3, "penalty_coef": 0.0}]
     out = "\n".join(horizon.against_the_paper(rows))
-    assert "best in range H = 5 (0.72); H = 5 > H = 1: agrees" in out and "H = 5 > H = 25: disagrees" in out
-    assert "**walker2d**: not enough H run to compare (recorded: 10)." in out
+    assert "at lambda 0.05 (tuned), best in range H = 5 (0.72); H = 5 > H = 1: agrees" in out
+    assert "H = 5 > H = 25: disagrees" in out
+    assert "**walker2d**: not enough H run at one lambda to compare (recorded: 10)." in out
+    # H is compared at one lambda: a better H = 10 at another lambda is not the best of lambda 0.05's
+    out = "\n".join(horizon.against_the_paper(rows + [mk(10, [0.99, 0.98, 0.97], 0.0), mk(1, [0.1, 0.1, 0.1], 0.0)]))
+    assert "at lambda 0 (not the tuned value), best in range H = 10 (0.98); H = 10 > H = 1: agrees" in out
+    assert "at lambda 0.05 (tuned), best in range H = 5 (0.72)" in out
 
 
 def test_table1_bc_cells_cite_the_bc_studies_of_their_setting(tmp_path, monkeypatch):

@@ -86,8 +86,9 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
     repo = tmp_path / "repo"
     (repo / "experiments" / "results" / "cells").mkdir(parents=True)
     (repo / "experiments" / "results" / "policies").mkdir()
-    for s in ("gpu_unpack.sh",):
-        (repo / "experiments" / s).write_text(open(os.path.join(ROOT, "experiments", s)).read())
+    for s in os.listdir(os.path.join(ROOT, "experiments")):  # the scripts (run_all.py --rehome among them)
+        if s.endswith((".sh", ".py")) or s == "paper_reference.json":
+            (repo / "experiments" / s).write_text(open(os.path.join(ROOT, "experiments", s)).read())
     old = repo / "experiments" / "results" / "cells" / "walker2d-alg2-w-e3-behaviour-h10.json"
     old.write_text('{"old": 1}')
     _git(repo, "init", "-q")
@@ -116,6 +117,55 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
     (dest / "results.tgz").touch()
     r = subprocess.run(unpack, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and aside.read_text() == '{"old": 1}'
+
+
+def test_unpack_moves_a_replaced_record_to_the_cell_whose_run_it_is(tmp_path):
+    """Walker2d's tuned lambda became 0.2: its Table 1 record at lambda 0 is the horizon study's
+    lambda-0 run, so when the new Table 1 record comes back the old one moves (git mv, with its
+    policy) to that cell instead of to a folder of replaced records."""
+    import io
+    import json
+    import tarfile
+
+    repo = tmp_path / "repo"
+    res = repo / "experiments" / "results"
+    (res / "cells").mkdir(parents=True)
+    (res / "policies").mkdir()
+    for s in os.listdir(os.path.join(ROOT, "experiments")):
+        if s.endswith((".sh", ".py")) or s == "paper_reference.json":
+            (repo / "experiments" / s).write_text(open(os.path.join(ROOT, "experiments", s)).read())
+    (res / "penalty_selection.json").write_text(json.dumps({"lambda": {"walker2d/aleatoric/sample": {"choice": 0.2}}}))
+    name, lam0 = "walker2d-alg2-w-e3-behaviour-h10", "walker2d-alg2-w-e3-behaviour-h10-penalty-aleatoric-penalty-coef-0.0"
+
+    def record(coef):
+        fits = [{"stop": "early_stopping", "penalty_ref": 0.05, "shared_fit": {"stop": "early_stopping"}}] * 2
+        return {"env": "walker2d", "algo": "alg2", "behaviour": "w", "expert_trajs": 3, "seeds": [0, 1, 2],
+                "start_states": "behaviour", "horizon": 10, "epochs": 2000, "rollouts": 5000, "penalty": "aleatoric",
+                "penalty_coef": coef, "penalty_scale": "data", "model_terminate": True, "scores": [0.3, 0.3, 0.3],
+                "expert_data": "/d/walker2d_expert-sampled_50.npz", "device": "gpu:H100", "wall_s": 1.0,
+                "command": f"train.py --env walker2d --algo alg2 --preset paper --penalty-coef {coef:g}",
+                "results": {"alg2": {"uncertainty_mean": [0.06, 0.07], "model_fits": fits}}}
+    (res / "cells" / f"{name}.json").write_text(json.dumps(record(0.0)))
+    (res / "policies" / f"{name}.npz").write_bytes(b"lambda 0")
+    _git(repo, "init", "-q")
+    _git(repo, "add", ".")
+    _git(repo, "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "old")
+    dest = tmp_path / "dest"
+    dest.mkdir()
+    with tarfile.open(dest / "results.tgz", "w:gz") as tar:
+        blob = json.dumps(record(0.2)).encode()
+        info = tarfile.TarInfo(f"results/cells/{name}.json")
+        info.size = len(blob)
+        tar.addfile(info, io.BytesIO(blob))
+    r = subprocess.run(["bash", str(repo / "experiments" / "gpu_unpack.sh"), str(dest)], capture_output=True,
+                       text=True, timeout=120, cwd=repo)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((res / "cells" / f"{name}.json").read_text())["penalty_coef"] == 0.2
+    assert json.loads((res / "cells" / f"{lam0}.json").read_text())["penalty_coef"] == 0.0
+    assert (res / "policies" / f"{lam0}.npz").read_bytes() == b"lambda 0"
+    assert not glob.glob(str(res / "cells_*" / "*.json"))  # nothing set aside
+    staged = subprocess.run(["git", "-C", str(repo), "status", "--porcelain"], capture_output=True, text=True).stdout
+    assert f"R  experiments/results/cells/{name}.json -> experiments/results/cells/{lam0}.json" in staged
 
 
 def test_unpack_names_a_missing_archive(tmp_path):
