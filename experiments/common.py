@@ -252,6 +252,12 @@ def run_cell(cell: Cell, runs_root: str, preset: str, run_missing: bool = True, 
             return None
     with open(summary) as f:
         out = json.load(f)
+    want = cell_lambda(cell) if penalised(cell.algo) and "--penalty-coef" not in train_args else None
+    got = record_lambda(out)
+    if want is not None and got is not None and (abs(got[1] - want[1]) > 1e-9 or got[2] != want[2]):
+        print(f"cell {cell.name}: {summary} ran lambda {got[1]:g} (model termination {got[2]}), the cell runs "
+              f"{want[1]:g} ({want[2]}); not recorded: move that run directory away to run the cell", flush=True)
+        return None
     from mboil_jax.util.io import atomic_write_json
 
     path = record_path(cell, tag)

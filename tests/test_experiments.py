@@ -352,6 +352,25 @@ def test_a_record_stands_for_every_cell_whose_setting_it_ran_and_moves_to_it_whe
     assert (tmp_path / "stale" / f"{main.name}.json").exists()
 
 
+def test_a_finished_run_of_another_lambda_is_not_recorded_as_the_cell(tmp_path, monkeypatch, capsys):
+    """run_cell reads a finished run directory's summary as the cell's record only where it ran the
+    lambda the cell runs now: a run left from before the task's lambda changed is refused by name."""
+    import json
+
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    monkeypatch.setattr(common, "CELLS", str(tmp_path / "cells"))
+    (tmp_path / common.PENALTY_SELECTION).write_text(json.dumps({"lambda": {"hopper/aleatoric/sample": {"choice": 0.05}}}))
+    cell = common.Cell("hopper", "alg2", "w", 3, (0, 1, 2), horizon=1)
+    run = tmp_path / "runs" / cell.name
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text(json.dumps(_record(penalty="aleatoric", penalty_coef=0.0, model_terminate=True)))
+    assert common.run_cell(cell, str(tmp_path / "runs"), "paper") is None
+    assert "ran lambda 0" in capsys.readouterr().out and not os.path.exists(common.record_path(cell))
+    (run / "summary.json").write_text(json.dumps(_record(penalty="aleatoric", penalty_coef=0.05, model_terminate=True)))
+    assert common.run_cell(cell, str(tmp_path / "runs"), "paper")["penalty_coef"] == 0.05
+    assert os.path.exists(common.record_path(cell))
+
+
 def test_before_after_penalty_fix_pairs_old_and_rerun_records_by_seed(tmp_path, monkeypatch):
     import json
 
