@@ -82,6 +82,13 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
     r = subprocess.run(["bash", os.path.join(ROOT, "experiments", "gpu_pack.sh"), str(work), str(other), "30"],
                        capture_output=True, text=True, timeout=60, env={**os.environ, "TUNE_PACK": "tune_penalty_walker2d*"})
     assert r.returncode == 0 and not [f for f in os.listdir(other) if f.startswith("resume_tune")], os.listdir(other)
+    # packed again only when a sweep's files changed
+    again = lambda: subprocess.run(["bash", os.path.join(ROOT, "experiments", "gpu_pack.sh"), str(work), str(dest), "30"],  # noqa: E731
+                                   capture_output=True, text=True, timeout=60, env={**os.environ, "PART_SIZE": "20k"})
+    first = (dest / "resume_tune.tgz.part00").stat().st_mtime_ns
+    assert again().returncode == 0 and (dest / "resume_tune.tgz.part00").stat().st_mtime_ns == first
+    (sweep / "checkpoints" / "100" / "state").write_bytes(os.urandom(30_000))
+    assert again().returncode == 0 and (dest / "resume_tune.tgz.part00").stat().st_mtime_ns != first
 
     repo = tmp_path / "repo"
     (repo / "experiments" / "results" / "cells").mkdir(parents=True)
