@@ -50,11 +50,11 @@ def run_diagnose(env: str, cell, seed: int, runs_root: str, name: str) -> str:
     """The diagnose of ``cell``'s seed ``seed`` (run if absent); returns its out dir. Files go by
     ``name``, the name its record was recorded as (``common.recorded``'s ``record_of``)."""
     out = os.path.join(runs_root, f"{name}-s{seed}")
-    if os.path.exists(os.path.join(out, "uncertainty.json")):
-        return out
     policy = os.path.join(RESULTS, "policies", f"{name}.npz")
     if not os.path.exists(policy):
         raise SystemExit(f"{policy}: no exported policy for {name} (experiments/export_policies.py)")
+    if cached_for(out, policy):
+        return out
     cmd = [sys.executable, "-m", "mboil_jax.diagnose", "--env", env, "--behaviour", cell.behaviour, "--expert-trajs",
            str(cell.expert_trajs), "--seed", str(seed), "--preset", "paper", "--policy-file", policy, "--out-dir", out]
     os.makedirs(out, exist_ok=True)
@@ -64,8 +64,33 @@ def run_diagnose(env: str, cell, seed: int, runs_root: str, name: str) -> str:
     if r.returncode:
         raise SystemExit(f"diagnose of {name} seed {seed} failed (exit {r.returncode}; {out}/log.txt)")
     with open(os.path.join(out, "run.json"), "w") as f:
-        json.dump({"command": " ".join(["python", *cmd[1:]]), "wall_s": round(time.time() - t0, 1)}, f)
+        json.dump({"command": " ".join(["python", *cmd[1:]]), "wall_s": round(time.time() - t0, 1),
+                   "policy_sha256": file_sha256(policy)}, f)
     return out
+
+
+def file_sha256(path: str) -> str:
+    import hashlib
+
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+def cached_for(out: str, policy: str) -> bool:
+    """Whether the diagnose in ``out`` measured this ``policy`` file: the sha256 its run.json
+    records, or, for one recorded before it kept that, a policy file older than the diagnose (a
+    cell re-run since, e.g. at a new lambda, exports a newer one and is measured again)."""
+    done = os.path.join(out, "uncertainty.json")
+    if not os.path.exists(done):
+        return False
+    try:
+        with open(os.path.join(out, "run.json")) as f:
+            sha = json.load(f).get("policy_sha256")
+    except (OSError, ValueError):
+        sha = None
+    if sha is not None:
+        return sha == file_sha256(policy)
+    return os.path.getmtime(policy) < os.path.getmtime(done)
 
 
 def measuring_model(fit: dict) -> str:

@@ -1257,8 +1257,11 @@ def test_penalty_error_reads_each_policys_own_transitions_and_ranks_them_against
     recs[cells[2][2].name] = None  # a cell of the study not run yet: skipped
     monkeypatch.setattr(penalty_error, "recorded", lambda cell: recs[cell.name])
     monkeypatch.setattr(penalty_error, "RESULTS", str(tmp_path / "results"))
-    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "policies").mkdir(parents=True)
     for _, lam, c in cells[:2]:
+        pol = tmp_path / "results" / "policies" / f"{c.name}.npz"
+        pol.write_bytes(b"policy " + c.name.encode())
+        os.utime(pol, (1e9, 1e9))  # exported before the diagnoses below
         for seed in (0, 1):
             d = tmp_path / "runs" / f"{c.name}-s{seed}"
             d.mkdir(parents=True)
@@ -1269,7 +1272,10 @@ def test_penalty_error_reads_each_policys_own_transitions_and_ranks_them_against
                 "samples": {"alg2": {"error": err.tolist(), "u": (err * 2 + 0.01 * rng.random(400)).tolist()},
                             "bc": {"error": bc_err.tolist(), "u": bc_err.tolist()}, "random": {"error": [9.0], "u": [9.0]}}}))
             (d / "run.json").write_text('{"command": "python -m mboil_jax.diagnose ...", "wall_s": 1.0}')
-    # no exported policies under this RESULTS: a diagnose that were re-run would stop on that
+    # the diagnoses are newer than the policies, so they are read (a re-run would fail: no mboil_jax.diagnose here)
+    real_run = penalty_error.subprocess.run
+    monkeypatch.setattr(penalty_error.subprocess, "run", lambda cmd, *a, **k: pytest.fail("re-ran a diagnose")
+                        if "mboil_jax.diagnose" in cmd else real_run(cmd, *a, **k))
     out = penalty_error.main(["--env", "hopper", "--seeds", "0", "1", "--runs-root", str(tmp_path / "runs")])
     by = {(r["lambda"], r["seed"]): r for r in out["rows"]}
     assert set(by) == {(0.0, 0), (0.0, 1), (0.2, 0), (0.2, 1)} and {r["horizon"] for r in out["rows"]} == {10}
@@ -1280,6 +1286,16 @@ def test_penalty_error_reads_each_policys_own_transitions_and_ranks_them_against
     assert out["spearman_error_vs_score"] < -0.5  # lower error on the policy's transitions, higher score
     md = (tmp_path / "results" / "penalty_error_hopper.md").read_text()
     assert "| 10 | 0.2 | 1 | 0.400 |" in md and "Means over the seeds" in md
+    # a policy exported after its diagnose (the cell re-run) is measured again; a recorded sha decides where kept
+    d, pol = tmp_path / "runs" / f"{cells[0][2].name}-s0", tmp_path / "results" / "policies" / f"{cells[0][2].name}.npz"
+    assert penalty_error.cached_for(str(d), str(pol))
+    os.utime(pol, None)
+    assert not penalty_error.cached_for(str(d), str(pol))
+    (d / "run.json").write_text(json.dumps({"policy_sha256": penalty_error.file_sha256(str(pol))}))
+    assert penalty_error.cached_for(str(d), str(pol))
+    pol.write_bytes(b"another policy")
+    os.utime(pol, (1e9, 1e9))
+    assert not penalty_error.cached_for(str(d), str(pol))
 
 
 def test_table1_names_the_penalty_study_beside_the_tuned_cell(tmp_path, monkeypatch):
