@@ -383,7 +383,12 @@ def cell_result(cell: Cell, args, wanted: bool) -> tuple[dict, bool]:
     unfinished cell's row says why it has no numbers."""
     summary = run_cell(cell, args.runs_root, args.preset, run_missing=False)
     if summary:
-        return row(summary), True
+        r = row(summary)
+        want, got = (cell_lambda(cell), record_lambda(summary)) if penalised(cell.algo) else (None, None)
+        if want is not None and got is not None and "--penalty-coef" not in cell.extra and (
+                abs(got[1] - want[1]) > 1e-9 or got[2] != want[2]):
+            r["lambda_tuned_now"] = want[1]  # a record of the task's earlier choice (OTHER_LAMBDA_MARK)
+        return r, True
     return not_run(cell, "failed" if wanted and not args.plan_only else "not selected in this invocation"), False
 
 
@@ -398,6 +403,9 @@ SHORT_MARK = "§"
 """marks a policy-training cell run for fewer epochs than the paper preset's (Table 1's records
 before 2026-12-17 ran 1000; experiments/results/training_length.md)"""
 PAPER_EPOCHS = PRESETS["paper"]["epochs"]
+OTHER_LAMBDA_MARK = "‖"
+"""marks a penalised cell whose record ran another lambda than its task's tuned value now (the
+paper-preset tuning replaced the quick preset's choice); ``run_all.py`` lists it as stale"""
 DETERMINISTIC_DEMOS_MARK = "¶"
 """marks a cell whose expert demonstrations are the expert's deterministic mean actions (dataset
 kind ``expert_det``), not the default sampled ones the paper's demonstrator recorded"""
@@ -490,7 +498,7 @@ def d4rl_note(r: dict) -> str:
 
 def marks(r: dict) -> str:
     """The row's marks: the raw penalty, fewer rollouts, fewer epochs than the paper preset,
-    deterministic demonstrations."""
+    deterministic demonstrations, a lambda other than the task's tuned value."""
     mark = RAW_PENALTY_MARK if r.get("penalty_scale") == "none" and r.get("mean") is not None else ""
     if few_rollouts(r):
         mark += FEW_ROLLOUTS_MARK
@@ -498,6 +506,8 @@ def marks(r: dict) -> str:
         mark += SHORT_MARK
     if r.get("mean") is not None and deterministic_demos(r):
         mark += DETERMINISTIC_DEMOS_MARK
+    if r.get("mean") is not None and r.get("lambda_tuned_now") is not None:
+        mark += OTHER_LAMBDA_MARK
     return mark
 
 
@@ -542,6 +552,12 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
                  "kind `expert_det`), not the default sampled actions of the paper's demonstrator "
                  "(`results/bc_demos.md`); a comparison of means between a marked and an unmarked cell mixes the "
                  "two kinds, a paired comparison against the BC trained beside each seed does not.\n\n")
+    other = [r for r in rows if r.get("mean") is not None and r.get("lambda_tuned_now") is not None]
+    if other:
+        now = ", ".join(f"{e} {lam:g}" for e, lam in sorted({(r["env"], r["lambda_tuned_now"]) for r in other}))
+        head += (f"{OTHER_LAMBDA_MARK}: run at another lambda than its task's tuned value now ({now}; "
+                 "`results/penalty_selection_lambda.md`): a record of the earlier choice, stale until its cell is re-run "
+                 "(`run_all.py --plan`).\n\n")
     runs = ["", "Runs (seeds, device, commit, wall time, dataset checksums, command):", ""]
     for r in rows:
         if r.get("command"):

@@ -371,6 +371,33 @@ def test_a_finished_run_of_another_lambda_is_not_recorded_as_the_cell(tmp_path, 
     assert os.path.exists(common.record_path(cell))
 
 
+def test_a_record_of_another_lambda_than_the_tuned_one_is_marked_in_the_tables(tmp_path, monkeypatch):
+    """cell_result marks (``OTHER_LAMBDA_MARK``) a penalised cell's record run at another lambda than
+    its task's tuned value; a cell that sets its own lambda, or a record at the tuned one, is not."""
+    import json
+
+    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
+    monkeypatch.setattr(common, "CELLS", str(tmp_path / "cells"))
+    (tmp_path / "cells").mkdir()
+    (tmp_path / common.PENALTY_SELECTION).write_text(json.dumps({"lambda": {"hopper/aleatoric/sample": {"choice": 0.05}}}))
+    tuned = common.Cell("hopper", "alg2", "w", 3, (0, 1, 2))
+    own = common.Cell("hopper", "alg2", "w", 3, (0, 1, 2), extra=("--penalty", "aleatoric", "--penalty-coef", "0.0"))
+    for cell, coef in ((tuned, 0.0), (own, 0.0)):
+        (tmp_path / "cells" / f"{cell.name}.json").write_text(json.dumps(_record(
+            seeds=[0, 1, 2], horizon=10, penalty="aleatoric", penalty_coef=coef, model_terminate=True, mean=0.4, std=0.1,
+            scores=[0.4, 0.4, 0.4], command="train.py --env hopper --preset paper")))
+    a = args(tmp_path)
+    r, ok = common.cell_result(tuned, a, True)
+    assert ok and r["lambda_tuned_now"] == 0.05 and common.OTHER_LAMBDA_MARK in common.marks(r)
+    r2, _ = common.cell_result(own, a, True)
+    assert "lambda_tuned_now" not in r2 and common.OTHER_LAMBDA_MARK not in common.marks(r2)
+    common.write_results("t", [r, r2], "", False)
+    assert "hopper 0.05" in (tmp_path / "t.md").read_text()
+    (tmp_path / "cells" / f"{tuned.name}.json").write_text(json.dumps(_record(
+        seeds=[0, 1, 2], horizon=10, penalty="aleatoric", penalty_coef=0.05, model_terminate=True, mean=0.7, std=0.1)))
+    assert "lambda_tuned_now" not in common.cell_result(tuned, a, True)[0]
+
+
 def test_before_after_penalty_fix_pairs_old_and_rerun_records_by_seed(tmp_path, monkeypatch):
     import json
 
