@@ -1,5 +1,6 @@
 """Writes the final policy (actor and log-std; the critic is left out) and the BC policy
-of finished cells as one compressed ``.npz`` per cell, small enough to commit:
+of finished cells as one compressed ``.npz`` per cell, small enough to commit (one exported from
+another run of the cell, e.g. before it was re-run at a new lambda, is replaced):
 ``actor/<layer>/<kernel|bias>`` and ``bc_actor/...`` arrays ``[S, ...]``, ``log_std``
 ``[S, a]``, ``seeds`` ``[S]``. ``mboil_jax.run.load.exported_policy`` reads them back.
 
@@ -33,9 +34,14 @@ def main(out_dir, run_dirs):
     for rd in run_dirs:
         name = os.path.basename(os.path.normpath(rd))
         dest = os.path.join(out_dir, f"{name}.npz")
-        if os.path.exists(dest) or not os.path.exists(os.path.join(rd, "summary.json")):
+        if not os.path.exists(os.path.join(rd, "summary.json")):
             continue
         cfg = run_config(rd)
+        if os.path.exists(dest):  # kept where it is this run's policy; a cell re-run since replaces it
+            with np.load(dest) as old:
+                if "config_json" in old and json.loads(old["config_json"].tobytes()) == json.loads(json.dumps(cfg)):
+                    continue
+            print(f"replacing {dest}: it was exported from another run of {name}")
         final = policy_params(rd)
         arrays = flatten(final.actor["params"], "actor")
         arrays["log_std"] = np.asarray(final.log_std, np.float32)

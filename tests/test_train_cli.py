@@ -400,6 +400,17 @@ def test_exported_policy_file_acts_like_the_run(uninterrupted, tmp_path):
             np.testing.assert_allclose(got, want, atol=1e-6)
     with pytest.raises(IndexError):
         exported_policy(path, seed_index=2)
+    # exported again: kept (the same run); a file of another run of the cell (its config differs) is replaced
+    export = lambda: subprocess.run([sys.executable, os.path.join(here, "..", "experiments", "export_policies.py"),  # noqa: E731
+                                     str(tmp_path), run_dir], capture_output=True, text=True, timeout=300,
+                                    env=dict(os.environ, JAX_PLATFORMS="cpu"))
+    before = os.path.getmtime(path)
+    assert export().returncode == 0 and os.path.getmtime(path) == before
+    np.savez(path, config_json=np.frombuffer(b'{"penalty_coef": 9.0}', np.uint8))
+    p = export()
+    assert p.returncode == 0 and "replacing" in p.stdout
+    np.testing.assert_allclose(np.asarray(exported_policy(path, seed_index=0)(obs)),
+                               np.asarray(mboil_jax.load_policy(run_dir, seed_index=0)(obs, None)), atol=1e-6)
 
 
 def test_alg2_starts_from_the_bc_policy(uninterrupted):
