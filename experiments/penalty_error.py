@@ -121,12 +121,15 @@ def main(argv=None) -> dict:
     ap.add_argument("--runs-root", default="runs/penalty_error")
     args = ap.parse_args(argv)
     t0 = time.time()
-    rows = []
+    rows, seen = [], set()
     for h, lam, cell in study_cells(args.env):
         rec = recorded(cell)
         if rec is None or rec.get("scores") is None:
             print(f"{cell.name}: not run, skipped", flush=True)
             continue
+        if rec.get("record_of", cell.name) in seen:  # one record standing for two cells is measured once
+            continue
+        seen.add(rec.get("record_of", cell.name))
         lam = lam if rec.get("penalty_coef") is None else float(rec["penalty_coef"])  # what it ran (stale or not)
         for seed in args.seeds:
             out = run_diagnose(args.env, cell, seed, args.runs_root, rec.get("record_of", cell.name))

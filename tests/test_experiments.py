@@ -1278,10 +1278,14 @@ def test_penalty_error_reads_each_policys_own_transitions_and_ranks_them_against
     from horizon import cell_of
 
     rng = np.random.default_rng(0)
-    cells = [(10, 0.0, cell_of("hopper", 10, 0.0)), (10, 0.2, cell_of("hopper", 10, 0.2)), (5, 0.0, cell_of("hopper", 5, None))]
+    cells = [(10, 0.0, cell_of("hopper", 10, 0.0)), (10, 0.2, cell_of("hopper", 10, 0.2)), (5, 0.0, cell_of("hopper", 5, None)),
+             (10, 0.05, cell_of("hopper", 10, None))]
     monkeypatch.setattr(penalty_error, "study_cells", lambda env: cells)
     recs = {c.name: {"seeds": [0, 1], "scores": [0.3 + lam, 0.2 + lam]} for _, lam, c in cells}
     recs[cells[2][2].name] = None  # a cell of the study not run yet: skipped
+    # the tuned cell's record is the lambda-0 cell's own (its re-run at the tuned lambda pending): measured once
+    recs[cells[3][2].name] = {**recs[cells[0][2].name], "penalty_coef": 0.0, "record_of": cells[0][2].name}
+    recs[cells[0][2].name] = {**recs[cells[0][2].name], "penalty_coef": 0.0}
     monkeypatch.setattr(penalty_error, "recorded", lambda cell: recs[cell.name])
     monkeypatch.setattr(penalty_error, "RESULTS", str(tmp_path / "results"))
     (tmp_path / "results" / "policies").mkdir(parents=True)
@@ -1306,6 +1310,7 @@ def test_penalty_error_reads_each_policys_own_transitions_and_ranks_them_against
     out = penalty_error.main(["--env", "hopper", "--seeds", "0", "1", "--runs-root", str(tmp_path / "runs")])
     by = {(r["lambda"], r["seed"]): r for r in out["rows"]}
     assert set(by) == {(0.0, 0), (0.0, 1), (0.2, 0), (0.2, 1)} and {r["horizon"] for r in out["rows"]} == {10}
+    assert len(out["rows"]) == 4
     assert by[(0.2, 1)]["score"] == pytest.approx(0.4)
     assert by[(0.0, 0)]["policy"]["error_mean"] > 2 * by[(0.2, 0)]["policy"]["error_mean"]
     assert by[(0.0, 0)]["policy"]["error_above_threshold"] > by[(0.2, 0)]["policy"]["error_above_threshold"]
