@@ -294,6 +294,19 @@ def test_penalised_cells_take_their_task_s_tuned_lambda_and_records_under_anothe
     assert run_all.stale_reasons(rec, cell("hopper", extra=("--penalty-coef", "0.05"))) == []
 
 
+def _results_in(tmp_path, monkeypatch):
+    """Points common's and run_all's results (records, stale folder) at ``tmp_path``; returns the records' folder."""
+    import run_all
+
+    cells_dir = tmp_path / "cells"
+    cells_dir.mkdir()
+    for mod in (common, run_all):
+        monkeypatch.setattr(mod, "CELLS", str(cells_dir))
+        monkeypatch.setattr(mod, "RESULTS", str(tmp_path))
+    monkeypatch.setattr(run_all, "STALE", str(tmp_path / "stale"))
+    return cells_dir
+
+
 def test_a_record_stands_for_every_cell_whose_setting_it_ran_and_moves_to_it_when_replaced(tmp_path, monkeypatch):
     """Table 1's cell at its task's tuned lambda c and the horizon study's penalty cell at c are one
     run: either's record serves the other (``record_of`` names it); one of another lambda, seeds or
@@ -304,12 +317,7 @@ def test_a_record_stands_for_every_cell_whose_setting_it_ran_and_moves_to_it_whe
     import run_all
     import table1
 
-    cells_dir = tmp_path / "cells"
-    cells_dir.mkdir()
-    for mod in (common, run_all):
-        monkeypatch.setattr(mod, "CELLS", str(cells_dir))
-        monkeypatch.setattr(mod, "RESULTS", str(tmp_path))
-    monkeypatch.setattr(run_all, "STALE", str(tmp_path / "stale"))
+    cells_dir = _results_in(tmp_path, monkeypatch)
     (tmp_path / common.PENALTY_SELECTION).write_text(json.dumps({"lambda": {"hopper/aleatoric/sample": {"choice": 0.05}}}))
     main = table1.cell_of("hopper", 3, "alg2_w")
     at = {float(c.extra[-1]): c for c in horizon.cells(envs=["hopper"]) if "--penalty-coef" in c.extra}
@@ -620,12 +628,7 @@ def test_run_all_ablation_runs_current_cells_beside_their_records(monkeypatch, t
     import run_all
     import table1
 
-    cells_dir = tmp_path / "cells"
-    cells_dir.mkdir()
-    for mod in (common, run_all):
-        monkeypatch.setattr(mod, "CELLS", str(cells_dir))
-    monkeypatch.setattr(common, "RESULTS", str(tmp_path))
-    monkeypatch.setattr(run_all, "STALE", str(tmp_path / "stale"))
+    cells_dir = _results_in(tmp_path, monkeypatch)
     alg2 = table1.cell_of("hopper", 3, "alg2_w")
     (cells_dir / f"{alg2.name}.json").write_text(json.dumps(_record(epochs=2000, expert="hopper_expert-sampled_50.npz")))
     started = []
