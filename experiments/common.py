@@ -90,7 +90,7 @@ def recorded(cell: Cell, tag: str = "") -> dict | None:
     if tag or not penalised(cell.algo):
         return rec
     want = cell_lambda(cell)
-    if want is None or (rec is not None and record_lambda(rec) == want):
+    if want is None or (rec is not None and record_lambda(rec) is not None and same_lambda(record_lambda(rec), want)):
         return rec
     other = same_run_record(cell, want)
     return rec if other is None else other
@@ -132,6 +132,12 @@ def record_lambda(rec: dict) -> tuple[str, float, bool] | None:
     return rec.get("penalty") or "aleatoric", float(rec["penalty_coef"]), bool(rec.get("model_terminate", True))
 
 
+def same_lambda(a: tuple[str, float, bool], b: tuple[str, float, bool]) -> bool:
+    """Whether two (estimator, lambda, termination) settings (``cell_lambda``) give the same lambda
+    and model-rollout termination (the estimator is compared where it matters, ``same_run_record``)."""
+    return abs(a[1] - b[1]) <= 1e-9 and a[2] == b[2]
+
+
 def same_run_record(cell: Cell, want: tuple[str, float, bool]) -> dict | None:
     """Another cell's current record in ``results/cells/`` that ran ``cell``'s setting at lambda
     ``want``: the same task, algorithm, data, expert trajectories, seeds, start states, horizon,
@@ -154,7 +160,7 @@ def same_run_record(cell: Cell, want: tuple[str, float, bool]) -> dict | None:
                 and rec.get("start_states") == cell.start_states and rec.get("horizon") == cell.horizon):
             continue
         lam = record_lambda(rec)
-        if lam is None or lam[0] != want[0] or abs(lam[1] - want[1]) > 1e-9 or lam[2] != want[2]:
+        if lam is None or lam[0] != want[0] or not same_lambda(lam, want):
             continue
         flags = command_flags(rec.get("command") or "")
         if (set(flags) - SAME_RUN_FLAGS or flags.get("--preset") != ("paper",) or rollouts_of(rec) != DEFAULT_ROLLOUTS
@@ -254,7 +260,7 @@ def run_cell(cell: Cell, runs_root: str, preset: str, run_missing: bool = True, 
         out = json.load(f)
     want = cell_lambda(cell) if penalised(cell.algo) and "--penalty-coef" not in train_args else None
     got = record_lambda(out)
-    if want is not None and got is not None and (abs(got[1] - want[1]) > 1e-9 or got[2] != want[2]):
+    if want is not None and got is not None and not same_lambda(got, want):
         print(f"cell {cell.name}: {summary} ran lambda {got[1]:g} (model termination {got[2]}), the cell runs "
               f"{want[1]:g} ({want[2]}); not recorded: move that run directory away to run the cell", flush=True)
         return None
@@ -385,8 +391,7 @@ def cell_result(cell: Cell, args, wanted: bool) -> tuple[dict, bool]:
     if summary:
         r = row(summary)
         want, got = (cell_lambda(cell), record_lambda(summary)) if penalised(cell.algo) else (None, None)
-        if want is not None and got is not None and "--penalty-coef" not in cell.extra and (
-                abs(got[1] - want[1]) > 1e-9 or got[2] != want[2]):
+        if want is not None and got is not None and "--penalty-coef" not in cell.extra and not same_lambda(got, want):
             r["lambda_tuned_now"] = want[1]  # a record of the task's earlier choice (OTHER_LAMBDA_MARK)
         return r, True
     return not_run(cell, "failed" if wanted and not args.plan_only else "not selected in this invocation"), False

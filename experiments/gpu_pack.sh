@@ -30,12 +30,12 @@ pack() {
   local sweeps; sweeps=$(cd "$W" && find results -type d -name "${TUNE_PACK:-*}.partial_std*" -prune 2>/dev/null | sort)
   if [ -n "$sweeps" ]; then  # tune_alg2.py sweeps stopped before they finished: their models, checkpoints, curves
     # packed again only when a file in them changed (about 28 MB a sweep)
-    # shellcheck disable=SC2086  # a word list; the curves files beside the folders
-    sig=$(cd "$W" && find $sweeps $(for s in $sweeps; do ls "$s.json" 2>/dev/null; done) -type f -printf '%p %s %T@\n' \
-      | sort | sha256sum | cut -c1-16)
+    local files; files="$sweeps $(cd "$W" && for s in $sweeps; do ls "$s.json" 2>/dev/null; done)"  # and their curves
+    # shellcheck disable=SC2086  # a word list
+    sig=$(cd "$W" && find $files -type f -printf '%p %s %T@\n' | sort | sha256sum | cut -c1-16)
     if [ "$sig" != "$(cat "$W/resume_tune.sig" 2>/dev/null)" ] || [ ! -f "$D/resume_tune.tgz.part00" ]; then
       # shellcheck disable=SC2086
-      (cd "$W" && tar czf resume_tune.tmp $sweeps $(for s in $sweeps; do ls "$s.json" 2>/dev/null; done)) \
+      (cd "$W" && tar czf resume_tune.tmp $files) \
         && mv -f "$W/resume_tune.tmp" "$W/resume_tune.tgz" && in_parts "$W/resume_tune.tgz" resume_tune.tgz \
         && echo "$sig" > "$W/resume_tune.sig"
     fi

@@ -15,8 +15,8 @@ from __future__ import annotations
 import os
 
 import numpy as np
-from common import (Cell, cell_result, execute, fit_summary, fmt_row, parser, record_name, recorded, stale_cells,
-                    tuned_penalty, write_results)
+from common import (Cell, cell_result, execute, fit_summary, fmt_row, parser, recorded, stale_cells, tuned_penalty,
+                    write_results)
 
 from mboil_jax.run.config import DEFAULT_PENALTY_COEF
 
@@ -90,11 +90,11 @@ def main():
             u_txt = "not run" if u is None else f"{np.mean(u):.3f}"
             rec = recorded(cell) if ok else None
             lam = f"{c:g}" if c is not TUNED else f"{tuned_lambda(env, args.penalty):g} (tuned)"
-            ran = None if rec is None or rec.get("penalty_coef") is None else float(rec["penalty_coef"])
-            if c is TUNED and ran is not None and abs(ran - tuned_lambda(env, args.penalty)) > 1e-9:
-                lam = f"{ran:g} (stale: tuned now {tuned_lambda(env, args.penalty):g})"
+            if r.get("lambda_tuned_now") is not None:  # a record of the task's earlier lambda (cell_result)
+                lam = f"{r['penalty_coef']:g} (stale: tuned now {r['lambda_tuned_now']:g})"
             fits = fit_summary(rec) if rec else "not run"
-            md.append(f"| {env} | {study} | {h} | {lam} | {fmt_row(r)} | {u_txt} | {policy_error_txt(env, record_name(cell), r)} "
+            name = (rec or {}).get("record_of", cell.name)
+            md.append(f"| {env} | {study} | {h} | {lam} | {fmt_row(r)} | {u_txt} | {policy_error_txt(env, name, r)} "
                       f"| {fits} |")
     md += against_the_paper(rows)
     md += stale_cells(cells(seeds=args.seeds, penalty=args.penalty) + legacy_cells(seeds=args.seeds, penalty=args.penalty))

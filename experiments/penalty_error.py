@@ -127,18 +127,19 @@ def main(argv=None) -> dict:
         if rec is None or rec.get("scores") is None:
             print(f"{cell.name}: not run, skipped", flush=True)
             continue
-        if rec.get("record_of", cell.name) in seen:  # one record standing for two cells is measured once
+        name = rec.get("record_of", cell.name)  # the name its files carry
+        if name in seen:  # one record standing for two cells is measured once
             continue
-        seen.add(rec.get("record_of", cell.name))
+        seen.add(name)
         lam = lam if rec.get("penalty_coef") is None else float(rec["penalty_coef"])  # what it ran (stale or not)
         for seed in args.seeds:
-            out = run_diagnose(args.env, cell, seed, args.runs_root, rec.get("record_of", cell.name))
+            out = run_diagnose(args.env, cell, seed, args.runs_root, name)
             with open(os.path.join(out, "uncertainty.json")) as f:
                 d = json.load(f)
             algo = next(k for k in d["policies"] if k != "bc" and k != "random")
             with open(os.path.join(out, "run.json")) as f:
                 run = json.load(f)
-            rows.append({"horizon": h, "lambda": lam, "cell": rec.get("record_of", cell.name), "seed": seed,
+            rows.append({"horizon": h, "lambda": lam, "cell": name, "seed": seed,
                          "score": float(rec["scores"][list(rec["seeds"]).index(seed)]),
                          "policy": stats(d, algo, args.threshold), "bc": stats(d, "bc", args.threshold),
                          "diagnose": {"command": run.get("command"), "wall_s": run.get("wall_s"),
