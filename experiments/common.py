@@ -759,6 +759,18 @@ def record_facts(cell: Cell) -> list[str]:
     return facts
 
 
+def measured_this_policy(report: dict, name: str) -> bool:
+    """Whether a diagnose report of an exported policy (``source.policy_sha256``) measured the
+    cell's policy file now in ``results/policies/<name>.npz``; a report that names no sha (run
+    on a run directory, or before the sha was kept) is taken as the cell's (``run_all.set_aside``
+    and ``gpu_unpack.sh`` move a replaced record's diagnose folder away with it)."""
+    from mboil_jax.util.io import file_sha256
+
+    sha = (report.get("source") or {}).get("policy_sha256")
+    policy = os.path.join(RESULTS, "policies", f"{name}.npz")
+    return sha is None or (os.path.exists(policy) and file_sha256(policy) == sha)
+
+
 def diagnose_facts(name: str) -> str | None:
     """What the cell's diagnose reports measured, in words (None where it has none): T_l's
     one-step and open-loop error along the trained policy's model rollouts; Spearman rho of U
@@ -768,6 +780,8 @@ def diagnose_facts(name: str) -> str | None:
     d = os.path.join(RESULTS, DIAGNOSE_FOLDER, name)
     roll, unc, disc = (load_record(os.path.join(d, f)) for f in ("diagnose.json", "uncertainty.json",
                                                                  "discriminator.json"))
+    if unc and not measured_this_policy(unc, name):
+        unc = None
     parts = []
     if roll:
         one, loop = roll["one_step_error"], roll["open_loop_error"]

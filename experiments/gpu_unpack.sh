@@ -18,7 +18,7 @@ for t in "$F"/policies_*.tar; do [ -f "$t" ] && mkdir -p "$G/policies" && tar xf
 cat "$G/logs/stages.txt" 2>/dev/null
 # a record the run set aside as stale (run_all.py --run: its results/cells_stale/reasons.json names
 # it) goes to results/cells_stale/ with its reasons; any other replaced record to cells_collapsed_u/
-# (the records run before the fixed log-variance bounds); a record equal to the committed one
+# (the records run before the fixed log-variance bounds), each with its diagnose folder; a record equal to the committed one
 # (a pipeline carries the committed records in its copy of the repository) is not a re-run
 STALE_NAMES=$(python3 -c "import json, sys; print(' '.join(json.load(open(sys.argv[1]))))" \
   "$G/results/cells_stale/reasons.json" 2>/dev/null)
@@ -37,7 +37,15 @@ for f in "$G"/results/cells/*.json; do
   if [ -f "$here" ] && cmp -s "$f" "$here"; then continue; fi
   case " $STALE_NAMES " in *" ${b%.json} "*) away=cells_stale;; *) away=cells_collapsed_u;; esac
   mkdir -p "experiments/results/$away"
+  replacing=; [ -f "$here" ] && replacing=1
   if [ -f "$here" ] && [ ! -f "experiments/results/$away/$b" ]; then git mv "$here" "experiments/results/$away/$b"; fi
+  # the replaced record's diagnose measured its run, not the new one: it goes with it (a new
+  # diagnose of the cell, if the run brought one, is copied below)
+  diag="experiments/results/diagnose/${b%.json}"
+  if [ -n "$replacing" ] && [ -d "$diag" ]; then
+    mkdir -p "experiments/results/$away/diagnose"; rm -rf "experiments/results/$away/diagnose/${b%.json}"
+    git mv "$diag" "experiments/results/$away/diagnose/" 2>/dev/null || mv "$diag" "experiments/results/$away/diagnose/"
+  fi
   cp "$f" "$here"; echo "cell $b (a replaced record goes to $away/)"
 done
 for f in "$G"/results/cells_ablation/*.json; do  # ablation records (run_all.py --ablation): new ones only

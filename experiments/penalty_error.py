@@ -35,7 +35,7 @@ from common import RESULTS, fit_summary, recorded  # noqa: E402
 from horizon import cell_of, plan  # noqa: E402
 
 from mboil_jax.util import provenance  # noqa: E402
-from mboil_jax.util.io import atomic_write_json, atomic_write_text  # noqa: E402
+from mboil_jax.util.io import atomic_write_json, atomic_write_text, file_sha256  # noqa: E402
 
 
 def study_cells(env: str) -> list[tuple[int, float, object]]:
@@ -67,13 +67,6 @@ def run_diagnose(env: str, cell, seed: int, runs_root: str, name: str) -> str:
         json.dump({"command": " ".join(["python", *cmd[1:]]), "wall_s": round(time.time() - t0, 1),
                    "policy_sha256": file_sha256(policy)}, f)
     return out
-
-
-def file_sha256(path: str) -> str:
-    import hashlib
-
-    with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()
 
 
 def cached_for(out: str, policy: str) -> bool:

@@ -217,8 +217,8 @@ def rehome(name: str, git: bool = False) -> str | None:
 
 
 def set_aside(cell: Cell, reasons: list[str]) -> None:
-    """Moves a stale record to ``results/cells_stale/`` (with its reasons) so that the cell re-runs,
-    unless it is the run of another cell of the tables (``rehome``), where it goes instead."""
+    """Moves a stale record to ``results/cells_stale/`` (with its reasons and its diagnose folder,
+    to ``cells_stale/diagnose/``) so that the cell re-runs, unless it is the run of another cell of the tables (``rehome``), where it goes instead."""
     from mboil_jax.util.io import atomic_write_json
 
     other = rehome(cell.name)
@@ -228,6 +228,12 @@ def set_aside(cell: Cell, reasons: list[str]) -> None:
     os.makedirs(STALE, exist_ok=True)
     src = os.path.join(CELLS, f"{cell.name}.json")
     shutil.move(src, os.path.join(STALE, f"{cell.name}.json"))
+    diag = os.path.join(RESULTS, DIAGNOSE_FOLDER, cell.name)  # its diagnose measured the old run: it goes too
+    if os.path.isdir(diag):
+        away = os.path.join(STALE, DIAGNOSE_FOLDER, cell.name)
+        shutil.rmtree(away, ignore_errors=True)
+        os.makedirs(os.path.dirname(away), exist_ok=True)
+        shutil.move(diag, away)
     index = os.path.join(STALE, "reasons.json")
     known = json.load(open(index)) if os.path.exists(index) else {}
     known[cell.name] = reasons

@@ -488,7 +488,7 @@ def fit_summary(info: dict) -> dict:
 def diagnose(args: DiagnoseArgs) -> dict:
     import time
 
-    from mboil_jax.util.io import atomic_write_json
+    from mboil_jax.util.io import atomic_write_json, file_sha256
     from mboil_jax.util.provenance import record
 
     from mboil_jax.util.validation import check
@@ -527,6 +527,8 @@ def diagnose(args: DiagnoseArgs) -> dict:
         k: getattr(args, k) for k in ("env", "behaviour", "expert_trajs", "seed", "preset", "model_max_epochs",
                                       "model_finetune_epochs", "model_logvar_bounds", "model_logvar_min",
                                       "policy_file")}
+    if not args.run_dir and args.policy_file:  # which policy it measured (a re-run cell exports another)
+        rep["source"]["policy_sha256"] = file_sha256(args.policy_file)
     if src.fit_info:  # the refit T_l (not the cell's own): where and how long it was fitted
         rep["model_fit"] = fit_summary(src.fit_info)
     plot_uncertainty([rep], os.path.join(out_dir, "uncertainty.png"))

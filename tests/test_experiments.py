@@ -354,10 +354,14 @@ def test_a_record_stands_for_every_cell_whose_setting_it_ran_and_moves_to_it_whe
     assert (tmp_path / "policies" / f"{at[0.0].name}.npz").exists()
     assert (tmp_path / common.DIAGNOSE_FOLDER / at[0.0].name).exists()
     assert common.recorded(at[0.0]).get("record_of") is None
-    # a record no other cell wants goes to the stale folder
+    # a record no other cell wants goes to the stale folder, its diagnose (of that run) with it
     write(main, rec(0.2 + 0.3, mean=0.2))
+    (tmp_path / common.DIAGNOSE_FOLDER / main.name).mkdir()
+    (tmp_path / common.DIAGNOSE_FOLDER / main.name / "uncertainty.json").write_text("{}")
     run_all.set_aside(main, [run_all.TUNED_LAMBDA])
     assert (tmp_path / "stale" / f"{main.name}.json").exists()
+    assert not (tmp_path / common.DIAGNOSE_FOLDER / main.name).exists()
+    assert (tmp_path / "stale" / common.DIAGNOSE_FOLDER / main.name / "uncertainty.json").exists()
 
 
 def test_a_finished_run_of_another_lambda_is_not_recorded_as_the_cell(tmp_path, monkeypatch, capsys):
@@ -583,11 +587,7 @@ def test_run_all_algos_filter_runs_and_sets_aside_only_those_cells(monkeypatch, 
     import run_all
     import table1
 
-    cells_dir = tmp_path / "cells"
-    cells_dir.mkdir()
-    for mod in (common, run_all):
-        monkeypatch.setattr(mod, "CELLS", str(cells_dir))
-    monkeypatch.setattr(run_all, "STALE", str(tmp_path / "stale"))
+    cells_dir = _results_in(tmp_path, monkeypatch)  # records, stale folder, policies and diagnoses all under tmp
     bc, alg2 = table1.cell_of("hopper", 3, "bc"), table1.cell_of("hopper", 3, "alg2_w")
     (cells_dir / f"{bc.name}.json").write_text(json.dumps(_record(algo="bc", expert="hopper_expert_det_50_seed0_x.npz")))
     (cells_dir / f"{alg2.name}.json").write_text(json.dumps(_record(epochs=1000)))
@@ -1016,6 +1016,17 @@ def test_diagnose_facts_reads_the_three_reports(tmp_path, monkeypatch):
     assert "expert vs alg2 states 0.66" in facts and "Spearman 0.90" in facts
     (d / "diagnose.json").unlink(), (d / "discriminator.json").unlink()
     assert common.diagnose_facts(name).startswith("Spearman(U, true error) 0.81")
+    # a report of an exported policy counts only while that policy is the cell's
+    from mboil_jax.util.io import file_sha256
+
+    (tmp_path / "policies").mkdir()
+    pol = tmp_path / "policies" / f"{name}.npz"
+    pol.write_bytes(b"the policy it measured")
+    rep = json.loads((d / "uncertainty.json").read_text())
+    (d / "uncertainty.json").write_text(json.dumps({**rep, "source": {"policy_sha256": file_sha256(str(pol))}}))
+    assert common.diagnose_facts(name).startswith("Spearman(U, true error) 0.81")
+    pol.write_bytes(b"the re-run cell's policy")
+    assert common.diagnose_facts(name) is None
 
 
 def test_disagreements_lists_cells_outside_the_paper_spread_and_disagreeing_orderings(tmp_path, monkeypatch):
@@ -1101,11 +1112,7 @@ def test_run_all_partial_starts_long_groups_and_packs_what_a_later_run_resumes(m
     import run_all
     import table1
 
-    cells_dir = tmp_path / "cells"
-    cells_dir.mkdir()
-    for mod in (common, run_all):
-        monkeypatch.setattr(mod, "CELLS", str(cells_dir))
-    monkeypatch.setattr(run_all, "STALE", str(tmp_path / "stale"))
+    cells_dir = _results_in(tmp_path, monkeypatch)  # records, stale folder, policies and diagnoses all under tmp
     runs = tmp_path / "runs"
     cells = [table1.cell_of("hopper", n, "advil") for n in (1, 3, 10, 30)]
     batch = common.training_dir(cells, str(runs))
@@ -1326,7 +1333,9 @@ def test_penalty_error_reads_each_policys_own_transitions_and_ranks_them_against
     assert penalty_error.cached_for(str(d), str(pol))
     os.utime(pol, None)
     assert not penalty_error.cached_for(str(d), str(pol))
-    (d / "run.json").write_text(json.dumps({"policy_sha256": penalty_error.file_sha256(str(pol))}))
+    from mboil_jax.util.io import file_sha256
+
+    (d / "run.json").write_text(json.dumps({"policy_sha256": file_sha256(str(pol))}))
     assert penalty_error.cached_for(str(d), str(pol))
     pol.write_bytes(b"another policy")
     os.utime(pol, (1e9, 1e9))
@@ -1448,3 +1457,52 @@ def test_fit_summary_says_when_a_resumed_record_kept_no_fit_record():
     assert common.fit_summary(rec) == "shared 166 (early_stopping); fine-tunes 10 (max_epochs)"
     rec["results"]["alg2"]["model_fits"] = [{"holdout_mse_elites": 0.003, "source": "runs/x/models: ..."}]
     assert common.fit_summary(rec).startswith("not recorded (resumed from its saved models")
+
+
+def test_lambda_change_pairs_each_rerun_cell_with_its_record_before(tmp_path, monkeypatch):
+    """lambda_change.py: a Table 1 alg2 cell re-run at another lambda (same seeds, expert and
+    behaviour data, epochs) is compared seed by seed with its record at the given git revision,
+    with U / U_ref on both sides; a cell not re-run, or re-run with another setting, is skipped;
+    the tuning grid's difference for the same change is given per task."""
+    import json
+    import subprocess
+
+    import lambda_change
+    import table1
+
+    repo = tmp_path / "repo"
+    cells_dir = repo / "results" / "cells"
+    cells_dir.mkdir(parents=True)
+    for mod in (common, lambda_change):
+        monkeypatch.setattr(mod, "CELLS", str(cells_dir))
+        monkeypatch.setattr(mod, "RESULTS", str(repo / "results"))
+    (repo / "results" / common.PENALTY_SELECTION).write_text(json.dumps({"lambda": {"hopper/aleatoric/sample": {
+        "choice": 0.05, "grid": [{"penalty_coef": 0.0, "final_mean": 0.4}, {"penalty_coef": 0.05, "final_mean": 0.7}]}}}))
+
+    def rec(coef, scores, u, **kw):
+        return _record(seeds=[0, 1, 2], horizon=10, penalty="aleatoric", penalty_coef=coef, scores=scores,
+                       behaviour_sha256="b", expert_sha256="e", u=u, ref=1.0, commit=kw.pop("commit", "c0ffee1"),
+                       command=f"train.py --env hopper --algo alg2 --preset paper --penalty-coef {coef:g}", **kw)
+
+    e1, e10 = (table1.cell_of("hopper", n, "alg2_w") for n in (1, 10))
+    write = lambda cell, r: (cells_dir / f"{cell.name}.json").write_text(json.dumps(r))  # noqa: E731
+    write(e1, rec(0.0, [0.2, 0.3, 0.4], (1.9, 2.0, 1.8)))
+    write(e10, rec(0.0, [0.9, 1.0, 1.0], (1.5, 1.6, 1.7)))
+    git = lambda *a: subprocess.run(["git", "-C", str(repo), *a], check=True, capture_output=True, text=True)  # noqa: E731
+    git("init", "-q"), git("add", "."), git("-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "before")
+    rev = git("rev-parse", "HEAD").stdout.strip()
+    write(e1, rec(0.05, [0.5, 0.4, 0.5], (0.9, 1.0, 0.95), commit="beef001"))
+    write(e10, rec(0.05, [1.0, 1.0, 1.0], (0.9, 0.9, 0.9), epochs=1000))  # another setting: not paired
+
+    out = lambda_change.main(["--before-rev", rev, "--out", str(tmp_path / "lc")])
+    [row] = out["rows"]
+    assert (row["expert_trajs"], row["lambda_before"], row["lambda_after"]) == (1, 0.0, 0.05)
+    assert row["paired_diff"]["per_seed"] == pytest.approx([0.3, 0.1, 0.1]) and row["paired_diff"]["seeds_up"] == 3
+    assert row["paired_diff"]["mean"] == pytest.approx(0.5 / 3)
+    assert row["u_over_ref_before"] == pytest.approx([1.9, 2.0, 1.8]) and max(row["u_over_ref_after"]) == pytest.approx(1.0)
+    assert e10.name in out["skipped"] and out["tasks"]["hopper"]["tuning_diff"] == pytest.approx(0.3)
+    md = (tmp_path / "lc.md").read_text()
+    assert "| hopper | alg2 w | 1 | 0 -> 0.05 | 0.200 / 0.300 / 0.400 | 0.500 / 0.400 / 0.500 | +0.167" in md
+    assert "the tuning grid (seeds 10-12, 3 trajectories) said +0.300" in md
+    with pytest.raises(SystemExit, match="not a commit"):
+        lambda_change.main(["--before-rev", "no-such-rev", "--out", str(tmp_path / "lc")])

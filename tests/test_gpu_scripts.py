@@ -98,6 +98,9 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
             (repo / "experiments" / s).write_text(open(os.path.join(ROOT, "experiments", s)).read())
     old = repo / "experiments" / "results" / "cells" / "walker2d-alg2-w-e3-behaviour-h10.json"
     old.write_text('{"old": 1}')
+    old_diag = repo / "experiments" / "results" / "diagnose" / "walker2d-alg2-w-e3-behaviour-h10"
+    old_diag.mkdir(parents=True)
+    (old_diag / "uncertainty.json").write_text('{"of": "the old run"}')
     _git(repo, "init", "-q")
     _git(repo, "add", ".")
     _git(repo, "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "old")
@@ -107,6 +110,8 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
     assert old.read_text() == '{"new": 1}'
     aside = repo / "experiments" / "results" / "cells_collapsed_u" / old.name
     assert aside.read_text() == '{"old": 1}'
+    assert not old_diag.exists()  # the old run's diagnose went with it
+    assert (aside.parent / "diagnose" / old_diag.name / "uncertainty.json").read_text() == '{"of": "the old run"}'
     assert (repo / "experiments" / "results" / "policies" / "walker2d-alg2-w-e3-behaviour-h10.npz").read_bytes() == b"policy"
     assert (repo / "runs" / "unpacked" / "results" / "finetune_expert.json").exists()
     joined = repo / "runs" / "resume" / "run_all.tgz"

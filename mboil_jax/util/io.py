@@ -18,6 +18,17 @@ def cache_root() -> str:
     return os.environ.get("MBOIL_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "mboil_jax"))
 
 
+def file_sha256(path: str) -> str:
+    """The sha256 of a file's bytes, as hex (which exported policy a report measured, say)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def atomic_write(path: str, write) -> None:
     """Call ``write(f)`` on a temporary file beside ``path``, then rename it to ``path``: a
     reader sees the old file or the whole new one, never a part."""
