@@ -54,8 +54,20 @@ def same_but_lambda(before: dict, after: dict) -> bool:
             and before.get("penalty_coef") != after.get("penalty_coef"))
 
 
+def shared_fits(rec: dict) -> list[str]:
+    """The record's shared T_l fits in words (cache tag, epochs, stop, holdout MSE of the elites):
+    two runs that loaded different fits under one cache tag (fits on different GPUs early-stop at
+    different epochs) differ in T_l, not in lambda alone."""
+    fits = rec.get("results", {}).get(rec.get("algo"), {}).get("model_fits") or []
+    out = {(str(sh.get("tag"))[:8], sh.get("epochs"), sh.get("stop"), sh.get("holdout_mse_elites"))
+           for sh in (f.get("shared_fit") or {} for f in fits) if sh}
+    return [f"{t} {e} epochs ({s}, holdout MSE {m:.4f})" if isinstance(m, float) else f"{t} {e} epochs ({s})"
+            for t, e, s, m in sorted(out, key=str)]
+
+
 def compare(cell, before: dict, after: dict) -> dict:
     b, a = np.asarray(before["scores"], float), np.asarray(after["scores"], float)
+    fits_b, fits_a = shared_fits(before), shared_fits(after)
     m, lo, hi = seed_bootstrap(a - b)
     return {"env": cell.env, "algo": cell.algo, "behaviour": cell.behaviour, "expert_trajs": cell.expert_trajs,
             "lambda_before": before.get("penalty_coef"), "lambda_after": after.get("penalty_coef"),
@@ -64,7 +76,8 @@ def compare(cell, before: dict, after: dict) -> dict:
             "seeds": after.get("seeds"), "scores_before": b.round(4).tolist(), "scores_after": a.round(4).tolist(),
             "paired_diff": {"mean": m, "lo": lo, "hi": hi, "per_seed": (a - b).round(4).tolist(),
                             "seeds_up": int((a > b).sum())},
-            "u_over_ref_before": u_over_ref(before), "u_over_ref_after": u_over_ref(after)}
+            "u_over_ref_before": u_over_ref(before), "u_over_ref_after": u_over_ref(after),
+            "shared_fit_before": fits_b, "shared_fit_after": fits_a, "lambda_alone": fits_b == fits_a}
 
 
 def rows_for(rev: str, cells) -> tuple[list[dict], list[str]]:
@@ -90,15 +103,19 @@ def tuning_diff(env: str, before: float, after: float) -> float | None:
 
 
 def by_task(rows: list[dict]) -> dict:
+    """Per task, over its rows that differ in lambda alone (``lambda_alone``; a task whose rows
+    all ran another shared fit too is summarised over those, marked ``lambda_alone`` False)."""
     out = {}
     for env in sorted({r["env"] for r in rows}):
         mine = [r for r in rows if r["env"] == env]
+        mine = [r for r in mine if r["lambda_alone"]] or mine
         per_seed = [d for r in mine for d in r["paired_diff"]["per_seed"]]
         lams = sorted({(r["lambda_before"], r["lambda_after"]) for r in mine})
         out[env] = {"lambda": lams, "sizes": [r["expert_trajs"] for r in mine],
                     "mean_paired_diff": float(np.mean([r["paired_diff"]["mean"] for r in mine])),
                     "seeds_up": sum(r["paired_diff"]["seeds_up"] for r in mine), "seeds": len(per_seed),
-                    "tuning_diff": tuning_diff(env, *lams[0]) if len(lams) == 1 else None}
+                    "tuning_diff": tuning_diff(env, *lams[0]) if len(lams) == 1 else None,
+                    "lambda_alone": all(r["lambda_alone"] for r in mine)}
     return out
 
 
@@ -107,8 +124,8 @@ def markdown(rows: list[dict], tasks: dict, skipped: list[str], prov: dict, rev:
     rng = lambda v: f"{min(v):.2f}-{max(v):.2f}" if v else "-"  # noqa: E731
     lines = ["# Did the tuned lambda carry to Table 1?", "",
              f"Each Table 1 alg2 cell re-run at its task's new lambda beside its record at `{rev}` (the same seeds, "
-             "expert subsets, datasets, epochs and horizon: the runs differ in lambda, and in the GPU where the runs column "
-             "names two). Paired difference = "
+             "expert subsets, datasets, epochs and horizon: the runs differ in lambda, in the GPU where the runs column "
+             "names two, and in T_l where a row is listed below the table). Paired difference = "
              "after minus before per seed, mean [seed-bootstrap 95% interval]; U / U_ref = mean U along the training "
              "rollouts over its mean on the lane model's training data (range over lanes).", "",
              "| task | algo | expert trajs | lambda | scores before | scores after | paired difference | seeds up "
@@ -126,8 +143,15 @@ def markdown(rows: list[dict], tasks: dict, skipped: list[str], prov: dict, rev:
         lam = ", ".join(f"{a:g} -> {b:g}" for a, b in t["lambda"])
         said = ("" if t["tuning_diff"] is None else
                 f"; the tuning grid (seeds 10-12, 3 trajectories) said {t['tuning_diff']:+.3f}")
+        also = "" if t["lambda_alone"] else " (not lambda alone: the shared T_l differs too, see below)"
         lines.append(f"* {env} (lambda {lam}): {t['mean_paired_diff']:+.3f} over sizes {t['sizes']}, "
-                     f"{t['seeds_up']} of {t['seeds']} seeds up{said}")
+                     f"{t['seeds_up']} of {t['seeds']} seeds up{said}{also}")
+    other_fit = [r for r in rows if not r["lambda_alone"]]
+    if other_fit:
+        lines += ["", "Rows whose runs also loaded another shared T_l (the same cache tag, fitted on different "
+                  "machines):", ""]
+        lines += [f"* {r['env']} {r['expert_trajs']} trajectories: before {'; '.join(r['shared_fit_before'])}, "
+                  f"after {'; '.join(r['shared_fit_after'])}" for r in other_fit]
     if skipped:
         lines += ["", "Not compared (no record before or now, the same lambda, or another setting): "
                   + ", ".join(skipped) + "."]

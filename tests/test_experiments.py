@@ -1484,18 +1484,27 @@ def test_lambda_change_pairs_each_rerun_cell_with_its_record_before(tmp_path, mo
                        behaviour_sha256="b", expert_sha256="e", u=u, ref=1.0, commit=kw.pop("commit", "c0ffee1"),
                        command=f"train.py --env hopper --algo alg2 --preset paper --penalty-coef {coef:g}", **kw)
 
-    e1, e10 = (table1.cell_of("hopper", n, "alg2_w") for n in (1, 10))
+    e1, e10, e30 = (table1.cell_of("hopper", n, "alg2_w") for n in (1, 10, 30))
     write = lambda cell, r: (cells_dir / f"{cell.name}.json").write_text(json.dumps(r))  # noqa: E731
     write(e1, rec(0.0, [0.2, 0.3, 0.4], (1.9, 2.0, 1.8)))
     write(e10, rec(0.0, [0.9, 1.0, 1.0], (1.5, 1.6, 1.7)))
+    write(e30, rec(0.0, [0.9, 0.9, 0.9], (1.5, 1.5, 1.5)))
     git = lambda *a: subprocess.run(["git", "-C", str(repo), *a], check=True, capture_output=True, text=True)  # noqa: E731
     git("init", "-q"), git("add", "."), git("-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "before")
     rev = git("rev-parse", "HEAD").stdout.strip()
     write(e1, rec(0.05, [0.5, 0.4, 0.5], (0.9, 1.0, 0.95), commit="beef001"))
     write(e10, rec(0.05, [1.0, 1.0, 1.0], (0.9, 0.9, 0.9), epochs=1000))  # another setting: not paired
+    other_fit = rec(0.05, [0.0, 0.0, 0.0], (0.9, 0.9, 0.9))  # paired, but it loaded another shared T_l
+    for f in other_fit["results"]["alg2"]["model_fits"]:
+        f["shared_fit"] = {"stop": "early_stopping", "epochs": 100, "tag": "b01161c2", "holdout_mse_elites": 0.0467}
+    write(e30, other_fit)
 
     out = lambda_change.main(["--before-rev", rev, "--out", str(tmp_path / "lc")])
-    [row] = out["rows"]
+    row, row30 = out["rows"]
+    assert row["lambda_alone"] and not row30["lambda_alone"] and row30["expert_trajs"] == 30
+    # the task's summary is over the rows that differ in lambda alone
+    assert out["tasks"]["hopper"]["sizes"] == [1] and out["tasks"]["hopper"]["lambda_alone"]
+    assert "hopper 30 trajectories: before" in (tmp_path / "lc.md").read_text()
     assert (row["expert_trajs"], row["lambda_before"], row["lambda_after"]) == (1, 0.0, 0.05)
     assert row["paired_diff"]["per_seed"] == pytest.approx([0.3, 0.1, 0.1]) and row["paired_diff"]["seeds_up"] == 3
     assert row["paired_diff"]["mean"] == pytest.approx(0.5 / 3)
