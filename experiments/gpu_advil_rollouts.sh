@@ -7,7 +7,8 @@
 # run is stopped at the budget's end less PACK_S (default 60) at its last checkpoint; the finished
 # ones are collected by `experiments/summarise_runs.py advil_rollouts` into
 # OUT_DIR/results/advil_rollouts.{json,md} (copy them to experiments/results/ for
-# `python experiments/protocol.py`, which pairs the two counts per task).
+# `python experiments/protocol.py`, which pairs the two counts per task), the unfinished ones
+# packed for ADVIL_RESUME_IN on a later machine (gpu_pipeline.sh's advil_arms).
 #   bash experiments/gpu_advil_rollouts.sh OUT_DIR BUDGET_S
 set -u
 . "$(dirname "$0")/gpu_pipeline.sh" gpu_advil_rollouts.sh "$@"
@@ -17,19 +18,6 @@ EPOCHS=${ROLL_EPOCHS:-1000}
 
 task_datasets "$ENVS" expert w
 run_s=$(( $(left) - PACK ))
-for e in $ENVS; do
-  for r in 1000 5000; do
-    ( timeout -s INT -k 120 "$run_s" python3 -m mboil_jax.train --env "$e" --algo advil --behaviour w --expert-trajs 3 \
-        --preset paper --epochs "$EPOCHS" --seeds 10 11 12 --rollouts "$r" --run-dir "runs/advil_rollouts/${e}_r$r" \
-        --no-progress > "$LOG/advil_${e}_r$r.log" 2>&1
-      stage "advil $e, $r rollouts, $EPOCHS epochs: exit $?" ) &
-  done
-done
-wait
-dirs=$(ls -d runs/advil_rollouts/*_r* 2>/dev/null | while read -r d; do [ -f "$d/summary.json" ] && echo "$d"; done)
-if [ -n "$dirs" ]; then
-  # shellcheck disable=SC2086  # a word list
-  python3 experiments/summarise_runs.py advil_rollouts $dirs > "$LOG/summarise.log" 2>&1
-  cp experiments/results/advil_rollouts.json experiments/results/advil_rollouts.md "$R/" 2>/dev/null
-fi
-stage "$(echo "$dirs" | grep -c .) runs finished: done"
+mkdir -p "$DIR/resume"
+advil_arms "$ENVS" "$EPOCHS" "$run_s" || exit 2
+stage "$ADVIL_DONE runs finished: done"

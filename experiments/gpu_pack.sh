@@ -4,7 +4,8 @@
 # says "done": results.tgz (WORK_DIR/results without the policies, and WORK_DIR/logs) and
 # policies_<env>.tar (the exported policies of that task's cells, so each archive stays small) and,
 # where gpu_run_all.sh stopped groups before they finished, resume_run_all.tgz.partNN (their
-# directories, in parts) and resume_tune.tgz.partNN (tune_alg2.py sweeps stopped before they
+# directories, in parts; likewise resume_advil_rollouts.tgz.partNN, the advil rollout-count runs
+# stopped at their budget) and resume_tune.tgz.partNN (tune_alg2.py sweeps stopped before they
 # finished: their folders and curves, laid out as WORK_DIR/results; TUNE_PACK, a name pattern such
 # as 'tune_penalty_hopper*', packs only those, about 28 MB each) and, where the pipeline ran with CACHE_OUT=1, cache_models.tgz.partNN (the
 # host's fits of whole datasets, experiments/cache_pack.py, packed again when the cache changes).
@@ -40,7 +41,9 @@ pack() {
         && echo "$sig" > "$W/resume_tune.sig"
     fi
   fi
-  [ -f "$W/resume/run_all.tgz" ] && in_parts "$W/resume/run_all.tgz" resume_run_all.tgz
+  for f in "$W"/resume/*.tgz; do  # run_all.tgz (gpu_run_all.sh), advil_rollouts.tgz (advil_arms): stopped runs
+    [ -f "$f" ] && in_parts "$f" "resume_$(basename "$f")"
+  done
   if [ -f "$W/cache_out" ]; then  # the cache's fits of whole datasets, packed again when the cache changes
     cache=$(cat "$W/cache_out"); sig=$(ls "$cache"/datasets/models/*.json 2>/dev/null | sha256sum | cut -c1-16)
     mkdir -p "$W/cache"

@@ -51,3 +51,37 @@ task_datasets() {
 ( sha=$(cpu_data hopper expert_det --data-dir "$DIR/generator_check" 2>/dev/null | sed -n 's/.*"sha256": "\([0-9a-f]*\)".*/\1/p')
   case "$sha" in 167ce4b9b7b1*) same="the same bits";; "") same="build failed";; *) same="OTHER bits";; esac
   stage "generator check: hopper expert_det ${sha:0:12} on this host, 167ce4b9b7b1 on the 2-core CPU: $same" ) &
+# advil_arms "ENVS" EPOCHS RUN_S: Adversarial IL with 1000 and with 5000 rollouts per epoch on each task
+# (w data, 3 sampled expert trajectories, tuning seeds 10-12, the paper preset for EPOCHS epochs), one
+# process per task and count, side by side, each stopped after RUN_S seconds at its last checkpoint
+# (--resume: a directory brought by ADVIL_RESUME_IN, gpu_pack.sh's resume_advil_rollouts.tgz joined by
+# gpu_unpack.sh, continues from its checkpoint); then the unfinished ones, newest checkpoint only, go
+# to DIR/resume/advil_rollouts.tgz (experiments/resume_pack.py --unfinished) for gpu_pack.sh, and
+# the finished ones' summaries to R/advil_rollouts.{json,md} (experiments/summarise_runs.py).
+# Sets ADVIL_DONE (the number of finished runs).
+advil_arms() {
+  local envs=$1 epochs=$2 run_s=$3 e r dirs packed
+  if [ -n "${ADVIL_RESUME_IN:-}" ]; then
+    mkdir -p runs/advil_rollouts && tar xzf "$ADVIL_RESUME_IN" -C runs/advil_rollouts \
+      || { stage "advil: ADVIL_RESUME_IN=$ADVIL_RESUME_IN is not a readable archive"; return 2; }
+    stage "advil: resumed $(tar tzf "$ADVIL_RESUME_IN" | cut -d/ -f1 | sort -u | tr '\n' ' ')from $ADVIL_RESUME_IN"
+  fi
+  for e in $envs; do
+    for r in 1000 5000; do
+      ( timeout -s INT -k 120 "$run_s" python3 -m mboil_jax.train --env "$e" --algo advil --behaviour w --expert-trajs 3 \
+          --preset paper --epochs "$epochs" --seeds 10 11 12 --rollouts "$r" --run-dir "runs/advil_rollouts/${e}_r$r" \
+          --resume --no-progress >> "$LOG/advil_${e}_r$r.log" 2>&1
+        stage "advil $e, $r rollouts, $epochs epochs: exit $?" ) &
+    done
+  done
+  wait
+  packed=$(python3 experiments/resume_pack.py --unfinished runs/advil_rollouts "$DIR/resume/advil_rollouts.tgz" 2>&1)
+  stage "advil: unfinished runs packed for a later run: $packed"
+  dirs=$(ls -d runs/advil_rollouts/*_r* 2>/dev/null | while read -r d; do [ -f "$d/summary.json" ] && echo "$d"; done)
+  if [ -n "$dirs" ]; then
+    # shellcheck disable=SC2086  # a word list
+    python3 experiments/summarise_runs.py advil_rollouts $dirs > "$LOG/summarise.log" 2>&1
+    cp experiments/results/advil_rollouts.json experiments/results/advil_rollouts.md "$R/" 2>/dev/null
+  fi
+  ADVIL_DONE=$(echo "$dirs" | grep -c .)
+}

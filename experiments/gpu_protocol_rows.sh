@@ -28,7 +28,7 @@
 # stops on its own (--time-budget-s) STOP_S (default 120: a chunk and the final evaluation) before that and
 # leaves its progress (RECORD without .json, then .partial_stdS.json, the evaluation curves so far, which
 # select_penalty.py refuses; and the folder .partial_stdS, the lanes' models and newest checkpoints), an
-# advil run its last checkpoint. TUNE_RESUME_IN=<a folder of such progress laid out as OUT_DIR/results,
+# advil run its last checkpoint (packed for ADVIL_RESUME_IN, gpu_pipeline.sh's advil_arms). TUNE_RESUME_IN=<a folder of such progress laid out as OUT_DIR/results,
 # or gpu_pack.sh's resume_tune.tgz; relative to the repository> puts it where the same arms continue. Copy the finished
 # results into experiments/results/ and run `python experiments/protocol.py` for the rows.
 #   bash experiments/gpu_protocol_rows.sh OUT_DIR BUDGET_S
@@ -125,15 +125,8 @@ for e in $ENVS; do
     ( tune "$e" lambda "$R/tune_penalty_${e}_sample_paper.json" "${LAMBDA_EPOCHS:-2000}" "0 0.05 0.2 0.5"
       [ -n "${THEN_TABLES:-}" ] && then_cells "$e" ) &
   fi
-  if has advil; then
-    for r in 1000 5000; do
-      ( timeout -s INT -k 120 "$run_s" python3 -m mboil_jax.train --env "$e" --algo advil --behaviour w --expert-trajs 3 \
-          --preset paper --epochs "${ROLL_EPOCHS:-1000}" --seeds 10 11 12 --rollouts "$r" \
-          --run-dir "runs/advil_rollouts/${e}_r$r" --no-progress > "$LOG/advil_${e}_r$r.log" 2>&1
-        stage "advil $e, $r rollouts: exit $?" ) &
-    done
-  fi
 done
+if has advil; then mkdir -p "$DIR/resume"; advil_arms "$ENVS" "${ROLL_EPOCHS:-1000}" "$run_s" & fi
 wait
 if [ -n "$shared_arm" ]; then
   for e in $ENVS; do
@@ -141,10 +134,5 @@ if [ -n "$shared_arm" ]; then
       && stage "demos $e sampled: the fit row's early arm (the same run)"
   done
 fi
-dirs=$(ls -d runs/advil_rollouts/*_r* 2>/dev/null | while read -r d; do [ -f "$d/summary.json" ] && echo "$d"; done)
-if [ -n "$dirs" ]; then
-  # shellcheck disable=SC2086  # a word list
-  python3 experiments/summarise_runs.py advil_rollouts $dirs > "$LOG/summarise.log" 2>&1
-  cp experiments/results/advil_rollouts.json experiments/results/advil_rollouts.md "$R/" 2>/dev/null
-fi
-stage "$(ls "$R"/fit_score/*.json "$R"/alg2_demos/*.json "$R"/tune_penalty_*.json 2>/dev/null | wc -l) alg2 arms, $(echo "$dirs" | grep -c .) advil runs finished, $(ls "$R"/cells/*.json 2>/dev/null | wc -l) cell records: done"
+advil_done=$(ls -d runs/advil_rollouts/*_r* 2>/dev/null | while read -r d; do [ -f "$d/summary.json" ] && echo "$d"; done | grep -c .)
+stage "$(ls "$R"/fit_score/*.json "$R"/alg2_demos/*.json "$R"/tune_penalty_*.json 2>/dev/null | wc -l) alg2 arms, $advil_done advil runs finished, $(ls "$R"/cells/*.json 2>/dev/null | wc -l) cell records: done"

@@ -80,6 +80,9 @@ fi
 if joined resume_run_all.tgz runs/resume/run_all.tgz; then  # groups stopped before they finished (PARTIAL=1)
   echo "resume: runs/resume/run_all.tgz ($(du -h runs/resume/run_all.tgz | cut -f1)); the next gpu_run_all.sh run continues them with RESUME_IN=runs/resume/run_all.tgz"
 fi
+if joined resume_advil_rollouts.tgz runs/resume/advil_rollouts.tgz; then  # advil rollout-count runs stopped at their budget
+  echo "resume: runs/resume/advil_rollouts.tgz ($(du -h runs/resume/advil_rollouts.tgz | cut -f1)); the next gpu_advil_rollouts.sh or gpu_protocol_rows.sh ROWS=advil run continues them with ADVIL_RESUME_IN=runs/resume/advil_rollouts.tgz"
+fi
 if joined cache_models.tgz runs/cache_models.tgz; then  # fitted models (CACHE_OUT=1)
   mkdir -p runs/cache_in && tar xzf runs/cache_models.tgz -C runs/cache_in && rm -f runs/cache_models.tgz
   echo "models: $(ls runs/cache_in/datasets/models/*.json | wc -l) fits in runs/cache_in; the next pipeline loads them with CACHE_IN=runs/cache_in"

@@ -2,6 +2,11 @@
 that a later ``--run`` on another machine resumes them (``run_all.py --partial``).
 
     python experiments/resume_pack.py RUN_ALL_JSON RUNS_ROOT OUT.tgz
+    python experiments/resume_pack.py --unfinished RUNS_ROOT OUT.tgz
+
+The second form packs every run directory directly under ``RUNS_ROOT`` that holds a
+``checkpoints/`` folder and no ``summary.json`` (trainer runs stopped at a budget, e.g.
+``gpu_advil_rollouts.sh``'s; ``python -m mboil_jax.train ... --resume`` continues each).
 
 Reads ``summary.groups_stopped`` of ``RUN_ALL_JSON`` (``results/run_all.json``) and writes
 ``OUT.tgz`` with each listed directory relative to ``RUNS_ROOT``, keeping only the newest complete
@@ -50,10 +55,27 @@ def pack(run_all_json: str, runs_root: str, out: str) -> list[str]:
     return dirs
 
 
+def pack_unfinished(runs_root: str, out: str) -> list[str]:
+    """Writes ``out`` with the run directories under ``runs_root`` that checkpointed and did not
+    finish (no ``summary.json``); returns them (relative to ``runs_root``)."""
+    root = os.path.abspath(runs_root)
+    dirs = sorted(d for d in (os.listdir(root) if os.path.isdir(root) else [])
+                  if os.path.isdir(os.path.join(root, d, "checkpoints"))
+                  and not os.path.exists(os.path.join(root, d, "summary.json")))
+    if dirs:
+        atomic_write_tgz(out, root, dirs, keep=lambda ti: kept(os.path.join(root, ti.name)))
+    return dirs
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if len(argv) != 3:
-        print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)
+    usage = "\n".join(line.strip() for line in __doc__.strip().splitlines()[3:5])
+    if argv[:1] == ["--unfinished"] and len(argv) == 3:
+        dirs = pack_unfinished(*argv[1:])
+        print(json.dumps({"archive": argv[2] if dirs else None, "dirs": dirs}))
+        return 0
+    if len(argv) != 3 or argv[0].startswith("--"):
+        print(usage, file=sys.stderr)
         return 2
     dirs = pack(*argv)
     print(json.dumps({"archive": argv[2] if dirs else None, "dirs": dirs}))

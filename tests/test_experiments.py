@@ -1163,6 +1163,35 @@ def test_run_all_partial_starts_long_groups_and_packs_what_a_later_run_resumes(m
         resume_pack.pack(str(plan), str(runs), str(tmp_path / "x.tgz"))
 
 
+
+def test_resume_pack_unfinished_packs_the_stopped_trainer_runs_only(tmp_path):
+    """``resume_pack.py --unfinished ROOT OUT``: run directories with checkpoints and no summary
+    (advil runs stopped at a budget) go in with their newest checkpoint; a finished run and a
+    directory that never checkpointed stay out; nothing to pack writes nothing."""
+    import tarfile
+
+    import resume_pack
+
+    root = tmp_path / "advil_rollouts"
+    for d, steps, done in (("hopper_r5000", ("300", "350"), False), ("hopper_r1000", ("1000",), True),
+                           ("walker2d_r5000", (), False)):
+        (root / d).mkdir(parents=True)
+        (root / d / "config.json").write_text("{}")
+        for st in steps:
+            (root / d / "checkpoints" / st).mkdir(parents=True)
+            (root / d / "checkpoints" / st / "state").write_text(st)
+        if done:
+            (root / d / "summary.json").write_text("{}")
+    out = tmp_path / "resume" / "advil_rollouts.tgz"
+    assert resume_pack.main(["--unfinished", str(root), str(out)]) == 0
+    names = tarfile.open(out).getnames()
+    assert "hopper_r5000/checkpoints/350/state" in names and "hopper_r5000/config.json" in names
+    assert not [n for n in names if "/300" in n or n.startswith(("hopper_r1000", "walker2d_r5000"))]
+    (root / "hopper_r5000" / "summary.json").write_text("{}")
+    assert resume_pack.pack_unfinished(str(root), str(tmp_path / "none.tgz")) == []
+    assert not (tmp_path / "none.tgz").exists()
+    assert resume_pack.main(["--unfinished", str(root)]) == 2
+
 def test_run_all_does_not_start_a_group_whose_turn_comes_after_the_budget(launched, tmp_path):
     import time
 

@@ -63,6 +63,10 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
         info = tarfile.TarInfo("hopper-advil-w-batch-e1-behaviour-h10/checkpoints/50/default/w")
         info.size = len(blob)
         tar.addfile(info, io.BytesIO(blob))
+    with tarfile.open(work / "resume" / "advil_rollouts.tgz", "w:gz") as tar:  # advil_arms' stopped runs
+        info = tarfile.TarInfo("hopper_r5000/checkpoints/300/state")
+        info.size = 5
+        tar.addfile(info, io.BytesIO(b"state"))
     # a tune_alg2.py sweep stopped before it finished: its folder (models, checkpoints) and curves
     sweep = work / "results" / "tune_penalty_hopper_sample_paper.partial_std0.3"
     (sweep / "checkpoints" / "100").mkdir(parents=True)
@@ -72,7 +76,8 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
     r = subprocess.run(["bash", os.path.join(ROOT, "experiments", "gpu_pack.sh"), str(work), str(dest), "30"],
                        capture_output=True, text=True, timeout=60, env={**os.environ, "PART_SIZE": "20k"})
     assert r.returncode == 0, r.stderr
-    parts = [f"resume_run_all.tgz.part0{i}" for i in range(3)] + [f"resume_tune.tgz.part0{i}" for i in range(2)]
+    parts = ([f"resume_run_all.tgz.part0{i}" for i in range(3)] + [f"resume_tune.tgz.part0{i}" for i in range(2)]
+             + ["resume_advil_rollouts.tgz.part00"])
     assert sorted(os.listdir(dest)) == sorted(["policies_walker2d.tar", *parts, "results.tgz"])  # no temporaries left
     with tarfile.open(dest / "results.tgz") as tar:  # the curves, not the checkpoints
         names = tar.getnames()
@@ -120,6 +125,9 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
         assert {"results/tune_penalty_hopper_sample_paper.partial_std0.3/checkpoints/100/state",
                 "results/tune_penalty_hopper_sample_paper.partial_std0.3.json"} <= set(tar.getnames())
     assert "TUNE_RESUME_IN=runs/resume/tune.tgz" in r.stdout
+    with tarfile.open(repo / "runs" / "resume" / "advil_rollouts.tgz") as tar:
+        assert tar.getnames() == ["hopper_r5000/checkpoints/300/state"]
+    assert "ADVIL_RESUME_IN=runs/resume/advil_rollouts.tgz" in r.stdout
     abl = repo / "experiments" / "results" / "cells_ablation" / "walker2d-alg2-w-e3-behaviour-h10--det.json"
     assert abl.read_text() == '{"abl": 1}'
     abl.write_text('{"abl": "kept"}')  # an ablation record already there is never overwritten
@@ -389,3 +397,53 @@ def test_lambda_row_then_runs_the_tasks_cells_with_the_new_choice(tmp_path):
         assert json.loads((work / "results" / "cells" / "hopper-alg2-w-e3-behaviour-h15.json").read_text()) == {"cell": 1}
         assert "hopper-alg2-w-e3-behaviour-h10" in json.loads((work / "results" / "cells_stale" / "reasons.json").read_text())
         assert stages.rstrip().endswith("1 cell records: done")
+
+
+ADVIL_STUB = r"""#!/bin/bash
+# logs its arguments; a train run leaves a checkpoint, finishing (summary.json) only at 1000 rollouts
+echo "$@" >> "$ARGV_LOG"
+case "$*" in
+  *resume_pack.py*|*summarise_runs.py*) exec "$REAL_PYTHON" "$@";;
+  *mboil_jax.train*) d=$(echo "$@" | sed -n 's/.*--run-dir \([^ ]*\).*/\1/p'); mkdir -p "$d/checkpoints/7"
+                     echo '{}' > "$d/config.json"; case "$*" in *"--rollouts 1000"*) echo '{}' > "$d/summary.json";; esac;;
+esac
+exit 0
+"""
+
+
+def test_advil_rollouts_packs_the_stopped_runs_and_a_later_run_resumes_them(tmp_path):
+    """gpu_advil_rollouts.sh (gpu_pipeline.sh's advil_arms): the run that did not finish at its
+    budget goes, newest checkpoint only, to OUT_DIR/resume/advil_rollouts.tgz; a later pipeline
+    given it as ADVIL_RESUME_IN unpacks it where the same run continues (--resume)."""
+    import tarfile
+
+    fake = tmp_path / "bin" / "python3"
+    fake.parent.mkdir()
+    fake.write_text(ADVIL_STUB)
+    fake.chmod(0o755)
+    repo = tmp_path / "repo"
+    (repo / "experiments").mkdir(parents=True)
+    for s in os.listdir(os.path.join(ROOT, "experiments")):
+        if s.endswith((".sh", ".py")):
+            (repo / "experiments" / s).write_text(open(os.path.join(ROOT, "experiments", s)).read())
+    argv_log = tmp_path / "argv.txt"
+    env = dict(os.environ, PATH=f"{fake.parent}:{os.environ['PATH']}", ARGV_LOG=str(argv_log), ROLL_ENVS="hopper",
+               REAL_PYTHON=sys.executable)
+    script = str(repo / "experiments" / "gpu_advil_rollouts.sh")
+    r = subprocess.run(["bash", script, str(tmp_path / "w1"), "300"], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    archive = tmp_path / "w1" / "resume" / "advil_rollouts.tgz"
+    with tarfile.open(archive) as tar:
+        names = tar.getnames()
+    assert "hopper_r5000/checkpoints/7" in names and not [n for n in names if n.startswith("hopper_r1000")]
+    assert "1 runs finished: done" in (tmp_path / "w1" / "logs" / "stages.txt").read_text()
+    (repo / "runs" / "resume").mkdir(parents=True)
+    (repo / "runs" / "resume" / "advil_rollouts.tgz").write_bytes(archive.read_bytes())
+    argv_log.write_text("")
+    r = subprocess.run(["bash", script, str(tmp_path / "w2"), "300"], capture_output=True, text=True, cwd=repo,
+                       env={**env, "ADVIL_RESUME_IN": "runs/resume/advil_rollouts.tgz"}, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "advil: resumed hopper_r5000 from runs/resume/advil_rollouts.tgz" in (tmp_path / "w2" / "logs" / "stages.txt").read_text()
+    assert (tmp_path / "w2" / "repo" / "runs" / "advil_rollouts" / "hopper_r5000" / "checkpoints" / "7").is_dir()
+    trains = [c for c in argv_log.read_text().splitlines() if "mboil_jax.train" in c]
+    assert len(trains) == 2 and all("--resume" in c for c in trains)
