@@ -218,7 +218,8 @@ def rehome(name: str, git: bool = False) -> str | None:
 
 def set_aside(cell: Cell, reasons: list[str]) -> None:
     """Moves a stale record to ``results/cells_stale/`` (with its reasons and its diagnose folder,
-    to ``cells_stale/diagnose/``) so that the cell re-runs, unless it is the run of another cell of the tables (``rehome``), where it goes instead."""
+    to ``cells_stale/diagnose/``) so that the cell re-runs, unless it is the run of another cell
+    of the tables (``rehome``), where it goes instead."""
     from mboil_jax.util.io import atomic_write_json
 
     other = rehome(cell.name)
