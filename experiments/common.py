@@ -90,7 +90,8 @@ def recorded(cell: Cell, tag: str = "") -> dict | None:
     if tag or not penalised(cell.algo):
         return rec
     want = cell_lambda(cell)
-    if want is None or (rec is not None and record_lambda(rec) is not None and same_lambda(record_lambda(rec), want)):
+    got = record_lambda(rec) if rec is not None else None
+    if want is None or (got is not None and same_lambda(got, want)):
         return rec
     other = same_run_record(cell, want)
     return rec if other is None else other

@@ -34,15 +34,16 @@ sys.path.insert(0, os.path.dirname(HERE))
 from common import CELLS, PENALTY_SELECTION, RESULTS, load_record, pairs_with, recorded, seed_bootstrap, u_over_ref  # noqa: E402
 
 
-def record_at(rev: str, name: str) -> dict | None:
-    """The cell record ``results/cells/<name>.json`` as committed at git revision ``rev`` (None
-    where it did not exist there)."""
-    path = os.path.relpath(os.path.join(CELLS, f"{name}.json"), _top())
-    r = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=_top(), capture_output=True, text=True)
+def record_at(rev: str, name: str, top: str) -> dict | None:
+    """The cell record ``results/cells/<name>.json`` as committed at git revision ``rev`` of the
+    repository at ``top`` (``repo_top``; None where it did not exist there)."""
+    path = os.path.relpath(os.path.join(CELLS, f"{name}.json"), top)
+    r = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=top, capture_output=True, text=True)
     return json.loads(r.stdout) if r.returncode == 0 else None
 
 
-def _top() -> str:
+def repo_top() -> str:
+    """The root of the git repository holding the cell records."""
     return subprocess.check_output(["git", "rev-parse", "--show-toplevel"], cwd=CELLS, text=True).strip()
 
 
@@ -83,9 +84,9 @@ def compare(cell, before: dict, after: dict) -> dict:
 def rows_for(rev: str, cells) -> tuple[list[dict], list[str]]:
     """The compared cells and the names of those skipped (no record before or now, the same
     lambda, or not pairing)."""
-    rows, skipped = [], []
+    rows, skipped, top = [], [], repo_top()
     for cell in cells:
-        after, before = recorded(cell), record_at(rev, cell.name)
+        after, before = recorded(cell), record_at(rev, cell.name, top)
         if after and before and same_but_lambda(before, after):
             rows.append(compare(cell, before, after))
         else:
@@ -167,7 +168,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", default=os.path.join(RESULTS, "lambda_change"), help="output path without extension")
     args = ap.parse_args(argv)
     t0 = time.time()
-    if subprocess.run(["git", "rev-parse", "--verify", "--quiet", args.before_rev + "^{commit}"], cwd=_top(),
+    if subprocess.run(["git", "rev-parse", "--verify", "--quiet", args.before_rev + "^{commit}"], cwd=repo_top(),
                       capture_output=True).returncode:
         raise SystemExit(f"--before-rev {args.before_rev}: not a commit of this repository")
     cells = [table1.cell_of(env, n, col) for env in table1.ENVS for n in table1.TRAJS
