@@ -11,9 +11,10 @@ after, both scores per seed, the paired difference (after minus before) with its
 side (the penalty's own effect: a larger lambda should keep the policy where U is lower).
 Per task: the mean paired difference over its sizes.
 
-    python experiments/lambda_change.py --before-rev e95c96f
+    python experiments/lambda_change.py --before-rev e95c96f --behaviours w
+    python experiments/lambda_change.py --before-rev 1a30fdd --behaviours n --out experiments/results/lambda_change_n
 
-Writes experiments/results/lambda_change.{json,md}. Reads records only: no training.
+Writes experiments/results/lambda_change.{json,md} (or ``--out``). Reads records only: no training.
 """
 
 from __future__ import annotations
@@ -143,7 +144,7 @@ def markdown(rows: list[dict], tasks: dict, skipped: list[str], prov: dict, rev:
     for env, t in tasks.items():
         lam = ", ".join(f"{a:g} -> {b:g}" for a, b in t["lambda"])
         said = ("" if t["tuning_diff"] is None else
-                f"; the tuning grid (seeds 10-12, 3 trajectories) said {t['tuning_diff']:+.3f}")
+                f"; the tuning grid (seeds 10-12, 3 trajectories, `w` data) said {t['tuning_diff']:+.3f}")
         also = "" if t["lambda_alone"] else " (not lambda alone: the shared T_l differs too, see below)"
         lines.append(f"* {env} (lambda {lam}): {t['mean_paired_diff']:+.3f} over sizes {t['sizes']}, "
                      f"{t['seeds_up']} of {t['seeds']} seeds up{said}{also}")
@@ -166,6 +167,8 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--before-rev", required=True, help="git revision whose cell records are the 'before' side")
     ap.add_argument("--out", default=os.path.join(RESULTS, "lambda_change"), help="output path without extension")
+    ap.add_argument("--behaviours", nargs="+", choices=("w", "n"), default=["w", "n"],
+                    help="only the alg2 cells on these behaviour datasets (each dataset's re-run in its own file)")
     args = ap.parse_args(argv)
     t0 = time.time()
     if subprocess.run(["git", "rev-parse", "--verify", "--quiet", args.before_rev + "^{commit}"], cwd=repo_top(),
@@ -173,6 +176,7 @@ def main(argv=None) -> dict:
         raise SystemExit(f"--before-rev {args.before_rev}: not a commit of this repository")
     cells = [table1.cell_of(env, n, col) for env in table1.ENVS for n in table1.TRAJS
              for col in table1.COLUMNS if col.startswith("alg2")]
+    cells = [c for c in cells if c.behaviour in args.behaviours]
     rows, skipped = rows_for(args.before_rev, cells)
     if not rows:
         raise SystemExit(f"no Table 1 alg2 cell was re-run at another lambda since {args.before_rev}")

@@ -1541,6 +1541,8 @@ def test_lambda_change_pairs_each_rerun_cell_with_its_record_before(tmp_path, mo
     assert e10.name in out["skipped"] and out["tasks"]["hopper"]["tuning_diff"] == pytest.approx(0.3)
     md = (tmp_path / "lc.md").read_text()
     assert "| hopper | alg2 w | 1 | 0 -> 0.05 | 0.200 / 0.300 / 0.400 | 0.500 / 0.400 / 0.500 | +0.167" in md
-    assert "the tuning grid (seeds 10-12, 3 trajectories) said +0.300" in md
+    assert "the tuning grid (seeds 10-12, 3 trajectories, `w` data) said +0.300" in md
+    with pytest.raises(SystemExit, match="no Table 1 alg2 cell"):  # only w cells were re-run
+        lambda_change.main(["--before-rev", rev, "--behaviours", "n", "--out", str(tmp_path / "lc_n")])
     with pytest.raises(SystemExit, match="not a commit"):
         lambda_change.main(["--before-rev", "no-such-rev", "--out", str(tmp_path / "lc")])
