@@ -1546,3 +1546,55 @@ def test_lambda_change_pairs_each_rerun_cell_with_its_record_before(tmp_path, mo
         lambda_change.main(["--before-rev", rev, "--behaviours", "n", "--out", str(tmp_path / "lc_n")])
     with pytest.raises(SystemExit, match="not a commit"):
         lambda_change.main(["--before-rev", "no-such-rev", "--out", str(tmp_path / "lc")])
+
+
+def test_expert_uncertainty_reads_each_cells_per_sample_sets_and_names_the_policy_measured(tmp_path, monkeypatch):
+    """expert_uncertainty.py: U's and the true error's median on held-out expert transitions over
+    their median on held-out behaviour transitions, the per-step penalty there at the cell's lambda,
+    and the trained policy's U ratio labelled with the lambda of the policy the report measured (a
+    report of another policy than the cell's file is the replaced policy's); cells without a report
+    are left out."""
+    import json
+
+    import expert_uncertainty
+    import table1
+
+    from mboil_jax.util.io import file_sha256
+
+    cells_dir = _results_in(tmp_path, monkeypatch)
+    monkeypatch.setattr(expert_uncertainty, "RESULTS", str(tmp_path))
+    (tmp_path / "policies").mkdir()
+
+    def report(u_exp, u_beh, e_exp, e_beh, u_pol, sha=None):
+        s = lambda u, e: {"u": {"aleatoric": {"p50": u, "n": 4000, "spearman": 0.8}}, "error": {"p50": e}}  # noqa: E731
+        return {"default_estimator": "aleatoric", "source": {"policy_sha256": sha} if sha else {},
+                "sets": {"expert_heldout": s(u_exp, e_exp), "behaviour_heldout": s(u_beh, e_beh)},
+                "policies": {"alg2": s(u_pol, 0.01), "bc": s(2 * u_beh, 0.01)}}
+
+    w3, n3, n30 = table1.cell_of("hopper", 3, "alg2_w"), table1.cell_of("hopper", 3, "alg2_n"), table1.cell_of("hopper", 30, "alg2_n")
+    for cell, coef in ((w3, 0.05), (n3, 0.05), (n30, 0.05)):
+        (cells_dir / f"{cell.name}.json").write_text(json.dumps(
+            _record(behaviour=cell.behaviour, expert_trajs=cell.expert_trajs, penalty="aleatoric", penalty_coef=coef,
+                    scores=[0.5, 0.5, 0.5], seeds=[0, 1, 2])))
+        (tmp_path / "policies" / f"{cell.name}.npz").write_bytes(cell.name.encode())
+    for cell, rep in ((w3, report(0.012, 0.01, 0.006, 0.005, 0.015, sha=file_sha256(str(tmp_path / "policies" / f"{w3.name}.npz")))),
+                      (n3, report(0.22, 0.01, 0.08, 0.004, 0.02, sha="another policy"))):
+        d = tmp_path / "diagnose" / cell.name
+        d.mkdir(parents=True)
+        (d / "uncertainty.json").write_text(json.dumps(rep))
+    (tmp_path / "lambda_change_n.json").write_text(json.dumps({"rows": [{
+        "record_after": n3.name, "lambda_before": 0.0, "lambda_after": 0.05,
+        "paired_diff": {"mean": 0.12, "seeds_up": 2, "per_seed": [0.1, 0.2, -0.1]}}]}))
+
+    out = expert_uncertainty.main(["--out", str(tmp_path / "eu")])
+    by = {(r["behaviour"], r["expert_trajs"]): r for r in out["rows"]}
+    assert set(by) == {("w", 3), ("n", 3)}  # n30 has no report
+    w, n = by["w", 3], by["n", 3]
+    assert w["u_ratio"] == pytest.approx(1.2) and w["error_ratio"] == pytest.approx(1.2)
+    assert n["u_ratio"] == pytest.approx(22.0) and n["error_ratio"] == pytest.approx(20.0)
+    assert n["penalty_on_expert_states"] == pytest.approx(0.05 * 22.0)
+    assert (w["report"], w["policy_lambda"]) == ("cell's policy", 0.05)
+    assert (n["report"], n["policy_lambda"]) == ("replaced policy", 0.0)  # its sha is not the cell's file
+    assert n["u_policy_ratio"] == pytest.approx(2.0) and n["paired_diff"] == pytest.approx(0.12)
+    md = (tmp_path / "eu.md").read_text()
+    assert "| hopper | n | 3 | 22.00 | 20.00 | 0.80 | 0.05 | 1.100 | 2.00 (0) | 2.00 | 0 -> 0.05: +0.120 (2 / 3 up) |" in md
