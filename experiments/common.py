@@ -120,7 +120,7 @@ def cell_lambda(cell: Cell) -> tuple[str, float, bool] | None:
     given = ("--no-model-terminate" not in extra) if any(a.endswith("model-terminate") for a in extra) else None
     if flag("--penalty-coef") is not None:  # penalty_args adds nothing to such a cell
         return estimator, float(flag("--penalty-coef")), True if given is None else given
-    tuned = tuned_penalty(cell.env, estimator)
+    tuned = tuned_penalty(cell.env, estimator, behaviour=cell.behaviour)
     if tuned is None:
         return None
     return estimator, tuned["penalty_coef"], tuned["model_terminate"] if given is None else given
@@ -202,18 +202,30 @@ termination chosen by ``select_penalty.py`` on tuning seeds (the one procedure e
 lambda comes from)"""
 
 
-def tuned_penalty(env: str, estimator: str = "aleatoric", model_step: str = "sample") -> dict | None:
+OWN_LAMBDA_BEHAVIOURS = ("n", "mix")
+"""behaviour datasets whose cells take a lambda tuned on their own data where one is recorded
+(key ``<env>/<estimator>/<model step>/<behaviour>``), else the ``w`` data's: on ``n`` T_l's U on
+the expert's states is 8-90 times its on-data value (results/expert_uncertainty.md), so a lambda
+chosen on ``w`` prices the expert's states differently there"""
+
+
+def tuned_penalty(env: str, estimator: str = "aleatoric", model_step: str = "sample",
+                  behaviour: str | None = "w") -> dict | None:
     """The recorded choice for ``env``: {"penalty_coef": lambda, "model_terminate": bool, "key": the
     choice's key in penalty_selection.json}, or None where that task has no recorded choice. A
     choice tuned at the paper preset (the tables' length and fits) is preferred to the quick
-    preset's. Where the task was tuned both with and without its fall rule on model rollouts, the
-    termination choice picks which tuning's lambda applies."""
+    preset's; for a ``behaviour`` of ``OWN_LAMBDA_BEHAVIOURS``, a choice tuned on that data is
+    preferred to both (the ``w`` data's applies where it has none). Where the task was tuned both
+    with and without its fall rule on model rollouts, the termination choice picks which tuning's
+    lambda applies."""
     path = os.path.join(RESULTS, PENALTY_SELECTION)
     if not os.path.exists(path):
         return None
     with open(path) as f:
         sel = json.load(f)
-    for base in (f"{env}/{estimator}/{model_step}", f"{env}/{estimator}/{model_step}/quick"):
+    first = f"{env}/{estimator}/{model_step}"
+    own = [f"{first}/{behaviour}", f"{first}/{behaviour}/quick"] if behaviour in OWN_LAMBDA_BEHAVIOURS else []
+    for base in (*own, first, f"{first}/quick"):
         terminate = (sel.get("termination", {}).get(base) or {}).get("choice", "terminate") == "terminate"
         key = base if terminate else base + "/no-terminate"
         rec = sel.get("lambda", {}).get(key)
@@ -228,7 +240,7 @@ def penalty_args(cell: Cell, given: list[str] | tuple[str, ...] = ()) -> list[st
     algorithms without the penalty or tasks without a recorded choice."""
     if not penalised(cell.algo) or "--penalty-coef" in (*cell.extra, *given):
         return []
-    tuned = tuned_penalty(cell.env)
+    tuned = tuned_penalty(cell.env, behaviour=cell.behaviour)
     if tuned is None:
         return []
     out = ["--penalty-coef", f"{tuned['penalty_coef']:g}"]

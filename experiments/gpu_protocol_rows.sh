@@ -10,15 +10,17 @@
 #          --expert-demos, DEMO_EPOCHS epochs, default 1000) -> OUT_DIR/results/alg2_demos/ENV_D.json
 #   advil  Adversarial IL with 1000 and with 5000 rollouts per epoch (ROLL_EPOCHS epochs, default
 #          1000; trainer runs, checkpointed) -> OUT_DIR/results/advil_rollouts.{json,md}
-#   lambda the penalty grid (0 0.05 0.2 0.5, BC weight 2, policy std 0.3) at the paper preset for
-#          LAMBDA_EPOCHS epochs (default 2000, the tables' length; tune_alg2.py, the grid a vmap axis)
-#          -> OUT_DIR/results/tune_penalty_ENV_sample_paper.json; `python experiments/select_penalty.py
-#          lambda --tune-files ...` records its choice under the task's paper-preset key, which
-#          common.tuned_penalty prefers to the quick preset's. With THEN_TABLES (e.g. "horizon" or
+#   lambda the penalty grid (LAMBDA_GRID, default 0 0.05 0.2 0.5; BC weight 2, policy std 0.3) at the
+#          paper preset for LAMBDA_EPOCHS epochs (default 2000, the tables' length; tune_alg2.py, the
+#          grid a vmap axis) on the behaviour data LAMBDA_BEHAVIOUR (default w; n tunes the n cells'
+#          own lambda) -> OUT_DIR/results/tune_penalty_ENV_sample_paper.json (_n.json on n);
+#          `python experiments/select_penalty.py lambda --tune-files ...` records its choice under
+#          the task's paper-preset key (with /n on n), which common.tuned_penalty prefers to the
+#          quick preset's. With THEN_TABLES (e.g. "horizon" or
 #          "table1 horizon"), as soon as a task's grid has finished: that choice is made here (one
 #          task at a time, OUT_DIR/results/penalty_selection.json), then the task's stale and missing
 #          cells of those tables run with it for the budget left (experiments/gpu_run_all.sh into
-#          OUT_DIR/then_ENV, behaviour THEN_BEHAVIOURS, default "w"); their records and policies are
+#          OUT_DIR/then_ENV, behaviour THEN_BEHAVIOURS, default LAMBDA_BEHAVIOUR); their records and policies are
 #          copied into OUT_DIR/results every 10 s, the stale index merged
 # ROWS (default "fit demos advil") picks the rows. The datasets come first, on the host's CPU
 # cores; then every (row, task, arm) is its own process. Runs that need the same fit (the early
@@ -37,7 +39,9 @@ set -u
 ENVS="${ROWS_ENVS:-hopper walker2d}"; ROWS="${ROWS:-fit demos advil}"
 PACK=${PACK_S:-60}
 has() { case " $ROWS " in *" $1 "*) return 0;; esac; return 1; }
+LAM_B=${LAMBDA_BEHAVIOUR:-w}; LAM_SUFFIX=""; [ "$LAM_B" = w ] || LAM_SUFFIX="_$LAM_B"
 data="expert w"; has demos && data="expert expert_det w"
+has lambda && [ "$LAM_B" != w ] && data="$data $LAM_B"
 # shellcheck disable=SC2086  # a word list
 task_datasets "$ENVS" $data
 run_s=$(( $(left) - PACK ))
@@ -67,7 +71,7 @@ tune() {
 }
 # then_cells ENV: the task's paper-preset lambda from its finished grid, then its THEN_TABLES cells with it
 then_cells() {
-  local e=$1 rec="$R/tune_penalty_$1_sample_paper.json" lam s p rc
+  local e=$1 rec="$R/tune_penalty_$1_sample_paper${LAM_SUFFIX}.json" lam s p rc
   [ -f "$rec" ] || { stage "then $e: the grid did not finish, no choice, no cells"; return 0; }
   cp "$rec" experiments/results/
   until mkdir experiments/results/.selection_lock 2> /dev/null; do sleep 1; done  # one task's choice at a time
@@ -80,7 +84,7 @@ then_cells() {
   s=$(( $(left) - PACK ))
   [ "$s" -gt 120 ] || { stage "then $e: ${s} s left, no cells"; return 0; }
   stage "then $e: tables ${THEN_TABLES}, ${s} s"
-  CACHE_IN="" PARTIAL="" RUN_TABLES="$THEN_TABLES" RUN_ENVS="$e" RUN_BEHAVIOURS="${THEN_BEHAVIOURS:-w}" \
+  CACHE_IN="" PARTIAL="" RUN_TABLES="$THEN_TABLES" RUN_ENVS="$e" RUN_BEHAVIOURS="${THEN_BEHAVIOURS:-$LAM_B}" \
     bash experiments/gpu_run_all.sh "$DIR/then_$e" "$s" > "$LOG/then_$e.log" 2>&1 &
   p=$!
   while kill -0 "$p" 2> /dev/null; do sleep 10; then_sync "$e"; done
@@ -122,7 +126,8 @@ for e in $ENVS; do
     done
   fi
   if has lambda; then
-    ( tune "$e" lambda "$R/tune_penalty_${e}_sample_paper.json" "${LAMBDA_EPOCHS:-2000}" "0 0.05 0.2 0.5"
+    ( tune "$e" lambda "$R/tune_penalty_${e}_sample_paper${LAM_SUFFIX}.json" "${LAMBDA_EPOCHS:-2000}" \
+        "${LAMBDA_GRID:-0 0.05 0.2 0.5}" --behaviour "$LAM_B"
       [ -n "${THEN_TABLES:-}" ] && then_cells "$e" ) &
   fi
 done

@@ -92,10 +92,11 @@ TUNED_LAMBDA = "lambda other than the task's tuned value"
 def stale_reasons(rec: dict, cell: Cell | None = None) -> list[str]:
     """``STALE_CHECKS`` that hold for the record, and, for a penalised ``cell`` that does not set
     its own lambda (the horizon study's cells do), a lambda other than the one the task's tuning
-    chose (``common.tuned_penalty``, penalty_selection.json)."""
+    chose for the cell's behaviour data (``common.tuned_penalty``, penalty_selection.json)."""
     why = [w for w, check in STALE_CHECKS.items() if check(rec)]
     if cell is not None and penalised(cell.algo) and "--penalty-coef" not in cell.extra:
-        tuned = tuned_penalty(cell.env, rec.get("penalty") or "aleatoric", rec.get("model_step") or "sample")
+        tuned = tuned_penalty(cell.env, rec.get("penalty") or "aleatoric", rec.get("model_step") or "sample",
+                              behaviour=cell.behaviour)
         if tuned is not None and rec.get("penalty_coef") is not None and (
                 abs(float(rec["penalty_coef"]) - tuned["penalty_coef"]) > 1e-9
                 or bool(rec.get("model_terminate", True)) != tuned["model_terminate"]):

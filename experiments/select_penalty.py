@@ -123,14 +123,23 @@ def pick_lambda(rows: list[dict]) -> float:
 
 
 def tune_key(tune: dict) -> str:
-    """The choice a tune record informs: env / estimator / model step [/ preset] [/ no-terminate]."""
+    """The choice a tune record informs: env / estimator / model step [/ behaviour data other than
+    w] [/ preset] [/ no-terminate]."""
     cfg = tune["config"]
     key = f"{cfg['env']}/{cfg['penalty']}/{cfg.get('model_step', 'sample')}"
+    if cfg.get("behaviour", "w") != "w":
+        key += f"/{cfg['behaviour']}"  # tuned on other behaviour data: that data's cells' lambda
     if cfg.get("preset", "paper") != "paper":
         key += f"/{cfg['preset']}"
     if cfg.get("model_terminate", True) is False:
         key += NO_TERMINATE  # fixed-horizon model rollouts: a different reward landscape
     return key
+
+
+def config_of(tune: dict) -> dict:
+    """A tune record's config, with the fields added since older records were written at their
+    values then (``behaviour`` w)."""
+    return {"behaviour": "w", **tune["config"]}
 
 
 def bc_lists(bc) -> dict[str, list[float]]:
@@ -153,10 +162,10 @@ def group_tunes(paths: list[str]) -> dict[str, list[tuple[str, dict]]]:
         groups.setdefault(tune_key(tune), []).append((path, tune))
     for key, group in groups.items():
         (p0, t0), seen = group[0], {float(r["penalty_coef"]) for r in group[0][1]["summary"]}
-        base = {k: v for k, v in t0["config"].items() if k not in MERGE_FREE}
+        base = {k: v for k, v in config_of(t0).items() if k not in MERGE_FREE}
         bc0 = t0["bc_scores"]
         for p, t in group[1:]:
-            cfg = {k: v for k, v in t["config"].items() if k not in MERGE_FREE}
+            cfg = {k: v for k, v in config_of(t).items() if k not in MERGE_FREE}
             diff = sorted(k for k in set(base) | set(cfg) if base.get(k) != cfg.get(k))
             if diff:
                 raise SystemExit(f"{p} and {p0} inform {key} but differ in config {diff}: not one grid")

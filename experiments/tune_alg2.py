@@ -45,6 +45,8 @@ spread of its two terms (algorithms.reward_term_metrics)"""
 @dataclasses.dataclass(frozen=True)
 class TuneConfig:
     env: str = "hopper"
+    behaviour: str = "w"
+    """as the trainer's --behaviour (a grid on n informs n's own lambda: select_penalty.tune_key)"""
     expert_trajs: int = 3
     expert_demos: str = "sampled"
     """as the trainer's --expert-demos (sampled or deterministic)"""
@@ -257,7 +259,7 @@ def main(tc: TuneConfig) -> dict:
     from mboil_jax.util.io import atomic_write_json
 
     t0 = time.time()
-    cfg = TrainConfig(env=tc.env, expert_trajs=tc.expert_trajs, expert_demos=tc.expert_demos, seeds=tc.seeds, penalty=tc.penalty,
+    cfg = TrainConfig(env=tc.env, behaviour=tc.behaviour, expert_trajs=tc.expert_trajs, expert_demos=tc.expert_demos, seeds=tc.seeds, penalty=tc.penalty,
                       penalty_scale=tc.penalty_scale, preset=tc.preset,
                       epochs=tc.epochs, model_max_epochs=tc.model_max_epochs, horizon=tc.horizon,
                       model_steps_per_epoch=tc.model_steps_per_epoch, model_finetune_epochs=tc.model_finetune_epochs,

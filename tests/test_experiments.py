@@ -1598,3 +1598,35 @@ def test_expert_uncertainty_reads_each_cells_per_sample_sets_and_names_the_polic
     assert n["u_policy_ratio"] == pytest.approx(2.0) and n["paired_diff"] == pytest.approx(0.12)
     md = (tmp_path / "eu.md").read_text()
     assert "| hopper | n | 3 | 22.00 | 20.00 | 0.80 | 0.05 | 1.100 | 2.00 (0) | 2.00 | 0 -> 0.05: +0.120 (2 / 3 up) |" in md
+
+
+def test_n_cells_take_a_lambda_tuned_on_n_where_one_is_recorded_else_the_w_datas(tmp_path, monkeypatch):
+    """A grid run on the n data (tune_alg2 --behaviour n) is recorded under its own key
+    (select_penalty.tune_key: <env>/<estimator>/<model step>/n); common.tuned_penalty gives it to
+    the task's n cells and keeps the w data's choice for the w and expert-only cells; a task with
+    no n grid gives its n cells the w data's choice; run_all marks an n record stale only against
+    n's own choice."""
+    import json
+
+    import run_all
+    import select_penalty
+    import table1
+
+    cfg = {"env": "hopper", "penalty": "aleatoric", "model_step": "sample", "preset": "paper"}
+    assert select_penalty.tune_key({"config": {**cfg, "behaviour": "n"}}) == "hopper/aleatoric/sample/n"
+    assert select_penalty.tune_key({"config": cfg}) == "hopper/aleatoric/sample"  # records before the field: w
+    _results_in(tmp_path, monkeypatch)
+    sel = {"lambda": {"hopper/aleatoric/sample": {"choice": 0.05}, "hopper/aleatoric/sample/n": {"choice": 0.01},
+                      "walker2d/aleatoric/sample": {"choice": 0.2}}}
+    (tmp_path / common.PENALTY_SELECTION).write_text(json.dumps(sel))
+    assert common.tuned_penalty("hopper", behaviour="n")["key"] == "hopper/aleatoric/sample/n"
+    assert common.tuned_penalty("hopper")["penalty_coef"] == 0.05
+    assert common.tuned_penalty("hopper", behaviour="none")["penalty_coef"] == 0.05  # alg2 expert: w's choice
+    assert common.tuned_penalty("walker2d", behaviour="n")["penalty_coef"] == 0.2  # no n grid: w's
+    n3, w3 = table1.cell_of("hopper", 3, "alg2_n"), table1.cell_of("hopper", 3, "alg2_w")
+    assert common.penalty_args(n3) == ["--penalty-coef", "0.01"] and common.penalty_args(w3) == ["--penalty-coef", "0.05"]
+    assert common.cell_lambda(n3)[1] == 0.01
+    at_w_choice = _record(behaviour="n", penalty="aleatoric", penalty_coef=0.05)
+    assert run_all.TUNED_LAMBDA in run_all.stale_reasons(at_w_choice, n3)
+    assert run_all.TUNED_LAMBDA not in run_all.stale_reasons(_record(behaviour="n", penalty="aleatoric", penalty_coef=0.01), n3)
+    assert run_all.TUNED_LAMBDA not in run_all.stale_reasons(_record(penalty="aleatoric", penalty_coef=0.05), w3)

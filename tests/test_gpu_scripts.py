@@ -375,10 +375,11 @@ def test_lambda_row_then_runs_the_tasks_cells_with_the_new_choice(tmp_path):
     fake.chmod(0o755)
     repo = tmp_path / "repo"
     subprocess.run(["git", "clone", "-q", ROOT, str(repo)], check=True)
-    for then, work in (("horizon", tmp_path / "work"), ("", tmp_path / "plain")):
+    for then, work, beh in (("horizon", tmp_path / "work", "w"), ("", tmp_path / "plain", "w"),
+                            ("table1", tmp_path / "on_n", "n")):
         argv_log = tmp_path / f"argv_{then or 'none'}.txt"
         env = dict(os.environ, PATH=f"{fake.parent}:{os.environ['PATH']}", ARGV_LOG=str(argv_log), ROWS="lambda",
-                   ROWS_ENVS="hopper", THEN_TABLES=then, REAL_PYTHON=sys.executable)
+                   ROWS_ENVS="hopper", THEN_TABLES=then, REAL_PYTHON=sys.executable, LAMBDA_BEHAVIOUR=beh)
         r = subprocess.run(["bash", str(repo / "experiments" / "gpu_protocol_rows.sh"), str(work), "400"], cwd=repo,
                            capture_output=True, text=True, env=env, timeout=180)
         assert r.returncode == 0, r.stderr
@@ -390,6 +391,12 @@ def test_lambda_row_then_runs_the_tasks_cells_with_the_new_choice(tmp_path):
         sel = [i for i, c in enumerate(calls) if "select_penalty.py lambda" in c]
         tune = [i for i, c in enumerate(calls) if "tune_alg2.py" in c]
         assert len(sel) == 1 and len(runs) == 1 and tune[0] < sel[0] < runs[0]
+        if beh == "n":  # the grid on n data: its own record, and the n cells run with its choice
+            assert "--behaviour n" in calls[tune[0]] and "tune_penalty_hopper_sample_paper_n.json" in calls[sel[0]]
+            assert "--tables table1 --envs hopper" in calls[runs[0]] and "--behaviours n" in calls[runs[0]]
+            assert any("mboil_jax.data make --env hopper --kind n" in c for c in calls)  # n's dataset built first
+            continue
+        assert "--behaviour w" in calls[tune[0]]
         assert "tune_penalty_hopper_sample_paper.json" in calls[sel[0]]
         assert "--tables horizon --envs hopper" in calls[runs[0]] and "--behaviours w" in calls[runs[0]]
         stages = (work / "logs" / "stages.txt").read_text()
