@@ -234,6 +234,15 @@ def tuned_penalty(env: str, estimator: str = "aleatoric", model_step: str = "sam
     return None
 
 
+def lambda_borrowed(cell: Cell) -> bool:
+    """Whether the cell's data should have a lambda of its own (``OWN_LAMBDA_BEHAVIOURS``) and its
+    task's choice is the ``w`` data's because none is recorded for that data."""
+    if cell.behaviour not in OWN_LAMBDA_BEHAVIOURS:
+        return False
+    tuned = tuned_penalty(cell.env, behaviour=cell.behaviour)
+    return tuned is not None and tuned["key"].split("/")[3:4] != [cell.behaviour]
+
+
 def penalty_args(cell: Cell, given: list[str] | tuple[str, ...] = ()) -> list[str]:
     """The flags that give a penalised cell its task's tuned lambda (and termination choice), unless
     the cell itself or the ``given`` flags set them (e.g. the horizon study's own lambda); [] for
@@ -406,6 +415,8 @@ def cell_result(cell: Cell, args, wanted: bool) -> tuple[dict, bool]:
         want, got = (cell_lambda(cell), record_lambda(summary)) if penalised(cell.algo) else (None, None)
         if want is not None and got is not None and "--penalty-coef" not in cell.extra and not same_lambda(got, want):
             r["lambda_tuned_now"] = want[1]  # a record of the task's earlier choice (OTHER_LAMBDA_MARK)
+        if want is not None and "--penalty-coef" not in cell.extra and lambda_borrowed(cell):
+            r["lambda_borrowed"] = True  # the w data's choice (BORROWED_LAMBDA_MARK)
         return r, True
     return not_run(cell, "failed" if wanted and not args.plan_only else "not selected in this invocation"), False
 
@@ -424,6 +435,9 @@ PAPER_EPOCHS = PRESETS["paper"]["epochs"]
 OTHER_LAMBDA_MARK = "‖"
 """marks a penalised cell whose record ran another lambda than its task's tuned value now (the
 paper-preset tuning replaced the quick preset's choice); ``run_all.py`` lists it as stale"""
+BORROWED_LAMBDA_MARK = "°"
+"""marks a penalised cell on behaviour data of ``OWN_LAMBDA_BEHAVIOURS`` (n) whose task has no
+lambda tuned on that data yet, so it ran the ``w`` data's (``lambda_borrowed``)"""
 DETERMINISTIC_DEMOS_MARK = "¶"
 """marks a cell whose expert demonstrations are the expert's deterministic mean actions (dataset
 kind ``expert_det``), not the default sampled ones the paper's demonstrator recorded"""
@@ -516,7 +530,8 @@ def d4rl_note(r: dict) -> str:
 
 def marks(r: dict) -> str:
     """The row's marks: the raw penalty, fewer rollouts, fewer epochs than the paper preset,
-    deterministic demonstrations, a lambda other than the task's tuned value."""
+    deterministic demonstrations, a lambda other than the task's tuned value, the w data's lambda
+    on data that should have its own."""
     mark = RAW_PENALTY_MARK if r.get("penalty_scale") == "none" and r.get("mean") is not None else ""
     if few_rollouts(r):
         mark += FEW_ROLLOUTS_MARK
@@ -526,6 +541,8 @@ def marks(r: dict) -> str:
         mark += DETERMINISTIC_DEMOS_MARK
     if r.get("mean") is not None and r.get("lambda_tuned_now") is not None:
         mark += OTHER_LAMBDA_MARK
+    if r.get("mean") is not None and r.get("lambda_borrowed"):
+        mark += BORROWED_LAMBDA_MARK
     return mark
 
 
@@ -576,6 +593,10 @@ def write_results(name: str, rows: list[dict], table_md: str, partial: bool) -> 
         head += (f"{OTHER_LAMBDA_MARK}: run at another lambda than its task's tuned value now ({now}; "
                  "`results/penalty_selection_lambda.md`): a record of the earlier choice, stale until its cell is re-run "
                  "(`run_all.py --plan`).\n\n")
+    if any(r.get("mean") is not None and r.get("lambda_borrowed") for r in rows):
+        head += (f"{BORROWED_LAMBDA_MARK}: on the `n` data with the lambda tuned on `w` (no grid on `n` recorded yet): "
+                 "T_l's U on the expert's states is far above its on-data value there (`results/expert_uncertainty.md`), "
+                 "so `w`'s lambda prices them differently; `tune_alg2.py --behaviour n` tunes `n`'s own.\n\n")
     runs = ["", "Runs (seeds, device, commit, wall time, dataset checksums, command):", ""]
     for r in rows:
         if r.get("command"):

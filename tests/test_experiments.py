@@ -1626,6 +1626,9 @@ def test_n_cells_take_a_lambda_tuned_on_n_where_one_is_recorded_else_the_w_datas
     n3, w3 = table1.cell_of("hopper", 3, "alg2_n"), table1.cell_of("hopper", 3, "alg2_w")
     assert common.penalty_args(n3) == ["--penalty-coef", "0.01"] and common.penalty_args(w3) == ["--penalty-coef", "0.05"]
     assert common.cell_lambda(n3)[1] == 0.01
+    # the mark of an n cell on w's lambda: walker2d's (no n grid), not hopper's, never a w cell's
+    assert common.lambda_borrowed(table1.cell_of("walker2d", 3, "alg2_n")) and not common.lambda_borrowed(n3)
+    assert not common.lambda_borrowed(table1.cell_of("walker2d", 3, "alg2_w"))
     at_w_choice = _record(behaviour="n", penalty="aleatoric", penalty_coef=0.05)
     assert run_all.TUNED_LAMBDA in run_all.stale_reasons(at_w_choice, n3)
     assert run_all.TUNED_LAMBDA not in run_all.stale_reasons(_record(behaviour="n", penalty="aleatoric", penalty_coef=0.01), n3)
