@@ -205,8 +205,8 @@ lambda comes from)"""
 OWN_LAMBDA_BEHAVIOURS = ("n", "mix")
 """behaviour datasets whose cells take a lambda tuned on their own data where one is recorded
 (key ``<env>/<estimator>/<model step>/<behaviour>``), else the ``w`` data's: on ``n`` T_l's U on
-the expert's states is 8-90 times its on-data value (results/expert_uncertainty.md), so a lambda
-chosen on ``w`` prices the expert's states differently there"""
+the expert's states is 2-92 times its on-data value (hopper 8-92; 1.1-3 on ``w``;
+results/expert_uncertainty.md), so a lambda chosen on ``w`` prices the expert's states differently there"""
 
 
 def tuned_penalty(env: str, estimator: str = "aleatoric", model_step: str = "sample",
