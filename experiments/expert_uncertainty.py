@@ -9,15 +9,16 @@ chosen on ``w`` (where the two agree) is not the ``n`` cells' lambda.
 
 For every Table 1 alg2 cell with a diagnose report (``results/diagnose/<cell>/uncertainty.json``,
 else the report of the policy it replaced in ``results/cells_stale/diagnose/``: the held-out
-sets below do not depend on the policy, only on T_l, which the diagnose refits by the cell's
-procedure for its first seed), this gives from the report's per-sample sets: U's median on
+sets below do not depend on the policy, only on T_l: the cell's own for its first seed where
+the report was made from the run directory, else refitted by the cell's procedure), this gives from the report's per-sample sets: U's median on
 held-out expert transitions over its median on held-out behaviour transitions (the ratio the
 penalty sees there, in units of on-data uncertainty), the same ratio of the true one-step
 error (does U's ratio measure a real error?), Spearman(U, error) within the expert set, the
 per-step penalty on expert states at the cell's lambda (lambda times the U ratio; the
-discriminator's score is sigmoid(f), in (0, 1)), the trained policy's own true-env transitions'
-U ratio (which policy: the cell's, or the one it replaced), and the paired score change the
-cell's lambda change made (``results/lambda_change.json`` / ``lambda_change_n.json``).
+discriminator's score is sigmoid(f), in (0, 1)), on the trained policy's own true-env
+transitions U's ratio and the true error's mean / p90 for every policy a report measured (the
+cell's and the one it replaced, each with its lambda: does the penalty keep the policy where
+T_l is right?), and the paired score change the cell's lambda change made (``results/lambda_change.json`` / ``lambda_change_n.json``).
 
     python experiments/expert_uncertainty.py
 
@@ -43,10 +44,12 @@ DIAGNOSE_DIRS = (("diagnose", "cell's policy"), (os.path.join("cells_stale", "di
 LAMBDA_CHANGE = ("lambda_change.json", "lambda_change_n.json")
 
 
-def find_report(names: list[str]) -> tuple[dict | None, str | None, float | None]:
-    """The first uncertainty report under one of ``names`` (the record the table reads, then the
-    cell's own name), which policy it measured ("cell's policy" or "replaced policy") and that
-    policy's lambda where its record is at hand; (None, None, None) where there is none."""
+def find_reports(names: list[str]) -> list[tuple[dict, str, float | None]]:
+    """Every uncertainty report under ``names`` (the record the table reads, then the cell's own
+    name) in ``DIAGNOSE_DIRS``, each with which policy it measured ("cell's policy": the policy
+    file of the record the table reads; else "replaced policy") and that policy's lambda where its
+    record is at hand; the first is the one the held-out sets are read from."""
+    out = []
     for name in names:
         for folder, which in DIAGNOSE_DIRS:
             rep = load_record(os.path.join(RESULTS, folder, name, "uncertainty.json"))
@@ -59,8 +62,8 @@ def find_report(names: list[str]) -> tuple[dict | None, str | None, float | None
                 which = "cell's policy" if name == names[0] else "replaced policy"
             else:
                 which = "replaced policy"
-            return rep, which, lam
-    return None, None, None
+            out.append((rep, which, lam))
+    return out
 
 
 def lambda_changes() -> dict:
@@ -75,19 +78,29 @@ def lambda_changes() -> dict:
 def ratios(rep: dict, estimator: str) -> dict:
     """U and true one-step error medians on held-out expert / behaviour transitions and on the
     trained policy's own true-env transitions, with their ratios to the behaviour set's."""
-    sets, pols = rep["sets"], rep.get("policies", {})
+    sets, pols = rep["sets"], rep.get("policies", {})  # held-out sets: independent of the policy
     u = lambda d: d["u"][estimator]["p50"]  # noqa: E731
     err = lambda d: d["error"]["p50"]  # noqa: E731
     exp, beh = sets["expert_heldout"], sets["behaviour_heldout"]
     out = {"u_expert": u(exp), "u_behaviour": u(beh), "u_ratio": u(exp) / u(beh),
            "error_expert": err(exp), "error_behaviour": err(beh), "error_ratio": err(exp) / err(beh),
            "spearman_expert": exp["u"][estimator].get("spearman"), "n_expert": exp["u"][estimator].get("n")}
-    trained = next((k for k in pols if k not in ("bc", "random")), None)
-    if trained:
-        out.update(u_policy_ratio=u(pols[trained]) / u(beh), error_policy_ratio=err(pols[trained]) / err(beh))
     if "bc" in pols:
         out["u_bc_ratio"] = u(pols["bc"]) / u(beh)
     return out
+
+
+def policy_stats(rep: dict, estimator: str) -> dict | None:
+    """On the trained policy's own true-env transitions: U's median over its median on held-out
+    behaviour transitions, and the true one-step error's mean and p90 (state units); None where
+    the report measured no trained policy."""
+    pols, beh = rep.get("policies", {}), rep["sets"]["behaviour_heldout"]
+    trained = next((k for k in pols if k not in ("bc", "random")), None)
+    if trained is None:
+        return None
+    p = pols[trained]
+    return {"u_ratio": p["u"][estimator]["p50"] / beh["u"][estimator]["p50"], "error_mean": p["error"]["mean"],
+            "error_p90": p["error"]["p90"], "transitions": p.get("transitions")}
 
 
 def rows() -> list[dict]:
@@ -100,9 +113,10 @@ def rows() -> list[dict]:
                 cell = table1.cell_of(env, n, f"alg2_{beh}")
                 rec = recorded(cell)
                 name = (rec or {}).get("record_of") or cell.name
-                rep, which, policy_lambda = find_report(list(dict.fromkeys([name, cell.name])))
-                if rep is None or "expert_heldout" not in rep.get("sets", {}):
+                reports = find_reports(list(dict.fromkeys([name, cell.name])))
+                if not reports or "expert_heldout" not in reports[0][0].get("sets", {}):
                     continue
+                rep, which, _ = reports[0]
                 est = rep.get("default_estimator", "aleatoric")
                 lam = record_lambda(rec) if rec else None
                 coef = lam[1] if lam else None
@@ -114,9 +128,14 @@ def rows() -> list[dict]:
                     r.update(lambda_change=f"{ch['lambda_before']:g} -> {ch['lambda_after']:g}",
                              paired_diff=ch["paired_diff"]["mean"], seeds_up=ch["paired_diff"]["seeds_up"],
                              seeds=len(ch["paired_diff"]["per_seed"]))
-                if policy_lambda is None and which == "replaced policy" and ch:
-                    policy_lambda = ch["lambda_before"]
-                r["policy_lambda"] = policy_lambda
+                r["policies"] = []
+                for prep, pwhich, plam in reports:
+                    stats = policy_stats(prep, est)
+                    if stats is None:
+                        continue
+                    if plam is None and pwhich == "replaced policy" and ch:
+                        plam = ch["lambda_before"]
+                    r["policies"].append({"report": pwhich, "lambda": plam, **stats})
                 out.append(r)
     return out
 
@@ -137,17 +156,19 @@ def markdown(rs: list[dict], summary: dict, prov: dict) -> str:
              "2000 held-out transitions a set or more): medians of U and of the true one-step error on held-out expert "
              "transitions over their medians on held-out behaviour transitions; Spearman(U, error) within the expert "
              "set; the per-step penalty on expert states at the cell's lambda (lambda x U ratio, in the reward's "
-             "units: the discriminator's score sigmoid(f) lies in (0, 1)); U's ratio on the trained policy's and "
-             "BC's own true-env transitions (report: whether it measured the cell's current policy or the one it "
-             "replaced, whose lambda is given); and the score change the cell's lambda change made (paired over "
+             "units: the discriminator's score sigmoid(f) lies in (0, 1)); on the trained policy's own true-env "
+             "transitions (256 behaviour starts, 25 steps), U's median over the held-out behaviour median and the "
+             "true error's mean / p90, for each policy a report measured (the cell's and the one it replaced, with "
+             "their lambdas); U's ratio on BC's; and the score change the cell's lambda change made (paired over "
              "seeds, `lambda_change*.md`).", "",
              "| task | data | expert trajs | U expert / behaviour | error expert / behaviour | Spearman(U, error) on expert | "
-             "lambda | penalty per step on expert states | U policy / behaviour (policy's lambda) | U bc / behaviour | "
+             "lambda | penalty per step on expert states | policy's own transitions: U / behaviour, error mean / p90 | "
+             "U bc / behaviour | "
              "lambda change: paired score change |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rs:
-        pol = "-" if "u_policy_ratio" not in r else f"{r['u_policy_ratio']:.2f}" + (
-            "" if r["policy_lambda"] is None else f" ({r['policy_lambda']:g})")
+        pol = "; ".join(f"{p['u_ratio']:.2f}, {p['error_mean']:.4f} / {p['error_p90']:.4f}"
+                        + ("" if p["lambda"] is None else f" (lambda {p['lambda']:g})") for p in r["policies"]) or "-"
         chg = "-" if "paired_diff" not in r else f"{r['lambda_change']}: {r['paired_diff']:+.3f} ({r['seeds_up']} / {r['seeds']} up)"
         lines.append(f"| {r['env']} | {r['behaviour']} | {r['expert_trajs']} | {f(r['u_ratio'])} | {f(r['error_ratio'])} | "
                      f"{f(r['spearman_expert'])} | {'-' if r['lambda'] is None else format(r['lambda'], 'g')} | "

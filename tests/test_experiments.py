@@ -1566,7 +1566,8 @@ def test_expert_uncertainty_reads_each_cells_per_sample_sets_and_names_the_polic
     (tmp_path / "policies").mkdir()
 
     def report(u_exp, u_beh, e_exp, e_beh, u_pol, sha=None):
-        s = lambda u, e: {"u": {"aleatoric": {"p50": u, "n": 4000, "spearman": 0.8}}, "error": {"p50": e}}  # noqa: E731
+        s = lambda u, e: {"u": {"aleatoric": {"p50": u, "n": 4000, "spearman": 0.8}},  # noqa: E731
+                          "error": {"p50": e, "mean": e, "p90": e}}
         return {"default_estimator": "aleatoric", "source": {"policy_sha256": sha} if sha else {},
                 "sets": {"expert_heldout": s(u_exp, e_exp), "behaviour_heldout": s(u_beh, e_beh)},
                 "policies": {"alg2": s(u_pol, 0.01), "bc": s(2 * u_beh, 0.01)}}
@@ -1593,11 +1594,21 @@ def test_expert_uncertainty_reads_each_cells_per_sample_sets_and_names_the_polic
     assert w["u_ratio"] == pytest.approx(1.2) and w["error_ratio"] == pytest.approx(1.2)
     assert n["u_ratio"] == pytest.approx(22.0) and n["error_ratio"] == pytest.approx(20.0)
     assert n["penalty_on_expert_states"] == pytest.approx(0.05 * 22.0)
-    assert (w["report"], w["policy_lambda"]) == ("cell's policy", 0.05)
-    assert (n["report"], n["policy_lambda"]) == ("replaced policy", 0.0)  # its sha is not the cell's file
-    assert n["u_policy_ratio"] == pytest.approx(2.0) and n["paired_diff"] == pytest.approx(0.12)
+    assert w["report"] == "cell's policy" and n["report"] == "replaced policy"  # n's sha is not the cell's file
+    assert [p["lambda"] for p in w["policies"]] == [0.05] and [p["lambda"] for p in n["policies"]] == [0.0]
+    assert n["policies"][0]["u_ratio"] == pytest.approx(2.0) and n["paired_diff"] == pytest.approx(0.12)
+    # a cell with the report of its own policy and of the one it replaced lists both
+    stale = tmp_path / "cells_stale" / "diagnose" / w3.name
+    stale.mkdir(parents=True)
+    (stale / "uncertainty.json").write_text(json.dumps(report(0.5, 0.01, 0.2, 0.005, 0.03, sha="old")))
+    w = {r["expert_trajs"]: r for r in expert_uncertainty.main(["--out", str(tmp_path / "eu")])["rows"]
+         if r["behaviour"] == "w"}[3]
+    assert w["u_ratio"] == pytest.approx(1.2)  # the held-out sets come from the first report
+    assert [(p["report"], p["u_ratio"]) for p in w["policies"]] == [("cell's policy", pytest.approx(1.5)),
+                                                                    ("replaced policy", pytest.approx(3.0))]
     md = (tmp_path / "eu.md").read_text()
-    assert "| hopper | n | 3 | 22.00 | 20.00 | 0.80 | 0.05 | 1.100 | 2.00 (0) | 2.00 | 0 -> 0.05: +0.120 (2 / 3 up) |" in md
+    assert ("| hopper | n | 3 | 22.00 | 20.00 | 0.80 | 0.05 | 1.100 | 2.00, 0.0100 / 0.0100 (lambda 0) | 2.00 | "
+            "0 -> 0.05: +0.120 (2 / 3 up) |") in md
 
 
 def test_n_cells_take_a_lambda_tuned_on_n_where_one_is_recorded_else_the_w_datas(tmp_path, monkeypatch):
