@@ -76,8 +76,8 @@ def lambda_changes() -> dict:
 
 
 def ratios(rep: dict, estimator: str) -> dict:
-    """U and true one-step error medians on held-out expert / behaviour transitions and on the
-    trained policy's own true-env transitions, with their ratios to the behaviour set's."""
+    """U and true one-step error medians on held-out expert / behaviour transitions, their ratios,
+    Spearman(U, error) on the expert set, and U's ratio on BC's own true-env transitions."""
     sets, pols = rep["sets"], rep.get("policies", {})  # held-out sets: independent of the policy
     u = lambda d: d["u"][estimator]["p50"]  # noqa: E731
     err = lambda d: d["error"]["p50"]  # noqa: E731
