@@ -42,6 +42,7 @@ has() { case " $ROWS " in *" $1 "*) return 0;; esac; return 1; }
 LAM_B=${LAMBDA_BEHAVIOUR:-w}; LAM_SUFFIX=""; [ "$LAM_B" = w ] || LAM_SUFFIX="_$LAM_B"
 data="expert w"; has demos && data="expert expert_det w"
 has lambda && [ "$LAM_B" != w ] && data="$data $LAM_B"
+[ "$ROWS" = lambda ] && [ "$LAM_B" != w ] && data="expert $LAM_B"  # the grid on n alone needs no w data
 # shellcheck disable=SC2086  # a word list
 task_datasets "$ENVS" $data
 run_s=$(( $(left) - PACK ))

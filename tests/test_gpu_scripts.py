@@ -395,6 +395,7 @@ def test_lambda_row_then_runs_the_tasks_cells_with_the_new_choice(tmp_path):
             assert "--behaviour n" in calls[tune[0]] and "tune_penalty_hopper_sample_paper_n.json" in calls[sel[0]]
             assert "--tables table1 --envs hopper" in calls[runs[0]] and "--behaviours n" in calls[runs[0]]
             assert any("mboil_jax.data make --env hopper --kind n" in c for c in calls)  # n's dataset built first
+            assert not any("mboil_jax.data make --env hopper --kind w" in c for c in calls)  # and no w data
             continue
         assert "--behaviour w" in calls[tune[0]]
         assert "tune_penalty_hopper_sample_paper.json" in calls[sel[0]]
