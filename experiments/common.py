@@ -209,6 +209,15 @@ the expert's states is 2-92 times its on-data value (hopper 8-92; 1.1-3 on ``w``
 results/expert_uncertainty.md), so a lambda chosen on ``w`` prices the expert's states differently there"""
 
 
+def choice_bases(env: str, estimator: str, model_step: str, behaviour: str | None) -> tuple[list[str], list[str]]:
+    """The penalty_selection.json keys (before any ``/no-terminate``) a cell's lambda may come
+    from, in order of preference: those tuned on the cell's own data (``OWN_LAMBDA_BEHAVIOURS``;
+    none for ``w``), then the ``w`` data's; each at the paper preset, then the quick preset."""
+    first = f"{env}/{estimator}/{model_step}"
+    own = [f"{first}/{behaviour}", f"{first}/{behaviour}/quick"] if behaviour in OWN_LAMBDA_BEHAVIOURS else []
+    return own, [first, f"{first}/quick"]
+
+
 def tuned_penalty(env: str, estimator: str = "aleatoric", model_step: str = "sample",
                   behaviour: str | None = "w") -> dict | None:
     """The recorded choice for ``env``: {"penalty_coef": lambda, "model_terminate": bool, "key": the
@@ -223,9 +232,8 @@ def tuned_penalty(env: str, estimator: str = "aleatoric", model_step: str = "sam
         return None
     with open(path) as f:
         sel = json.load(f)
-    first = f"{env}/{estimator}/{model_step}"
-    own = [f"{first}/{behaviour}", f"{first}/{behaviour}/quick"] if behaviour in OWN_LAMBDA_BEHAVIOURS else []
-    for base in (*own, first, f"{first}/quick"):
+    own, shared = choice_bases(env, estimator, model_step, behaviour)
+    for base in (*own, *shared):
         terminate = (sel.get("termination", {}).get(base) or {}).get("choice", "terminate") == "terminate"
         key = base if terminate else base + "/no-terminate"
         rec = sel.get("lambda", {}).get(key)
@@ -237,10 +245,11 @@ def tuned_penalty(env: str, estimator: str = "aleatoric", model_step: str = "sam
 def lambda_borrowed(cell: Cell) -> bool:
     """Whether the cell's data should have a lambda of its own (``OWN_LAMBDA_BEHAVIOURS``) and its
     task's choice is the ``w`` data's because none is recorded for that data."""
-    if cell.behaviour not in OWN_LAMBDA_BEHAVIOURS:
+    own, _ = choice_bases(cell.env, "aleatoric", "sample", cell.behaviour)
+    if not own:
         return False
     tuned = tuned_penalty(cell.env, behaviour=cell.behaviour)
-    return tuned is not None and tuned["key"].split("/")[3:4] != [cell.behaviour]
+    return tuned is not None and not any(tuned["key"] == b or tuned["key"].startswith(b + "/") for b in own)
 
 
 def penalty_args(cell: Cell, given: list[str] | tuple[str, ...] = ()) -> list[str]:
