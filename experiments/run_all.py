@@ -5,6 +5,7 @@ time; with ``--run``, runs the missing and stale cells on one GPU within a time 
     python experiments/run_all.py --plan [--tables table1 table2] [--envs hopper]
     python experiments/run_all.py --run --budget-s 3000 [--concurrency 3] [--train-args '...'] [--algos bc] [--behaviours w]
     python experiments/run_all.py --run --ablation TAG --train-args '--expert-demos deterministic' --algos alg2 --behaviours w
+    python experiments/run_all.py --restore 'walker2d-alg2-n-*'
 
 A record is **stale** when a protocol fix since it ran changes what it measures (the
 reasons, ``STALE_CHECKS``): fewer epochs than the paper preset, fewer rollouts than the
@@ -15,6 +16,8 @@ a lambda or model-rollout termination other than the task's tuned choice
 (``results/penalty_selection.json``, ``select_penalty.py``), which is also what ``--run`` gives
 such cells (``common.penalty_args``). A stale record stays in the table (with its marks)
 until its cell is re-run; ``--run`` moves it to ``results/cells_stale/`` when the cell's group starts.
+A set-aside record whose settings are current again (a tuned lambda that came back to the one it
+ran) returns with ``--restore`` (``restore``) instead of re-running its cell.
 
 Estimated GPU seconds (``estimate``): the measured wall time of the most similar recorded
 GPU cell (same task and algorithm, else the same algorithm on another task), that record's
@@ -242,6 +245,82 @@ def set_aside(cell: Cell, reasons: list[str]) -> None:
     atomic_write_json(index, known)
 
 
+def policy_of_record(name: str, record_bytes: bytes) -> bytes | None:
+    """The policy file ``results/policies/<name>.npz`` as the repository held it in a commit whose
+    ``results/cells/<name>.json`` is ``record_bytes`` (the newest such commit), or None where no
+    commit holds both (no repository, a record never committed, a cell without a policy)."""
+    def git(*a, text=True):
+        return subprocess.run(["git", *a], cwd=RESULTS, capture_output=True, text=text)
+
+    blob = subprocess.run(["git", "hash-object", "--stdin"], cwd=RESULTS, input=record_bytes, capture_output=True)
+    log = git("log", "--format=%H", "--", f"cells/{name}.json")
+    if blob.returncode or log.returncode:
+        return None
+    want = blob.stdout.decode().strip()
+    for commit in log.stdout.split():
+        if git("rev-parse", f"{commit}:./cells/{name}.json").stdout.strip() == want:
+            policy = git("show", f"{commit}:./policies/{name}.npz", text=False)
+            return policy.stdout if policy.returncode == 0 else None
+    return None
+
+
+def restore(patterns: list[str]) -> list[str]:
+    """Puts back into ``results/cells/`` each record set aside in ``results/cells_stale/`` for a
+    table cell matching one of ``patterns`` that is current again (no ``stale_reasons`` hold for
+    it now: the task's tuned lambda came back to the one it ran, say) where the cell's record in
+    its place is stale or missing. That record is set aside in turn (``set_aside``, with its
+    reasons); the restored one's diagnose folder comes back with it and its policy file from the
+    commit that recorded it (``policy_of_record``; without one the replaced run's policy file is
+    removed, not left beside a record it does not belong to). Returns the restored cells' names."""
+    from mboil_jax.util.io import atomic_write, atomic_write_json
+
+    cells = {c.name: c for t in TABLES.values() for c in t.cells()}
+    index = os.path.join(STALE, "reasons.json")
+    done = []
+    for name, cell in sorted(cells.items()):
+        old = os.path.join(STALE, f"{name}.json")
+        if not any(fnmatch.fnmatch(name, p) for p in patterns) or not os.path.exists(old):
+            continue
+        with open(old, "rb") as f:
+            raw = f.read()
+        if stale_reasons(json.loads(raw), cell):
+            continue
+        cur = record_path(cell)
+        if os.path.exists(cur):
+            with open(cur) as f:
+                why = stale_reasons(json.load(f), cell)
+            if not why:
+                continue  # the record in place is current too: it stays
+        policy = policy_of_record(name, raw)
+        away_diag = os.path.join(STALE, DIAGNOSE_FOLDER, name)
+        keep_diag = None
+        if os.path.isdir(away_diag):  # out of the way before set_aside puts the replaced run's there
+            keep_diag = os.path.join(STALE, DIAGNOSE_FOLDER, f".{name}.restoring")
+            shutil.rmtree(keep_diag, ignore_errors=True)
+            os.replace(away_diag, keep_diag)
+        os.remove(old)
+        if os.path.exists(cur):
+            set_aside(cell, why)
+        atomic_write(cur, lambda f: f.write(raw))
+        pol = os.path.join(RESULTS, "policies", f"{name}.npz")
+        if policy is not None:
+            atomic_write(pol, lambda f: f.write(policy))
+        elif os.path.exists(pol):
+            os.remove(pol)
+        diag = os.path.join(RESULTS, DIAGNOSE_FOLDER, name)
+        if keep_diag is not None and not os.path.exists(diag):
+            os.makedirs(os.path.dirname(diag), exist_ok=True)
+            os.replace(keep_diag, diag)
+        known = json.load(open(index)) if os.path.exists(index) else {}
+        if name in known and not os.path.exists(old):
+            known.pop(name)
+            atomic_write_json(index, known)
+        print(f"{name}: its set-aside record ({json.loads(raw).get('commit', '?')[:7]}) is current again; restored"
+              + ("" if policy is not None else " (no committed policy file found for it)"), flush=True)
+        done.append(name)
+    return done
+
+
 def run_group(group: list[Cell], runs_root: str, train_args: list[str], deadline: float, tag: str = "") -> int:
     """Runs one group as the table scripts do (one train or batch process, ``common``),
     stopped at ``deadline``; records the cells that finished (as ablations ``tag``, if given).
@@ -331,6 +410,10 @@ def main(argv=None):
     mode.add_argument("--rehome", metavar="CELL", help="move CELL's record (with its policy and diagnose files) "
                       "to the cell whose run it is, where one has no record of its own (a record about to be "
                       "replaced; gpu_unpack.sh); prints that cell's name, or nothing")
+    mode.add_argument("--restore", nargs="+", metavar="PATTERN",
+                      help="put back the set-aside records (results/cells_stale/) of the cells matching these shell "
+                           "patterns that are current again, where the record in their place is stale or missing "
+                           "(that one is set aside instead; ``restore``); prints the restored cells")
     ap.add_argument("--git", action="store_true", help="with --rehome: git mv tracked files")
     ap.add_argument("--tables", nargs="*", default=list(TABLES), choices=list(TABLES))
     ap.add_argument("--envs", nargs="*", default=["hopper", "halfcheetah", "walker2d"])
@@ -365,6 +448,9 @@ def main(argv=None):
         args.runs_root = os.path.join(RUNS, "run_all" + (f"-{args.ablation}" if args.ablation else ""))
     if args.rehome:
         print(rehome(args.rehome, git=args.git) or "")
+        return
+    if args.restore:
+        print(json.dumps({"restored": restore(args.restore)}))
         return
     entries = plan(args.tables, args.envs)
     extra = None

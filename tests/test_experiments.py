@@ -364,6 +364,64 @@ def test_a_record_stands_for_every_cell_whose_setting_it_ran_and_moves_to_it_whe
     assert (tmp_path / "stale" / common.DIAGNOSE_FOLDER / main.name / "uncertainty.json").exists()
 
 
+def test_a_set_aside_record_current_again_is_restored_with_its_own_policy(tmp_path, monkeypatch):
+    """run_all.restore: a cell's set-aside record whose lambda is the tuned one again returns to
+    cells/ with the policy file committed beside it and its diagnose folder; the stale record it
+    replaces is set aside with its reason; nothing moves while the set-aside record is itself stale
+    or the record in place is current; a record never committed comes back without a policy file
+    (the replaced run's is removed, not left beside it)."""
+    import json
+    import subprocess
+
+    import run_all
+    import table1
+
+    cells_dir = _results_in(tmp_path, monkeypatch)
+    sel = tmp_path / common.PENALTY_SELECTION
+    choose = lambda lam: sel.write_text(json.dumps({"lambda": {  # noqa: E731
+        "walker2d/aleatoric/sample": {"choice": 0.2}, "walker2d/aleatoric/sample/n": {"choice": lam}}}))
+    cell, other = table1.cell_of("walker2d", 3, "alg2_n"), table1.cell_of("walker2d", 10, "alg2_n")
+    rec = lambda coef, mean: _record(env="walker2d", behaviour="n", seeds=[0, 1, 2], horizon=10,  # noqa: E731
+                                     penalty="aleatoric", penalty_coef=coef, model_terminate=True, mean=mean,
+                                     commit="abc1234")
+    stale, pols, diag = tmp_path / "stale", tmp_path / "policies", tmp_path / common.DIAGNOSE_FOLDER
+    for d in (stale / common.DIAGNOSE_FOLDER / cell.name, pols, diag / cell.name):
+        d.mkdir(parents=True)
+    git = lambda *a: subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *a], cwd=tmp_path,  # noqa: E731
+                                    check=True, capture_output=True)
+    git("init", "-q")
+    (cells_dir / f"{cell.name}.json").write_text(json.dumps(rec(0.0, 0.78)))
+    (pols / f"{cell.name}.npz").write_bytes(b"policy at lambda 0")
+    git("add", "-A")
+    git("commit", "-qm", "lambda 0")
+    # then lambda 0.2 was chosen and its run replaced the record (the lambda-0 one set aside)
+    os.replace(cells_dir / f"{cell.name}.json", stale / f"{cell.name}.json")
+    (stale / common.DIAGNOSE_FOLDER / cell.name / "diagnose.json").write_text('{"of": "lambda 0"}')
+    (cells_dir / f"{cell.name}.json").write_text(json.dumps(rec(0.2, 0.39)))
+    (pols / f"{cell.name}.npz").write_bytes(b"policy at lambda 0.2")
+    (diag / cell.name / "diagnose.json").write_text('{"of": "lambda 0.2"}')
+    (stale / "reasons.json").write_text(json.dumps({cell.name: [run_all.TUNED_LAMBDA]}))
+    # the uncommitted one: a set-aside lambda-0 record of the 10-trajectory cell, a lambda-0.2 run in place
+    (stale / f"{other.name}.json").write_text(json.dumps(rec(0.0, 0.9)))
+    (cells_dir / f"{other.name}.json").write_text(json.dumps(rec(0.2, 0.5)))
+    (pols / f"{other.name}.npz").write_bytes(b"policy at lambda 0.2")
+    choose(0.2)
+    assert run_all.restore(["walker2d-alg2-n-*"]) == []  # the set-aside records are the stale ones
+    choose(0.0)
+    assert run_all.restore(["walker2d-alg2-n-e3-*"]) == [cell.name]
+    assert json.loads((cells_dir / f"{cell.name}.json").read_text())["mean"] == 0.78
+    assert (pols / f"{cell.name}.npz").read_bytes() == b"policy at lambda 0"
+    assert json.loads((diag / cell.name / "diagnose.json").read_text()) == {"of": "lambda 0"}
+    assert json.loads((stale / f"{cell.name}.json").read_text())["mean"] == 0.39
+    assert json.loads((stale / common.DIAGNOSE_FOLDER / cell.name / "diagnose.json").read_text()) == {"of": "lambda 0.2"}
+    assert json.loads((stale / "reasons.json").read_text())[cell.name] == [run_all.TUNED_LAMBDA]
+    assert run_all.stale_reasons(common.recorded(cell), cell) == []
+    assert run_all.restore(["walker2d-alg2-n-*"]) == [other.name]  # e3's record in place is current: it stays
+    assert json.loads((cells_dir / f"{other.name}.json").read_text())["mean"] == 0.9
+    assert not (pols / f"{other.name}.npz").exists()
+    assert json.loads((cells_dir / f"{cell.name}.json").read_text())["mean"] == 0.78
+
+
 def test_a_finished_run_of_another_lambda_is_not_recorded_as_the_cell(tmp_path, monkeypatch, capsys):
     """run_cell reads a finished run directory's summary as the cell's record only where it ran the
     lambda the cell runs now: a run left from before the task's lambda changed is refused by name."""
