@@ -39,7 +39,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from bc_drift import LEAVE_RUN, first_sustained, nearest_distance  # noqa: E402
-from common import CELLS, RESULTS  # noqa: E402
+from common import CELLS, RESULTS, record_name  # noqa: E402
 from table2 import STARTS, cells  # noqa: E402
 
 POOL_SIZE = 50_000
@@ -77,8 +77,9 @@ def measure(env: str, episodes: int, data_dir) -> dict:
     rng = np.random.default_rng(0)
     modes = {}
     for cell in cells([env], STARTS):
-        rec_path = os.path.join(CELLS, f"{cell.name}.json")
-        pol_path = os.path.join(RESULTS, "policies", f"{cell.name}.npz")
+        name = record_name(cell)  # the file the cell's run was recorded as (another cell's, for a shared run)
+        rec_path = os.path.join(CELLS, f"{name}.json")
+        pol_path = os.path.join(RESULTS, "policies", f"{name}.npz")
         for p in (rec_path, pol_path):
             if not os.path.exists(p):
                 raise SystemExit(f"start_coverage: {p} does not exist (run the Table 2 cell and export its policy first)")
