@@ -6,7 +6,7 @@
 # where gpu_run_all.sh stopped groups before they finished, resume_run_all.tgz.partNN (their
 # directories, in parts; likewise resume_advil_rollouts.tgz.partNN, the advil rollout-count runs
 # stopped at their budget) and resume_tune.tgz.partNN (tune_alg2.py sweeps stopped before they
-# finished: their folders and curves, laid out as WORK_DIR/results; TUNE_PACK, a name pattern such
+# finished, not those whose record has landed: their folders and curves, laid out as WORK_DIR/results; TUNE_PACK, a name pattern such
 # as 'tune_penalty_hopper*', packs only those, about 28 MB each) and, where the pipeline ran with CACHE_OUT=1, cache_models.tgz.partNN (the
 # host's fits of whole datasets, experiments/cache_pack.py, packed again when the cache changes).
 # Each archive is written beside and renamed, so one cut off mid-copy leaves the last complete
@@ -28,7 +28,9 @@ pack() {
   [ -d "$W/results" ] || return 0
   tar czf "$D/.results.tmp" --exclude=results/policies --exclude='*.partial_std*/*' -C "$W" results logs 2>/dev/null \
     && mv -f "$D/.results.tmp" "$D/results.tgz"
-  local sweeps; sweeps=$(cd "$W" && find results -type d -name "${TUNE_PACK:-*}.partial_std*" -prune 2>/dev/null | sort)
+  local sweeps s; sweeps=$(cd "$W" && find results -type d -name "${TUNE_PACK:-*}.partial_std*" -prune 2>/dev/null | sort)
+  # a sweep whose record has landed (RECORD.json beside RECORD.partial_stdS) finished: nothing to resume
+  sweeps=$(for s in $sweeps; do [ -f "$W/${s%.partial_std*}.json" ] || echo "$s"; done)
   if [ -n "$sweeps" ]; then  # tune_alg2.py sweeps stopped before they finished: their models, checkpoints, curves
     # packed again only when a file in them changed (about 28 MB a sweep)
     local files; files="$sweeps $(cd "$W" && for s in $sweeps; do ls "$s.json" 2>/dev/null; done)"  # and their curves

@@ -1,6 +1,7 @@
 """The unattended GPU scripts: they parse, and a bad CACHE_IN stops them before any work."""
 import glob
 import os
+import shutil
 import sys
 import subprocess
 
@@ -94,6 +95,16 @@ def test_pack_then_unpack_moves_cells_and_policies_and_sets_old_records_aside(tm
     assert again().returncode == 0 and (dest / "resume_tune.tgz.part00").stat().st_mtime_ns == first
     (sweep / "checkpoints" / "100" / "state").write_bytes(os.urandom(30_000))
     assert again().returncode == 0 and (dest / "resume_tune.tgz.part00").stat().st_mtime_ns != first
+    # a sweep whose record has landed finished: its folder does not travel (nor crowd out the rest)
+    done_work = tmp_path / "done_work"
+    shutil.copytree(work, done_work)
+    (done_work / "results" / "tune_penalty_hopper_sample_paper.json").write_text('{"grid": []}')
+    finished = tmp_path / "finished"
+    r = subprocess.run(["bash", os.path.join(ROOT, "experiments", "gpu_pack.sh"), str(done_work), str(finished), "30"],
+                       capture_output=True, text=True, timeout=60, env={**os.environ, "PART_SIZE": "20k"})
+    assert r.returncode == 0 and not [f for f in os.listdir(finished) if f.startswith("resume_tune")], os.listdir(finished)
+    with tarfile.open(finished / "results.tgz") as tar:
+        assert "results/tune_penalty_hopper_sample_paper.json" in tar.getnames()
 
     repo = tmp_path / "repo"
     (repo / "experiments" / "results" / "cells").mkdir(parents=True)
