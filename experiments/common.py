@@ -802,6 +802,25 @@ def record_facts(cell: Cell) -> list[str]:
     return facts
 
 
+def committed_policy(name: str, record_bytes: bytes) -> bytes | None:
+    """The policy file ``results/policies/<name>.npz`` as the repository held it in a commit whose
+    ``results/cells/<name>.json`` is ``record_bytes`` (the newest such commit), or None where no
+    commit holds both (no repository, a record never committed, a cell without a policy)."""
+    def git(*a, text=True):
+        return subprocess.run(["git", *a], cwd=RESULTS, capture_output=True, text=text)
+
+    blob = subprocess.run(["git", "hash-object", "--stdin"], cwd=RESULTS, input=record_bytes, capture_output=True)
+    log = git("log", "--format=%H", "--", f"cells/{name}.json")
+    if blob.returncode or log.returncode:
+        return None
+    want = blob.stdout.decode().strip()
+    for commit in log.stdout.split():
+        if git("rev-parse", f"{commit}:./cells/{name}.json").stdout.strip() == want:
+            policy = git("show", f"{commit}:./policies/{name}.npz", text=False)
+            return policy.stdout if policy.returncode == 0 else None
+    return None
+
+
 def measured_this_policy(report: dict, name: str) -> bool:
     """Whether a diagnose report of an exported policy (``source.policy_sha256``) measured the
     cell's policy file now in ``results/policies/<name>.npz``; a report that names no sha (run

@@ -28,6 +28,8 @@ Writes experiments/results/expert_uncertainty.{json,md}. Reads reports only: no 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import os
 import sys
 import time
@@ -38,7 +40,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.dirname(HERE))
 
-from common import RESULTS, load_record, measured_this_policy, record_lambda, recorded  # noqa: E402
+from common import (RESULTS, STALE_FOLDER, committed_policy, load_record, measured_this_policy,  # noqa: E402
+                    record_lambda, recorded)
 
 DIAGNOSE_DIRS = (("diagnose", "cell's policy"), (os.path.join("cells_stale", "diagnose"), "replaced policy"))
 LAMBDA_CHANGE = ("lambda_change.json", "lambda_change_n.json")
@@ -62,8 +65,25 @@ def find_reports(names: list[str]) -> list[tuple[dict, str, float | None]]:
                 which = "cell's policy" if name == names[0] else "replaced policy"
             else:
                 which = "replaced policy"
+                lam = set_aside_lambda(rep, name)
             out.append((rep, which, lam))
     return out
+
+
+def set_aside_lambda(report: dict, name: str) -> float | None:
+    """The lambda of the policy a report of a replaced run measured, where that is known for sure:
+    the report names the policy's sha256 and the set-aside record ``results/cells_stale/<name>.json``
+    was committed with a policy file of that sha (``common.committed_policy``); else None."""
+    sha = (report.get("source") or {}).get("policy_sha256")
+    path = os.path.join(RESULTS, STALE_FOLDER, f"{name}.json")
+    if sha is None or not os.path.exists(path):
+        return None
+    with open(path, "rb") as f:
+        raw = f.read()
+    policy = committed_policy(name, raw)
+    if policy is None or hashlib.sha256(policy).hexdigest() != sha:
+        return None
+    return (record_lambda(json.loads(raw)) or (None, None))[1]
 
 
 def lambda_changes() -> dict:
@@ -133,7 +153,8 @@ def rows() -> list[dict]:
                     stats = policy_stats(prep, est)
                     if stats is None:
                         continue
-                    if plam is None and pwhich == "replaced policy" and ch:
+                    if plam is None and pwhich == "replaced policy" and ch and coef is not None \
+                            and abs(coef - ch["lambda_after"]) < 1e-9:  # the record in place is the change's
                         plam = ch["lambda_before"]
                     r["policies"].append({"report": pwhich, "lambda": plam, **stats})
                 out.append(r)

@@ -59,8 +59,8 @@ import table3
 from mboil_jax.method.variants import VARIANTS
 from mboil_jax.run.config import PRESETS
 from common import (CELLS, DEFAULT_ROLLOUTS, DIAGNOSE_FOLDER, PAPER_EPOCHS, RESULTS, RUNS, STALE_FOLDER, Cell,
-                    constant_penalty, deterministic_demos, batch_groups, epochs_checkpointed, penalised, record_path,
-                    recorded, rollouts_of, run_batch, run_cell, trains_policy, training_dir, tuned_penalty)
+                    committed_policy, constant_penalty, deterministic_demos, batch_groups, epochs_checkpointed,
+                    penalised, record_path, recorded, rollouts_of, run_batch, run_cell, trains_policy, training_dir, tuned_penalty)
 
 TABLES = {"table1": table1, "table2": table2, "table3": table3, "horizon": horizon}
 STALE = os.path.join(RESULTS, STALE_FOLDER)
@@ -245,32 +245,13 @@ def set_aside(cell: Cell, reasons: list[str]) -> None:
     atomic_write_json(index, known)
 
 
-def policy_of_record(name: str, record_bytes: bytes) -> bytes | None:
-    """The policy file ``results/policies/<name>.npz`` as the repository held it in a commit whose
-    ``results/cells/<name>.json`` is ``record_bytes`` (the newest such commit), or None where no
-    commit holds both (no repository, a record never committed, a cell without a policy)."""
-    def git(*a, text=True):
-        return subprocess.run(["git", *a], cwd=RESULTS, capture_output=True, text=text)
-
-    blob = subprocess.run(["git", "hash-object", "--stdin"], cwd=RESULTS, input=record_bytes, capture_output=True)
-    log = git("log", "--format=%H", "--", f"cells/{name}.json")
-    if blob.returncode or log.returncode:
-        return None
-    want = blob.stdout.decode().strip()
-    for commit in log.stdout.split():
-        if git("rev-parse", f"{commit}:./cells/{name}.json").stdout.strip() == want:
-            policy = git("show", f"{commit}:./policies/{name}.npz", text=False)
-            return policy.stdout if policy.returncode == 0 else None
-    return None
-
-
 def restore(patterns: list[str]) -> list[str]:
     """Puts back into ``results/cells/`` each record set aside in ``results/cells_stale/`` for a
     table cell matching one of ``patterns`` that is current again (no ``stale_reasons`` hold for
     it now: the task's tuned lambda came back to the one it ran, say) where the cell's record in
     its place is stale or missing. That record is set aside in turn (``set_aside``, with its
     reasons); the restored one's diagnose folder comes back with it and its policy file from the
-    commit that recorded it (``policy_of_record``; without one the replaced run's policy file is
+    commit that recorded it (``common.committed_policy``; without one the replaced run's policy file is
     removed, not left beside a record it does not belong to). Returns the restored cells' names."""
     from mboil_jax.util.io import atomic_write, atomic_write_json
 
@@ -291,7 +272,7 @@ def restore(patterns: list[str]) -> list[str]:
                 why = stale_reasons(json.load(f), cell)
             if not why:
                 continue  # the record in place is current too: it stays
-        policy = policy_of_record(name, raw)
+        policy = committed_policy(name, raw)
         away_diag = os.path.join(STALE, DIAGNOSE_FOLDER, name)
         keep_diag = None
         if os.path.isdir(away_diag):  # out of the way before set_aside puts the replaced run's there

@@ -1667,6 +1667,32 @@ def test_expert_uncertainty_reads_each_cells_per_sample_sets_and_names_the_polic
     md = (tmp_path / "eu.md").read_text()
     assert ("| hopper | n | 3 | 22.00 | 20.00 | 0.80 | 0.05 | 1.100 | 2.00, 0.0100 / 0.0100 (lambda 0) | 2.00 | "
             "0 -> 0.05: +0.120 (2 / 3 up) |") in md
+    # the replaced policy's lambda is its set-aside record's where that record was committed with a
+    # policy file of the report's sha; a lambda change whose "after" is not the record in place
+    # (its cell came back to the "before" lambda) names no lambda
+    import hashlib
+    import subprocess
+
+    git = lambda *a: subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *a], cwd=tmp_path,  # noqa: E731
+                                    check=True, capture_output=True)
+    old_rec = json.dumps(_record(penalty="aleatoric", penalty_coef=0.2, scores=[0.3] * 3, seeds=[0, 1, 2]))
+    now_rec = (cells_dir / f"{w3.name}.json").read_text()
+    now_pol = (tmp_path / "policies" / f"{w3.name}.npz").read_bytes()
+    git("init", "-q")
+    (cells_dir / f"{w3.name}.json").write_text(old_rec)
+    (tmp_path / "policies" / f"{w3.name}.npz").write_bytes(b"the lambda-0.2 policy")
+    git("add", "-A")
+    git("commit", "-qm", "lambda 0.2")
+    (cells_dir / f"{w3.name}.json").write_text(now_rec)
+    (tmp_path / "policies" / f"{w3.name}.npz").write_bytes(now_pol)
+    (tmp_path / "cells_stale" / f"{w3.name}.json").write_text(old_rec)
+    (stale / "uncertainty.json").write_text(json.dumps(report(
+        0.5, 0.01, 0.2, 0.005, 0.03, sha=hashlib.sha256(b"the lambda-0.2 policy").hexdigest())))
+    rec_n3 = json.loads((cells_dir / f"{n3.name}.json").read_text())
+    (cells_dir / f"{n3.name}.json").write_text(json.dumps({**rec_n3, "penalty_coef": 0.0}))
+    by = {(r["behaviour"], r["expert_trajs"]): r for r in expert_uncertainty.main(["--out", str(tmp_path / "eu")])["rows"]}
+    assert [(p["report"], p["lambda"]) for p in by["w", 3]["policies"]] == [("cell's policy", 0.05), ("replaced policy", 0.2)]
+    assert [p["lambda"] for p in by["n", 3]["policies"]] == [None]
 
 
 def test_n_cells_take_a_lambda_tuned_on_n_where_one_is_recorded_else_the_w_datas(tmp_path, monkeypatch):
