@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Puts what experiments/gpu_pack.sh packed into DEST into this repository: the cell records into
 # results/cells/ (a record already there is first moved, with `git mv`, to results/cells_stale/ if
-# the run set it aside as stale, else to results/cells_collapsed_u/, unless that folder holds one
-# of the same name already; a record byte-equal to the committed one is skipped), the exported
+# the run set it aside as stale, replacing one set aside there before, else to
+# results/cells_collapsed_u/, unless that folder holds one of the same name already; a record
+# byte-equal to the committed one is skipped), the exported
 # policies into results/policies/, new ablation records into results/cells_ablation/, the cells' diagnose reports (json) into
 # results/diagnose/<cell>/; the other results stay unpacked in runs/unpacked/results for
 # the scripts that read them (e.g. finetune_expert.json for protocol.py). Then rebuild the
@@ -37,16 +38,23 @@ for f in "$G"/results/cells/*.json; do
   if [ -f "$here" ] && cmp -s "$f" "$here"; then continue; fi
   case " $STALE_NAMES " in *" ${b%.json} "*) away=cells_stale;; *) away=cells_collapsed_u;; esac
   mkdir -p "experiments/results/$away"
-  replacing=; [ -f "$here" ] && replacing=1
-  if [ -f "$here" ] && [ ! -f "experiments/results/$away/$b" ]; then git mv "$here" "experiments/results/$away/$b"; fi
-  # the replaced record's diagnose measured its run, not the new one: it goes with it (a new
-  # diagnose of the cell, if the run brought one, is copied below)
+  # the replaced record goes away: to cells_stale/ always (one set aside before is in git), to
+  # cells_collapsed_u/ only while that folder has none of the name (it keeps the collapsed-U runs)
+  moved=
+  if [ -f "$here" ] && { [ "$away" = cells_stale ] || [ ! -f "experiments/results/$away/$b" ]; }; then
+    git mv -f "$here" "experiments/results/$away/$b" 2>/dev/null || mv -f "$here" "experiments/results/$away/$b"
+    moved=1
+  fi
+  # the replaced record's diagnose measured its run, not the new one: it goes with that record, or
+  # out of the tree where the record did not move (a new diagnose, if the run brought one, is copied below)
   diag="experiments/results/diagnose/${b%.json}"
-  if [ -n "$replacing" ] && [ -d "$diag" ]; then
+  if [ -z "$moved" ] && [ -f "$here" ] && [ -d "$diag" ]; then
+    git rm -rq "$diag" 2>/dev/null || rm -rf "$diag"
+  elif [ -n "$moved" ] && [ -d "$diag" ]; then
     mkdir -p "experiments/results/$away/diagnose"; rm -rf "experiments/results/$away/diagnose/${b%.json}"
     git mv "$diag" "experiments/results/$away/diagnose/" 2>/dev/null || mv "$diag" "experiments/results/$away/diagnose/"
   fi
-  cp "$f" "$here"; echo "cell $b (a replaced record goes to $away/)"
+  cp "$f" "$here"; echo "cell $b${moved:+ (the record it replaced went to $away/)}"
 done
 for f in "$G"/results/cells_ablation/*.json; do  # ablation records (run_all.py --ablation): new ones only
   [ -f "$f" ] || continue; here="experiments/results/cells_ablation/$(basename "$f")"

@@ -466,3 +466,45 @@ def test_advil_rollouts_packs_the_stopped_runs_and_a_later_run_resumes_them(tmp_
     assert (tmp_path / "w2" / "repo" / "runs" / "advil_rollouts" / "hopper_r5000" / "checkpoints" / "7").is_dir()
     trains = [c for c in argv_log.read_text().splitlines() if "mboil_jax.train" in c]
     assert len(trains) == 2 and all("--resume" in c for c in trains)
+
+
+def test_unpack_sets_the_replaced_record_aside_over_an_older_one_with_its_own_diagnose(tmp_path):
+    """A stale record replaced by a run goes to cells_stale/ even where a record set aside before
+    has that name (the older one stays in git), so the folder's record and its diagnose report are
+    of the same run: the diagnose of the run just replaced, not of the one before it."""
+    import io
+    import json
+    import tarfile
+
+    repo = tmp_path / "repo"
+    res = repo / "experiments" / "results"
+    name = "hopper-alg2-w-e3-expert-h10"
+    for d in ("cells", "cells_stale/diagnose/" + name, "diagnose/" + name):
+        (res / d).mkdir(parents=True)
+    for s in os.listdir(os.path.join(ROOT, "experiments")):
+        if s.endswith((".sh", ".py")) or s == "paper_reference.json":
+            (repo / "experiments" / s).write_text(open(os.path.join(ROOT, "experiments", s)).read())
+    (res / "cells" / f"{name}.json").write_text('{"run": "second"}')
+    (res / "diagnose" / name / "uncertainty.json").write_text('{"of": "second"}')
+    (res / "cells_stale" / f"{name}.json").write_text('{"run": "first"}')
+    (res / "cells_stale" / "diagnose" / name / "uncertainty.json").write_text('{"of": "first"}')
+    (res / "cells_stale" / "reasons.json").write_text(json.dumps({name: ["old reason"]}))
+    _git(repo, "init", "-q")
+    _git(repo, "add", ".")
+    _git(repo, "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "two runs")
+    dest = tmp_path / "dest"
+    dest.mkdir()
+    with tarfile.open(dest / "results.tgz", "w:gz") as tar:
+        for path, blob in ((f"results/cells/{name}.json", b'{"run": "third"}'),
+                           ("results/cells_stale/reasons.json", json.dumps({name: ["lambda"]}).encode())):
+            info = tarfile.TarInfo(path)
+            info.size = len(blob)
+            tar.addfile(info, io.BytesIO(blob))
+    r = subprocess.run(["bash", str(repo / "experiments" / "gpu_unpack.sh"), str(dest)], capture_output=True,
+                       text=True, timeout=120, cwd=repo)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((res / "cells" / f"{name}.json").read_text()) == {"run": "third"}
+    assert json.loads((res / "cells_stale" / f"{name}.json").read_text()) == {"run": "second"}
+    assert json.loads((res / "cells_stale" / "diagnose" / name / "uncertainty.json").read_text()) == {"of": "second"}
+    assert json.loads((res / "cells_stale" / "reasons.json").read_text())[name] == ["lambda"]
+    assert not (res / "diagnose" / name).exists()
