@@ -154,9 +154,7 @@ def test_unpack_moves_a_replaced_record_to_the_cell_whose_run_it_is(tmp_path):
     """Walker2d's tuned lambda became 0.2: its Table 1 record at lambda 0 is the horizon study's
     lambda-0 run, so when the new Table 1 record comes back the old one moves (git mv, with its
     policy) to that cell instead of to a folder of replaced records."""
-    import io
     import json
-    import tarfile
 
     repo = tmp_path / "repo"
     res = repo / "experiments" / "results"
@@ -178,16 +176,7 @@ def test_unpack_moves_a_replaced_record_to_the_cell_whose_run_it_is(tmp_path):
                 "results": {"alg2": {"uncertainty_mean": [0.06, 0.07], "model_fits": fits}}}
     (res / "cells" / f"{name}.json").write_text(json.dumps(record(0.0)))
     (res / "policies" / f"{name}.npz").write_bytes(b"lambda 0")
-    _git(repo, "init", "-q")
-    _git(repo, "add", ".")
-    _git(repo, "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "old")
-    dest = tmp_path / "dest"
-    dest.mkdir()
-    with tarfile.open(dest / "results.tgz", "w:gz") as tar:
-        blob = json.dumps(record(0.2)).encode()
-        info = tarfile.TarInfo(f"results/cells/{name}.json")
-        info.size = len(blob)
-        tar.addfile(info, io.BytesIO(blob))
+    dest = _committed_with_collection(repo, tmp_path / "dest", {f"results/cells/{name}.json": json.dumps(record(0.2)).encode()})
     r = subprocess.run(["bash", str(repo / "experiments" / "gpu_unpack.sh"), str(dest)], capture_output=True,
                        text=True, timeout=120, cwd=repo)
     assert r.returncode == 0, r.stderr
@@ -472,9 +461,7 @@ def test_unpack_sets_the_replaced_record_aside_over_an_older_one_with_its_own_di
     """A stale record replaced by a run goes to cells_stale/ even where a record set aside before
     has that name (the older one stays in git), so the folder's record and its diagnose report are
     of the same run: the diagnose of the run just replaced, not of the one before it."""
-    import io
     import json
-    import tarfile
 
     repo = tmp_path / "repo"
     res = repo / "experiments" / "results"
@@ -489,17 +476,9 @@ def test_unpack_sets_the_replaced_record_aside_over_an_older_one_with_its_own_di
     (res / "cells_stale" / f"{name}.json").write_text('{"run": "first"}')
     (res / "cells_stale" / "diagnose" / name / "uncertainty.json").write_text('{"of": "first"}')
     (res / "cells_stale" / "reasons.json").write_text(json.dumps({name: ["old reason"]}))
-    _git(repo, "init", "-q")
-    _git(repo, "add", ".")
-    _git(repo, "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "two runs")
-    dest = tmp_path / "dest"
-    dest.mkdir()
-    with tarfile.open(dest / "results.tgz", "w:gz") as tar:
-        for path, blob in ((f"results/cells/{name}.json", b'{"run": "third"}'),
-                           ("results/cells_stale/reasons.json", json.dumps({name: ["lambda"]}).encode())):
-            info = tarfile.TarInfo(path)
-            info.size = len(blob)
-            tar.addfile(info, io.BytesIO(blob))
+    dest = _committed_with_collection(repo, tmp_path / "dest", {f"results/cells/{name}.json": b'{"run": "third"}',
+                                                                "results/cells_stale/reasons.json":
+                                                                json.dumps({name: ["lambda"]}).encode()})
     r = subprocess.run(["bash", str(repo / "experiments" / "gpu_unpack.sh"), str(dest)], capture_output=True,
                        text=True, timeout=120, cwd=repo)
     assert r.returncode == 0, r.stderr
@@ -508,3 +487,21 @@ def test_unpack_sets_the_replaced_record_aside_over_an_older_one_with_its_own_di
     assert json.loads((res / "cells_stale" / "diagnose" / name / "uncertainty.json").read_text()) == {"of": "second"}
     assert json.loads((res / "cells_stale" / "reasons.json").read_text())[name] == ["lambda"]
     assert not (res / "diagnose" / name).exists()
+
+
+def _committed_with_collection(repo, dest, members: dict):
+    """Commits ``repo`` as it is and writes ``dest/results.tgz`` (gpu_pack.sh's layout) holding
+    ``members`` ({path in the archive: bytes}); returns ``dest``."""
+    import io
+    import tarfile
+
+    _git(repo, "init", "-q")
+    _git(repo, "add", ".")
+    _git(repo, "-c", "user.email=t@t", "-c", "user.name=t", "commit", "-qm", "before the collection")
+    dest.mkdir()
+    with tarfile.open(dest / "results.tgz", "w:gz") as tar:
+        for path, blob in members.items():
+            info = tarfile.TarInfo(path)
+            info.size = len(blob)
+            tar.addfile(info, io.BytesIO(blob))
+    return dest
