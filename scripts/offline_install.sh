@@ -4,6 +4,10 @@
 # Usage: scripts/offline_install.sh WHEELDIR [TARGET]
 #   TARGET: optional folder for `pip install --target` (then add it to PYTHONPATH);
 #           default: the current environment.
+#   OFFLINE_OPTIONAL="DIST ...": distributions that may be absent from WHEELDIR (skipped with a
+#           line saying so instead of failing), e.g. "mujoco-mjx brax jaxopt ml-collections trimesh"
+#           for a job that never steps MJX: Algorithm 2, BC and the offline baselines evaluate in
+#           C MuJoCo; Adversarial IL and the MJX conformance tests need them.
 set -euo pipefail
 dir=${1:?usage: scripts/offline_install.sh WHEELDIR [TARGET]}
 target=${2:-}
@@ -21,7 +25,12 @@ for entry in "${pkgs[@]}"; do
   if python3 -c "import $mod" >/dev/null 2>&1; then echo "present: $dist"; continue; fi
   norm=$(echo "$dist" | tr '-' '_'); lower=$(echo "$norm" | tr 'A-Z' 'a-z')
   w=$(ls "$dir"/${norm}-*.whl "$dir"/${lower}-*.whl "$dir"/${dist}-*.whl 2>/dev/null | head -n 1 || true)
-  [ -n "$w" ] || { echo "offline_install: no wheel for missing package '$dist' in $dir" >&2; exit 2; }
+  if [ -z "$w" ]; then
+    case " ${OFFLINE_OPTIONAL:-} " in
+      *" $dist "*) echo "skipped (optional, no wheel in $dir): $dist"; continue;;
+    esac
+    echo "offline_install: no wheel for missing package '$dist' in $dir" >&2; exit 2
+  fi
   wheels+=("$w")
 done
 args=(-q --no-index --no-deps --no-compile --no-cache-dir)
