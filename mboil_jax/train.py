@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from mboil_jax.envs import resolve_true_env_sim
 from mboil_jax.errors import RunFault, UserError
 from mboil_jax.method.lanes import slice_lanes
 from mboil_jax.method.variants import POLICY_TRAINING, variant
@@ -81,7 +82,8 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
     run_dirs = [prepare_run_dir(c) for c in cfgs]
     work_dir = run_dirs[0]
     if multi:
-        rundir.prepare(batch_dir, "batch.json", [c.identity() for c in cfgs], base.resume, base.overwrite)
+        rundir.prepare(batch_dir, "batch.json", [c.identity() for c in cfgs], base.resume, base.overwrite,
+                       TrainConfig.identity_defaults())
         work_dir = batch_dir
     t_start = time.time()
     commit = git_commit()  # the code this run executes (read now: the checkout may move on while it runs)
@@ -189,6 +191,7 @@ def _run_locked(cfgs: list[TrainConfig], batch_dir: str | None, multi: bool) -> 
             "start_states": c.start_states, "horizon": c.horizon, "penalty": c.penalty,
             "penalty_coef": c.penalty_coef, "penalty_scale": c.penalty_scale, "epochs": c.epochs,
             "rollouts": c.rollouts, "model_step": c.model_step, "model_terminate": c.model_terminate,
+            **({"true_env_sim": resolve_true_env_sim(c.true_env_sim)} if v.rollouts == "true_env" else {}),
             "wall_s": round(wall + (method.get("earlier_processes_wall_s") or 0.0), 1),
             "wall_phases_s": wall_phases(t_start, clock, method), "device": device_name(),
             **resumed_record(method),

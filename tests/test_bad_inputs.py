@@ -1,6 +1,7 @@
 """The CLI meets bad input with one clear line, exit code 2, and writes nothing;
 numerical faults stop the run naming the quantity; SIGINT keeps a checkpoint."""
 
+import json
 import os
 import signal
 import subprocess
@@ -215,3 +216,30 @@ def test_two_processes_building_the_same_dataset_end_with_one_valid_file(tmp_pat
     ds = load_dataset(str(tmp_path / files[0]), env="hopper")
     assert len(ds) == 4000
 
+
+
+def test_a_run_started_before_a_config_field_existed_resumes_only_at_that_fields_default(tmp_path):
+    """rundir.prepare with the config's defaults: a stored identity lacking a field (added since the
+    run started) counts as that field's default, so --resume goes on at the default and is refused
+    with the field named where the new run sets it otherwise; a changed existing field is still
+    refused."""
+    from mboil_jax.errors import UserError
+    from mboil_jax.run import rundir
+    from mboil_jax.run.config import TrainConfig
+
+    cfg = TrainConfig(algo="advil", preset="paper")
+    old = cfg.identity()
+    del old["true_env_sim"]
+    d = tmp_path / "run"
+    d.mkdir()
+    (d / "config.json").write_text(json.dumps(old))
+    defaults = TrainConfig.identity_defaults()
+    rundir.prepare(str(d), "config.json", cfg.identity(), True, False, defaults)  # resumes
+    with pytest.raises(UserError, match="true_env_sim"):
+        rundir.prepare(str(d), "config.json", TrainConfig(algo="advil", preset="paper", true_env_sim="mjx").identity(),
+                       True, False, defaults)
+    with pytest.raises(UserError, match="different config"):
+        rundir.prepare(str(d), "config.json", cfg.identity(), True, False)  # without the defaults: refused
+    with pytest.raises(UserError, match="horizon"):
+        rundir.prepare(str(d), "config.json", TrainConfig(algo="advil", preset="paper", horizon=5).identity(),
+                       True, False, defaults)

@@ -326,12 +326,16 @@ def test_bad_arguments_exit_2_and_write_nothing(assets, tmp_path, extra, needle)
 @pytest.mark.parametrize("algo", ["bc", "advil", "alg1", "alg2_expert", "offline_rl"])
 def test_every_algorithm_runs_end_to_end(assets, tmp_path, algo):
     run_dir = str(tmp_path / "run")
-    small = ["--rollouts", "16", "--horizon", "3"] if algo == "advil" else []  # MJX on CPU is slow
+    small = ["--rollouts", "16", "--horizon", "3"] if algo == "advil" else []
     p = subprocess.run(train_cmd(assets, run_dir, "--algo", algo, "--epochs", "2", "--seeds", "0", *small),
                        env=cli_env(assets, str(tmp_path)), capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr[-3000:]
     s = json.load(open(os.path.join(run_dir, "summary.json")))
     assert s["algo"] == algo and len(s["scores"]) == 1 and np.isfinite(s["scores"][0])
+    if algo == "advil":  # on the CPU, auto rolls out in C MuJoCo; other algorithms record no simulator
+        assert s["true_env_sim"] == "mujoco"
+    else:
+        assert "true_env_sim" not in s
     if algo == "alg2_expert":
         assert s["behaviour"] == "none" and "falls back to 'expert'" in p.stdout
     if algo == "offline_rl":

@@ -5,7 +5,9 @@ Two simulators implement each task from one definition (``tasks``):
 * ``make(name)`` -> :class:`MjxEnv`, MJX, jittable/vmappable, Brax ``Env`` interface
   (GPU, and anything that must run inside a jitted function);
 * ``make_cpu(name, num_envs)`` -> :class:`CpuVecEnv`, C MuJoCo in float64, bit-identical
-  to Gymnasium, threaded over the batch (the evaluator's path on CPU).
+  to Gymnasium, threaded over the batch (the evaluator's path on CPU);
+* ``make_true_env(name, sim)`` -> the simulator Adversarial IL rolls out in: ``MjxEnv`` or
+  :class:`HostMujocoEnv` (C MuJoCo behind ``jax.pure_callback``, jittable like MJX).
 """
 
 from mboil_jax.envs.tasks import TASKS, TaskSpec, get_task, termination_obs, is_healthy_obs, observation
@@ -19,6 +21,31 @@ def make(name: str, **kwargs):
     from mboil_jax.envs.mjx_env import MjxEnv
 
     return MjxEnv(name, **kwargs)
+
+
+TRUE_ENV_SIMS = ("auto", "mjx", "mujoco")
+
+
+def resolve_true_env_sim(sim: str) -> str:
+    """``auto`` -> ``mujoco`` where JAX's default backend is the CPU (C MuJoCo steps hopper
+    ~15x faster there than MJX: ``benchmarks/true_env_sim.py``), else ``mjx``."""
+    if sim not in TRUE_ENV_SIMS:
+        raise ValueError(f"true-env simulator must be one of {TRUE_ENV_SIMS}, got {sim!r}")
+    if sim != "auto":
+        return sim
+    import jax
+
+    return "mujoco" if jax.default_backend() == "cpu" else "mjx"
+
+
+def make_true_env(name: str, sim: str = "auto"):
+    """The jittable true environment for ``name`` on simulator ``sim`` (``TRUE_ENV_SIMS``):
+    ``MjxEnv`` (float32 MJX) or ``HostMujocoEnv`` (float64 C MuJoCo, Gymnasium's trajectories)."""
+    if resolve_true_env_sim(sim) == "mjx":
+        return make(name)
+    from mboil_jax.envs.host_env import HostMujocoEnv
+
+    return HostMujocoEnv(name)
 
 
 def make_gymnasium(name: str, time_limit: int | None = None):
@@ -76,6 +103,9 @@ __all__ = [
     "get_task",
     "make",
     "make_cpu",
+    "make_true_env",
+    "resolve_true_env_sim",
+    "TRUE_ENV_SIMS",
     "make_gymnasium",
     "observation",
     "termination_obs",

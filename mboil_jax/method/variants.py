@@ -59,10 +59,10 @@ VARIANTS: dict[str, Variant] = {v.name: v for v in (
             "penalty and a BC term"),
     Variant("bc", "behavioural cloning on the expert trajectories", trains_policy=False, bc_term=False,
             penalised=False),
-    Variant("advil", "Adversarial IL: Algorithm 2's loop with rollouts in the true MJX env (no model, no penalty)",
+    Variant("advil", "Adversarial IL: Algorithm 2's loop with rollouts in the true env (MJX or C MuJoCo: --true-env-sim; no model, no penalty)",
             rollouts="true_env", penalised=False),
     Variant("advil_episodes", "Adversarial IL as the authors' public code collects it (rollout_real_ppo): whole "
-            "episodes in the true MJX env from its reset distribution d0, reset on termination; the same env steps "
+            "episodes in the true env from its reset distribution d0, reset on termination; the same env steps "
             "per epoch as advil (--rollouts x --horizon, as copies of --episode-steps steps)",
             rollouts="true_env", episodes_from_reset=True, penalised=False),
     Variant("alg1", "Algorithm 1: a state-action discriminator, no BC term", disc_input="state_action",

@@ -36,6 +36,10 @@ DEFAULT_PENALTY_COEF = {("aleatoric", "data"): 0.05, ("disagreement", "data"): 0
                         ("aleatoric_norm", "none"): 0.05, ("disagreement_norm", "none"): 0.05}
 
 
+NOT_IDENTITY = ("run_dir", "resume", "overwrite", "progress", "data_dir")
+"""``TrainConfig`` fields that say where or how a run is shown, not what it computes"""
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """Train an imitation policy from a few expert trajectories plus behaviour data."""
@@ -43,7 +47,7 @@ class TrainConfig:
     env: Literal["hopper", "halfcheetah", "walker2d"] = "hopper"
     algo: AlgoName = "alg2"
     """alg2: Algorithm 2 (model-based adversarial IL + BC); bc: behavioural cloning;
-    advil: Algorithm 2's loop with rollouts in the true MJX env (no model, no penalty);
+    advil: Algorithm 2's loop with rollouts in the true env (--true-env-sim; no model, no penalty);
     advil_episodes: advil with whole episodes from the env's reset distribution (the authors'
     public variant, --episode-steps); alg1: state-action discriminator, no BC term; alg2_expert: Algorithm 2 with T_l fitted
     on the given expert trajectories only, rollouts from expert states; offline_rl: PPO in
@@ -84,6 +88,10 @@ class TrainConfig:
     """--algo advil_episodes: the steps each env copy runs per epoch (default: the task's
     1000-step episode limit, whole episodes); the copies are --rollouts x --horizon /
     episode_steps, so an epoch holds as many env steps as advil's"""
+    true_env_sim: Literal["auto", "mjx", "mujoco"] = "auto"
+    """the simulator of --algo advil / advil_episodes rollouts: mjx (float32 MJX, vmapped on
+    the accelerator), mujoco (float64 C MuJoCo on the host's cores, Gymnasium's trajectories,
+    the evaluator's simulator) or auto: mujoco where JAX runs on the CPU, else mjx"""
     disc_clip: float = 0.05
     disc_loss: Literal["gail", "ipm"] = "gail"
     preset: Literal["quick", "paper"] = "quick"
@@ -168,10 +176,17 @@ class TrainConfig:
     def default_run_dir(self) -> str:
         return f"runs/{self.env}-{self.algo}-{self.behaviour}-e{self.expert_trajs}"
 
+    @staticmethod
+    def identity_defaults() -> dict:
+        """Every field's default (``rundir.prepare``: a field missing from an older run's
+        stored identity counts as this)."""
+        return {f.name: f.default for f in dataclasses.fields(TrainConfig)
+                if f.default is not dataclasses.MISSING and f.name not in NOT_IDENTITY}
+
     def identity(self) -> dict:
         """The fields that define a run's results (not where or how it is displayed)."""
         d = dataclasses.asdict(self.resolved())
-        for k in ("run_dir", "resume", "overwrite", "progress", "data_dir"):
+        for k in NOT_IDENTITY:
             d.pop(k)
         d["seeds"] = list(d["seeds"])
         return d

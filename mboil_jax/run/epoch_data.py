@@ -176,5 +176,5 @@ def prepare_model_based(cfg, expert, behaviour, subsets, ac, task, say, run_dir=
                                     episode_envs=n_envs, episode_length=n_steps)
     algo = Algorithm2(d, a, dyn, ac, epoch_cfg, PPOConfig(),
                       DiscConfig(loss=cfg.disc_loss, clip=cfg.disc_clip), reward_model=reward_model,
-                      true_env=envs.make(cfg.env) if v.rollouts == "true_env" else None)
+                      true_env=envs.make_true_env(cfg.env, cfg.true_env_sim) if v.rollouts == "true_env" else None)
     return algo, data, fit_infos

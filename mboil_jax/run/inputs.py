@@ -57,7 +57,7 @@ def prepare_run_dir(cfg: TrainConfig) -> str:
     from mboil_jax.run import rundir
 
     run_dir = cfg.run_dir or cfg.default_run_dir
-    rundir.prepare(run_dir, "config.json", cfg.identity(), cfg.resume, cfg.overwrite)
+    rundir.prepare(run_dir, "config.json", cfg.identity(), cfg.resume, cfg.overwrite, TrainConfig.identity_defaults())
     return run_dir
 
 

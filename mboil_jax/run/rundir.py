@@ -107,13 +107,19 @@ class RunDirLock:
         self.held, self.created = [], []
 
 
-def prepare(run_dir: str, name: str, identity, resume: bool, overwrite: bool) -> None:
+def prepare(run_dir: str, name: str, identity, resume: bool, overwrite: bool,
+            defaults: dict | None = None) -> None:
     """Refuses a directory holding another run (or this one without --resume);
-    ``overwrite`` empties it, keeping the lock."""
+    ``overwrite`` empties it, keeping the lock. ``defaults``: field -> default of the config;
+    a field the stored identity lacks (added to the config since that run started) counts
+    as its default, so such a run resumes where the new field is left at its default."""
     cfg_path = os.path.join(run_dir, name)
     if os.path.exists(cfg_path):
         with open(cfg_path) as f:
             old = json.load(f)
+        if defaults:
+            fill = lambda o: {**{k: dv for k, dv in defaults.items() if k not in o}, **o} if isinstance(o, dict) else o  # noqa: E731
+            old = [fill(o) for o in old] if isinstance(old, list) else fill(old)
         if overwrite:
             for entry in os.listdir(run_dir):
                 if entry != LOCK:
