@@ -6,11 +6,12 @@ vmapped over ``--lanes`` seeds, warm, on ``mjx`` (``MjxEnv``) and ``mujoco``
 (``HostMujocoEnv``). Start states are Gymnasium reset states advanced 50 random-action
 steps, so the bodies are moving and in contact as in behaviour data.
 
-    python benchmarks/true_env_sim.py [--envs hopper walker2d halfcheetah] [--rollouts 1000] [--lanes 1] [--horizon 10] [--sims mjx mujoco]
+    python benchmarks/true_env_sim.py [--envs hopper walker2d halfcheetah] [--rollouts 1000] [--lanes 1] [--horizon 10] [--sims mjx mujoco] [--floor]
 
 Last line: JSON ``{"hopper": {"mjx_steps_per_s": S, "mujoco_steps_per_s": S,
-"mujoco_over_mjx": R, "mjx_compile_s": T, ...}, ...}``; steps are env steps (lanes x N x H
-per call), per second of warm wall time.
+"mujoco_over_mjx": R, "mjx_compile_s": T, "floor_steps_per_s": F (with --floor), ...}, ...}``;
+steps are env steps (lanes x N x H per call), per second of warm wall time; the floor is
+``CpuVecEnv`` stepping as many copies under random actions, without JAX.
 """
 
 from __future__ import annotations
@@ -39,6 +40,26 @@ def start_states(name: str, n: int, seed: int = 0) -> np.ndarray:
     out = np.concatenate([env.qpos, env.qvel], 1).astype(np.float32)
     env.close()
     return out
+
+
+def stepping_floor(name: str, n: int, steps: int, seed: int = 0) -> float:
+    """Env steps/s of ``CpuVecEnv`` alone (no JAX): ``n`` copies under random actions, reset on
+    a fall; the rate the callback path can at best reach."""
+    from mboil_jax.envs import make_cpu
+
+    env = make_cpu(name, num_envs=n)
+    rng = np.random.default_rng(seed)
+    env.reset(rng)
+    acts = rng.uniform(-1, 1, size=(steps, n, env.action_size))
+    t = time.perf_counter()
+    for k in range(steps):
+        r = env.step(acts[k])
+        done = r.terminated | r.truncated
+        if done.any():
+            env.reset_where(done, rng)
+    el = time.perf_counter() - t
+    env.close()
+    return n * steps / el
 
 
 def time_sim(name: str, sim: str, starts, lanes: int, horizon: int, repeats: int) -> dict:
@@ -86,6 +107,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--lanes", type=int, default=1)
     ap.add_argument("--horizon", type=int, default=10)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--floor", action="store_true",
+                    help="also time CpuVecEnv alone at lanes x rollouts copies (key floor_steps_per_s)")
     args = ap.parse_args(argv)
     import jax
 
@@ -98,6 +121,9 @@ def main(argv=None) -> dict:
             row.update({f"{sim}_{k}": round(v, 3) for k, v in r.items()})
             print(f"{name} {sim}: {r['steps_per_s']:,.0f} env steps/s ({r['call_s']:.2f} s a call of "
                   f"{args.lanes} x {args.rollouts} x {args.horizon}; compile {r['compile_s']:.1f} s)", flush=True)
+        if args.floor:
+            row["floor_steps_per_s"] = round(stepping_floor(name, args.lanes * args.rollouts, args.horizon * args.repeats), 1)
+            print(f"{name} CpuVecEnv alone: {row['floor_steps_per_s']:,.0f} env steps/s", flush=True)
         if "mjx_steps_per_s" in row and "mujoco_steps_per_s" in row:
             row["mujoco_over_mjx"] = round(row["mujoco_steps_per_s"] / row["mjx_steps_per_s"], 2)
         out[name] = row

@@ -26,6 +26,7 @@ row marked ``pending`` with the command that produces it.
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 import sys
@@ -303,10 +304,24 @@ def demo_rows(tunes: list[dict] | None) -> list[dict]:
 ROLLOUT_CHANGE = "adversarial IL rollouts"
 ROLLOUT_SHORT = "adversarial IL rollouts (shortened epochs)"
 ROLLOUTS_FILE = "advil_rollouts.json"
+ROLLOUTS_PATTERN = "advil_rollouts*.json"
+"""every summarise_runs.py file of advil rollout-count runs (e.g. ``advil_rollouts_cpu.json``
+beside the GPU pair's ``advil_rollouts.json``); each gives its own rows"""
 ROLLOUTS_BEFORE, ROLLOUTS_AFTER = 1000, 5000
+SIMULATOR_NAMES = {"mjx": "MJX", "mujoco": "C MuJoCo"}
 
 
-def rollout_rows(runs: list[dict] | None) -> list[dict]:
+def simulator(run: dict) -> str:
+    """The simulator an advil run stepped: its record's ``true_env_sim``; MJX for runs recorded
+    before that field (every advil run then rolled out in MJX)."""
+    return run.get("true_env_sim") or "mjx"
+
+
+def rollout_files() -> list[str]:
+    return sorted(os.path.basename(p) for p in glob.glob(os.path.join(RESULTS, ROLLOUTS_PATTERN)))
+
+
+def rollout_rows(runs: list[dict] | None, source: str = ROLLOUTS_FILE) -> list[dict]:
     """Adversarial IL with 1000 vs 5000 rollouts per epoch on tuning seeds.
 
     ``runs``: summarise_runs.py rows (each with its run's ``config``). A 1000-rollout run and a
@@ -317,8 +332,8 @@ def rollout_rows(runs: list[dict] | None) -> list[dict]:
     rows = []
     usable = [r for r in runs or [] if r.get("config") and r["config"]["algo"] == "advil" and r["env"] in ENVS]
 
-    def other(r):  # the run's settings but the rollout count
-        return {k: v for k, v in r["config"].items() if k != "rollouts"}
+    def other(r):  # the run's settings but the rollout count, with the simulator it stepped
+        return {**{k: v for k, v in r["config"].items() if k != "rollouts"}, "simulator": simulator(r)}
     for after in usable:
         ca = after["config"]
         if ca["rollouts"] != ROLLOUTS_AFTER:
@@ -332,11 +347,12 @@ def rollout_rows(runs: list[dict] | None) -> list[dict]:
         rows.append({
             "change": ROLLOUT_CHANGE if paper else ROLLOUT_SHORT, "env": ca["env"],
             "setting": f"advil, behaviour {ca['behaviour']}, {ca['expert_trajs']} trajectories ({ca['expert_demos']}), "
-                       f"preset {ca['preset']}, {ca['epochs']} epochs, horizon {ca['horizon']}, policy std {ca['policy_std']:g}",
+                       f"preset {ca['preset']}, {ca['epochs']} epochs, horizon {ca['horizon']}, policy std {ca['policy_std']:g}, "
+                       f"simulator {SIMULATOR_NAMES[simulator(after)]}",
             "before": f"--rollouts {ROLLOUTS_BEFORE}", "after": f"{ROLLOUTS_AFTER} rollouts per epoch (the default)",
             "metric": "normalised score at the end of training, mean over the tuning seeds",
             "tuning_seeds": paired(sb, sa, seeds, after.get("bc_scores")),
-            "runs": [prov(before, ROLLOUTS_FILE), prov(after, ROLLOUTS_FILE)]})
+            "runs": [prov(before, source), prov(after, source)]})
     return rows
 
 
@@ -440,7 +456,7 @@ def main() -> None:
     t0 = time.time()
     ft = load("finetune_expert.json")
     rows = (bc_rows(load("bc_demos.json")) + finetune_rows(ft) + fit_rows(ft) + fit_score_rows(load_dir(FIT_SCORE_DIR))
-            + demo_rows(load_dir(DEMO_DIR)) + rollout_rows(load(ROLLOUTS_FILE)) + length_rows(load("training_length.json")))
+            + demo_rows(load_dir(DEMO_DIR)) + [r for name in rollout_files() for r in rollout_rows(load(name), name)] + length_rows(load("training_length.json")))
     # a pending entry with ``done_by_rows`` leaves the list once its rows cover every task
     pending = [x for x in PENDING if {r["env"] for r in rows if r["change"] == x.get("done_by_rows")} < set(ENVS)]
     from mboil_jax.util.io import atomic_write_json, atomic_write_text

@@ -50,7 +50,7 @@ def main():
                      "evals": [(e["epoch"], float(np.mean(e["scores"]))) for e in res.get("evals", [])],
                      "command": s["command"], "commit": s["commit"], "device": s["device"], "wall_s": s["wall_s"],
                      "expert_sha256": s.get("expert_sha256"), "behaviour_sha256": s.get("behaviour_sha256"),
-                     "config": cfg})
+                     "true_env_sim": s.get("true_env_sim"), "config": cfg})
     atomic_write_json(os.path.join(RESULTS, f"{args.name}.json"), rows)
     md = [f"# {args.title or args.name}", "",
           "| env | algo | trajs | epochs | penalty | score | bc beside it | U along rollouts | U_ref | evaluations (epoch: score) |",

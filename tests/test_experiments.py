@@ -1043,6 +1043,13 @@ def test_protocol_rollout_rows_pair_advil_runs_differing_only_in_rollouts(tmp_pa
     assert h["before"] == pytest.approx(0.6) and h["after"] == pytest.approx(0.7) and h["paired_diff"] == [0.1, 0.0, 0.2]
     assert h["bc"] == pytest.approx(0.2) and w["paired_diff"] == [0.1, -0.1, 0.0]
     assert rows[0]["before"] == "--rollouts 1000" and "200 epochs" in rows[0]["setting"]
+    assert "simulator MJX" in rows[0]["setting"]  # no true_env_sim in the record: an MJX run
+    # a pair whose arms stepped different simulators (auto on a CPU and on a GPU) is not paired
+    runs[1]["true_env_sim"] = "mujoco"
+    assert [r["env"] for r in protocol.rollout_rows(runs)] == ["walker2d"]
+    runs[0]["true_env_sim"] = "mujoco"
+    again = protocol.rollout_rows(runs, "advil_rollouts_cpu.json")
+    assert "simulator C MuJoCo" in again[0]["setting"] and again[0]["runs"][0]["source"] == "advil_rollouts_cpu.json"
     pending = [x for x in protocol.PENDING if x["change"] == protocol.ROLLOUT_CHANGE]
     assert pending and pending[0]["done_by_rows"] == protocol.ROLLOUT_CHANGE
 
