@@ -42,26 +42,6 @@ def start_states(name: str, n: int, seed: int = 0) -> np.ndarray:
     return out
 
 
-def stepping_floor(name: str, n: int, steps: int, seed: int = 0) -> float:
-    """Env steps/s of ``CpuVecEnv`` alone (no JAX): ``n`` copies under random actions, reset on
-    a fall; the rate the callback path can at best reach."""
-    from mboil_jax.envs import make_cpu
-
-    env = make_cpu(name, num_envs=n)
-    rng = np.random.default_rng(seed)
-    env.reset(rng)
-    acts = rng.uniform(-1, 1, size=(steps, n, env.action_size))
-    t = time.perf_counter()
-    for k in range(steps):
-        r = env.step(acts[k])
-        done = r.terminated | r.truncated
-        if done.any():
-            env.reset_where(done, rng)
-    el = time.perf_counter() - t
-    env.close()
-    return n * steps / el
-
-
 def time_sim(name: str, sim: str, starts, lanes: int, horizon: int, repeats: int) -> dict:
     import jax
     import jax.numpy as jnp
@@ -122,7 +102,9 @@ def main(argv=None) -> dict:
             print(f"{name} {sim}: {r['steps_per_s']:,.0f} env steps/s ({r['call_s']:.2f} s a call of "
                   f"{args.lanes} x {args.rollouts} x {args.horizon}; compile {r['compile_s']:.1f} s)", flush=True)
         if args.floor:
-            row["floor_steps_per_s"] = round(stepping_floor(name, args.lanes * args.rollouts, args.horizon * args.repeats), 1)
+            from envs_throughput import cpu_throughput  # CpuVecEnv alone, random actions, reset on a fall
+
+            row["floor_steps_per_s"] = round(cpu_throughput(name, args.lanes * args.rollouts, args.horizon * args.repeats), 1)
             print(f"{name} CpuVecEnv alone: {row['floor_steps_per_s']:,.0f} env steps/s", flush=True)
         if "mjx_steps_per_s" in row and "mujoco_steps_per_s" in row:
             row["mujoco_over_mjx"] = round(row["mujoco_steps_per_s"] / row["mjx_steps_per_s"], 2)

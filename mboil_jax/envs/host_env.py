@@ -73,6 +73,7 @@ class HostMujocoEnv:
         self.mj_model = mujoco.MjModel.from_xml_path(self.spec.xml_path)
         d = mujoco.MjData(self.mj_model)
         self.nq, self.nv, self.nu = self.mj_model.nq, self.mj_model.nv, self.mj_model.nu
+        self.observation_size, self.action_size = self.nq - 1 + self.nv, self.nu
         self._init_qpos = np.asarray(d.qpos, np.float32)
         self._init_qvel = np.asarray(d.qvel, np.float32)
         self.dt = float(self.mj_model.opt.timestep * self.spec.frame_skip)
@@ -82,15 +83,6 @@ class HostMujocoEnv:
         # Python thread state is torn down after each call (thread-local MjData segfaults there)
         self._datas = [mujoco.MjData(self.mj_model) for _ in range(self.num_threads)]
         self._lock = threading.Lock()  # one host step at a time: chunks own self._datas
-
-    # ------------------------------------------------------------ sizes
-    @property
-    def observation_size(self) -> int:
-        return self.nq - 1 + self.nv
-
-    @property
-    def action_size(self) -> int:
-        return self.nu
 
     # ------------------------------------------------------------ host side
     def _parallel(self, fn, n: int) -> None:
@@ -152,13 +144,7 @@ class HostMujocoEnv:
 
     # ------------------------------------------------------------ jittable interface
     def reset(self, rng: jax.Array) -> State:
-        key_q, key_v = jax.random.split(rng)
-        u = jax.random.uniform(key_q, (self.nq,), minval=-1.0, maxval=1.0)
-        if self.spec.qvel_noise == "uniform":
-            z = jax.random.uniform(key_v, (self.nv,), minval=-1.0, maxval=1.0)
-        else:
-            z = jax.random.normal(key_v, (self.nv,))
-        dq, dv = tasks.reset_noise(self.spec, u, z)
+        dq, dv = tasks.reset_noise_jax(self.spec, rng, self.nq, self.nv)
         return self.reset_to(self._init_qpos + dq, self._init_qvel + dv)
 
     def reset_to(self, qpos: jax.Array, qvel: jax.Array) -> State:
@@ -183,12 +169,8 @@ class HostMujocoEnv:
         qb, vb, wb, obs, rew, healthy, xvel = jax.pure_callback(
             self._host_step, out, ps.qpos, ps.qvel, ps.warmstart, jnp.asarray(action, jnp.float32),
             vmap_method="broadcast_all")
-        if self.spec.terminate_when_unhealthy:
-            done = 1.0 - healthy.astype(jnp.float32)
-        else:
-            done = jnp.zeros((), jnp.float32)
         steps = state.info["steps"] + 1.0
-        truncation = jnp.where(steps >= self.spec.max_episode_steps, 1.0 - done, 0.0).astype(jnp.float32)
+        done, truncation = tasks.episode_flags(self.spec, healthy, steps, jnp.float32, jnp)
         return state.replace(pipeline_state=HostPhysics(qb, vb, wb), obs=obs, reward=rew, done=done,
                              metrics=dict(state.metrics, x_velocity=xvel),
                              info=dict(state.info, steps=steps, truncation=truncation))

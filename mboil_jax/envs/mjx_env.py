@@ -84,13 +84,7 @@ class MjxEnv(Env):
         return "mjx"
 
     def reset(self, rng: jax.Array) -> State:
-        key_q, key_v = jax.random.split(rng)
-        u = jax.random.uniform(key_q, (self.nq,), minval=-1.0, maxval=1.0)
-        if self.spec.qvel_noise == "uniform":
-            z = jax.random.uniform(key_v, (self.nv,), minval=-1.0, maxval=1.0)
-        else:
-            z = jax.random.normal(key_v, (self.nv,))
-        dq, dv = tasks.reset_noise(self.spec, u, z)
+        dq, dv = tasks.reset_noise_jax(self.spec, rng, self.nq, self.nv)
         return self.reset_to(self._init_qpos + dq, self._init_qvel + dv)
 
     def reset_to(self, qpos: jax.Array, qvel: jax.Array) -> State:
@@ -119,12 +113,8 @@ class MjxEnv(Env):
         data, _ = jax.lax.scan(physics_step, data0, None, length=self.spec.frame_skip)
         healthy = tasks.is_healthy(self.spec, data.qpos, data.qvel, jnp)
         rew = tasks.reward(self.spec, data0.qpos[0], data.qpos[0], action, healthy, self.dt, jnp)
-        if self.spec.terminate_when_unhealthy:
-            done = 1.0 - healthy.astype(self.dtype)
-        else:
-            done = jnp.zeros((), self.dtype)
         steps = state.info["steps"] + 1.0
-        truncation = jnp.where(steps >= self.spec.max_episode_steps, 1.0 - done, 0.0).astype(self.dtype)
+        done, truncation = tasks.episode_flags(self.spec, healthy, steps, self.dtype, jnp)
         info = dict(state.info, steps=steps, truncation=truncation)
         x_velocity = ((data.qpos[0] - data0.qpos[0]) / self.dt).astype(self.dtype)
         return state.replace(

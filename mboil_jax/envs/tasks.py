@@ -187,3 +187,27 @@ def reset_noise(spec: TaskSpec, u_qpos, z_qvel):
     """
     s = spec.reset_noise_scale
     return s * u_qpos, s * z_qvel
+
+
+def reset_noise_jax(spec: TaskSpec, key, nq: int, nv: int):
+    """``reset_noise`` drawn with a JAX key: ``(qpos_noise [nq], qvel_noise [nv])`` (the jittable
+    envs' ``reset``)."""
+    import jax
+
+    key_q, key_v = jax.random.split(key)
+    u = jax.random.uniform(key_q, (nq,), minval=-1.0, maxval=1.0)
+    if spec.qvel_noise == "uniform":
+        z = jax.random.uniform(key_v, (nv,), minval=-1.0, maxval=1.0)
+    else:
+        z = jax.random.normal(key_v, (nv,))
+    return reset_noise(spec, u, z)
+
+
+def episode_flags(spec: TaskSpec, healthy, steps, dtype, xp: Any = np):
+    """``(done, truncation)`` of one env step as Brax's ``EpisodeWrapper`` reports them:
+    done = termination (unhealthy, where the task terminates), truncation = the
+    ``max_episode_steps`` limit reached by ``steps`` (the episode's steps so far) without
+    termination."""
+    done = (1.0 - healthy.astype(dtype)) if spec.terminate_when_unhealthy else xp.zeros((), dtype)
+    truncation = xp.where(steps >= spec.max_episode_steps, 1.0 - done, 0.0).astype(dtype)
+    return done, truncation
