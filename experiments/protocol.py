@@ -399,9 +399,10 @@ PENDING = [
      "command": "bash experiments/gpu_protocol_rows.sh OUT_DIR BUDGET_S with ROWS=advil, or "
                 "bash experiments/gpu_advil_rollouts.sh OUT_DIR BUDGET_S (python -m mboil_jax.train --env ENV --algo advil "
                 "--preset paper --epochs 1000 --seeds 10 11 12 --rollouts R --run-dir RUNS/ENV_rR for R in 1000 5000, "
-                "then python experiments/summarise_runs.py advil_rollouts RUNS/*_r*; on the 2-core CPU one epoch at 5000 "
-                "rollouts took 133 s for the three seeds, results/logs/9abba20/advil_cpu_speed_probe.log, so 1000 epochs "
-                "need a GPU)",
+                "then python experiments/summarise_runs.py advil_rollouts RUNS/*_r*; on the 2-core CPU, in C MuJoCo "
+                "(--true-env-sim mujoco, the CPU default since commit 76f5f94), hopper's 200 epochs at 5000 rollouts "
+                "took 1742 s, BC and evaluations included (results/advil_rollouts_cpu.json), so 1000 epochs are about 8,500 s there; in MJX "
+                "one epoch took 133 s, results/logs/9abba20/advil_cpu_speed_probe.log)",
      "done_by_rows": ROLLOUT_CHANGE},
 ]
 
