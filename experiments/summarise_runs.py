@@ -3,7 +3,11 @@ ablations) into results/<name>.{json,md}: one row per run with its settings, sco
 the BC trained beside it, U along rollouts, the evaluation curve, its provenance and the
 run's full settings (``config``: its config.json, null for a run directory without one).
 
-    python experiments/summarise_runs.py NAME RUN_DIR [RUN_DIR ...] [--title "..."]
+    python experiments/summarise_runs.py NAME RUN_DIR [RUN_DIR ...] [--title "..."] [--merge]
+
+``--merge`` keeps the rows already in results/NAME.json (a run directory that no longer
+exists, e.g. on another machine) and replaces only those whose command is one of the new
+runs'; without it the file holds exactly the runs named.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ def main():
     ap.add_argument("name")
     ap.add_argument("run_dirs", nargs="+")
     ap.add_argument("--title", default=None)
+    ap.add_argument("--merge", action="store_true",
+                    help="keep results/NAME.json's rows whose command is not among the new runs'")
     args = ap.parse_args()
     from mboil_jax.util.io import atomic_write_json, atomic_write_text
 
@@ -51,7 +57,15 @@ def main():
                      "command": s["command"], "commit": s["commit"], "device": s["device"], "wall_s": s["wall_s"],
                      "expert_sha256": s.get("expert_sha256"), "behaviour_sha256": s.get("behaviour_sha256"),
                      "true_env_sim": s.get("true_env_sim"), "config": cfg})
-    atomic_write_json(os.path.join(RESULTS, f"{args.name}.json"), rows)
+    out_json = os.path.join(RESULTS, f"{args.name}.json")
+    if args.merge and os.path.exists(out_json):
+        with open(out_json) as f:
+            old = json.load(f)
+        if not isinstance(old, list) or not all(isinstance(r, dict) and "command" in r for r in old):
+            sys.exit(f"{out_json}: expected a list of rows with a 'command' field (a summarise_runs.py file)")
+        new = {r["command"] for r in rows}
+        rows = [r for r in old if r["command"] not in new] + rows
+    atomic_write_json(out_json, rows)
     md = [f"# {args.title or args.name}", "",
           "| env | algo | trajs | epochs | penalty | score | bc beside it | U along rollouts | U_ref | evaluations (epoch: score) |",
           "|---|---|---|---|---|---|---|---|---|---|"]

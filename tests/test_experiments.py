@@ -1054,6 +1054,37 @@ def test_protocol_rollout_rows_pair_advil_runs_differing_only_in_rollouts(tmp_pa
     assert pending and pending[0]["done_by_rows"] == protocol.ROLLOUT_CHANGE
 
 
+def test_summarise_runs_merge_keeps_rows_of_runs_no_longer_on_disk(tmp_path, monkeypatch):
+    """--merge keeps the earlier file's rows and replaces the one whose command is re-summarised;
+    without it the file holds only the runs named; a file that is not a list of rows is refused."""
+    import json
+
+    import summarise_runs
+
+    def run_dir(name, score):
+        s = {"env": "hopper", "algo": "advil", "seeds": [10], "scores": [score], "mean": score, "std": 0.0,
+             "results": {}, "command": f"train --run-dir {name}", "commit": "k", "device": "d", "wall_s": 1.0}
+        rd = tmp_path / name
+        rd.mkdir(exist_ok=True)
+        (rd / "summary.json").write_text(json.dumps(s))
+        return str(rd)
+
+    monkeypatch.setattr(summarise_runs, "RESULTS", str(tmp_path))
+    out = tmp_path / "rows.json"
+
+    def summarise(*args):
+        monkeypatch.setattr(sys, "argv", ["summarise_runs.py", "rows", *args])
+        summarise_runs.main()
+        return [(r["command"].split()[-1], r["mean"]) for r in json.loads(out.read_text())]
+
+    assert summarise(run_dir("a", 0.1), run_dir("b", 0.2)) == [("a", 0.1), ("b", 0.2)]
+    assert summarise(run_dir("b", 0.3), run_dir("c", 0.4), "--merge") == [("a", 0.1), ("b", 0.3), ("c", 0.4)]
+    assert summarise(run_dir("c", 0.5)) == [("c", 0.5)]
+    out.write_text(json.dumps({"not": "rows"}))
+    with pytest.raises(SystemExit, match="rows.json: expected a list of rows"):
+        summarise(run_dir("c", 0.5), "--merge")
+
+
 def test_diagnose_facts_reads_the_three_reports(tmp_path, monkeypatch):
     """common.diagnose_facts: None without reports; with them, the rollout errors, U's rank
     correlation and the per-policy true errors, the discriminator's AUC against the trained
