@@ -1050,6 +1050,10 @@ def test_protocol_rollout_rows_pair_advil_runs_differing_only_in_rollouts(tmp_pa
     runs[0]["true_env_sim"] = "mujoco"
     again = protocol.rollout_rows(runs, "advil_rollouts_cpu.json")
     assert "simulator C MuJoCo" in again[0]["setting"] and again[0]["runs"][0]["source"] == "advil_rollouts_cpu.json"
+    # a third task's pair makes its own row
+    cheetah = [{**r, "env": "halfcheetah", "command": r["command"] + " hc", "config": {**r["config"], "env": "halfcheetah"}}
+               for r in runs[:2]]
+    assert [r["env"] for r in protocol.rollout_rows(runs + cheetah)] == ["hopper", "walker2d", "halfcheetah"]
     pending = [x for x in protocol.PENDING if x["change"] == protocol.ROLLOUT_CHANGE]
     assert pending and pending[0]["done_by_rows"] == protocol.ROLLOUT_CHANGE
 
