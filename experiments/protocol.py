@@ -328,8 +328,8 @@ def rollout_rows(runs: list[dict] | None, source: str = ROLLOUTS_FILE) -> list[d
     5000-rollout run of ``advil`` whose configs differ in nothing else make one row (mean final
     score, per-seed paired differences, the BC trained beside them); the paper preset's pair at
     1000 epochs or more is ``ROLLOUT_CHANGE`` (it retires the pending GPU entry), a shorter pair
-    ``ROLLOUT_SHORT``. Every task's pair makes a row (halfcheetah's too: the pending entry
-    retires on ``ENVS``'). (advil rolls out in the true env: no model fit enters it.)"""
+    ``ROLLOUT_SHORT``. Every task's pair makes a row, halfcheetah's too (the pending entry
+    retires once ``ENVS`` have theirs). (advil rolls out in the true env: no model fit enters it.)"""
     rows = []
     usable = [r for r in runs or [] if r.get("config") and r["config"]["algo"] == "advil"]
 

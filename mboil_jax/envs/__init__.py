@@ -27,8 +27,8 @@ TRUE_ENV_SIMS = ("auto", "mjx", "mujoco")
 
 
 def resolve_true_env_sim(sim: str) -> str:
-    """``auto`` -> ``mujoco`` where JAX's default backend is the CPU (C MuJoCo steps hopper
-    ~15x faster there than MJX: ``benchmarks/true_env_sim.py``), else ``mjx``."""
+    """``auto`` -> ``mujoco`` where JAX's default backend is the CPU (C MuJoCo steps 30-35x
+    as many env steps per second there as MJX: ``benchmarks/true_env_sim.py``), else ``mjx``."""
     if sim not in TRUE_ENV_SIMS:
         raise ValueError(f"true-env simulator must be one of {TRUE_ENV_SIMS}, got {sim!r}")
     if sim != "auto":

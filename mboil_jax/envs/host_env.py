@@ -11,7 +11,7 @@ hence Gymnasium's (``tests/test_host_env.py``).
 
 Why: on a CPU, MJX is the slow path (a vmapped float32 solver that pays every line-search
 iteration; Adversarial IL's epoch at 5000 rollouts took 133 s for three seeds on the 2-core
-CPU) while C MuJoCo steps hopper at about 20,000 env steps/s there
+CPU) while C MuJoCo steps hopper at about 23,000 env steps/s there
 (``benchmarks/true_env_sim.py`` measures both). It is also the simulator the policies are
 evaluated in; MJX's float32 trajectories drift from it.
 """
@@ -30,9 +30,7 @@ from brax.envs.base import State
 from flax import struct
 
 from mboil_jax.envs import tasks
-
-MIN_ROWS_PER_THREAD = 8
-"""copies stepped per thread at least (as ``cpu_env.MIN_ENVS_PER_THREAD``)"""
+from mboil_jax.envs.cpu_env import MIN_ENVS_PER_THREAD
 
 
 @struct.dataclass
@@ -87,7 +85,7 @@ class HostMujocoEnv:
     # ------------------------------------------------------------ host side
     def _parallel(self, fn, n: int) -> None:
         """``fn(data, lo, hi)`` over ``threads`` chunks of ``range(n)``, chunk j on ``self._datas[j]``."""
-        threads = min(self.num_threads, max(1, n // MIN_ROWS_PER_THREAD))
+        threads = min(self.num_threads, max(1, n // MIN_ENVS_PER_THREAD))
         with self._lock:
             if threads == 1 or self._pool is None:
                 fn(self._datas[0], 0, n)
